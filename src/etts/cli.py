@@ -1,0 +1,61 @@
+"""The `etts` command line.
+
+Subcommands are looked up in `COMMANDS` (name -> "module:function") and imported only when used,
+so `etts list ...` stays light. Each target is `main(argv: list[str]) -> int`. Multi-word commands
+(`bench env`, `train action-verifier`) are keys with a space.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+COMMANDS: dict[str, tuple[str, str]] = {
+    # name: ("module:function", one-line help)
+    "run": ("etts.eval.cli:run_main", "run a config (default: configs/default.yaml) and print the table"),
+    "config": ("etts.eval.cli:config_main", "print the resolved, validated config"),
+    "list": ("etts.eval.cli:list_main", "list strategies|policies|verifiers|envs|configs"),
+    "bench engine": ("etts.eval.bench:engine_main", "engine overhead per decision on tabletop (JSON)"),
+    "bench env": ("etts.envs.bench:main", "env steps/s (JSON last line)"),
+}
+
+
+def _usage() -> str:
+    lines = ["usage: etts <command> [args]", "", "commands:"]
+    for name, (_, help_) in sorted(COMMANDS.items()):
+        lines.append(f"  {name:<24} {help_}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the process exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(_usage())
+        return 0
+    if argv[0] in ("-V", "--version"):
+        from etts import __version__
+
+        print(__version__)
+        return 0
+    for width in (2, 1):
+        name = " ".join(argv[:width])
+        if len(argv) >= width and name in COMMANDS:
+            target = COMMANDS[name][0]
+            rest = argv[width:]
+            break
+    else:
+        groups = sorted({k.split()[0] for k in COMMANDS})
+        sub = sorted(k for k in COMMANDS if k.split()[0] == argv[0])
+        if sub:
+            print(f"etts {argv[0]}: expected one of: {', '.join(s.split(' ', 1)[1] for s in sub)}", file=sys.stderr)
+        else:
+            print(f"etts: unknown command {argv[0]!r} (commands: {', '.join(groups)})", file=sys.stderr)
+        return 2
+    mod_name, fn_name = target.split(":")
+    fn = getattr(importlib.import_module(mod_name), fn_name)
+    return int(fn(rest) or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

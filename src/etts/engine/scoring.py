@@ -1,0 +1,71 @@
+"""Action-score normalisers and the joint score S = S_c · Ŝ_a."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+Normalizer = Callable[[np.ndarray], np.ndarray]
+
+
+def sigmoid(x: np.ndarray) -> np.ndarray:
+    """Element-wise logistic function (numerically stable); independent of the batch."""
+    x = np.asarray(x, dtype=np.float64)
+    out = np.empty_like(x)
+    pos = x >= 0
+    out[pos] = 1.0 / (1.0 + np.exp(-x[pos]))
+    ex = np.exp(x[~pos])
+    out[~pos] = ex / (1.0 + ex)
+    return out
+
+
+def softmax(x: np.ndarray) -> np.ndarray:
+    """Softmax over the batch (sums to 1: adapt η when using it)."""
+    x = np.asarray(x, dtype=np.float64)
+    z = np.exp(x - x.max()) if x.size else x
+    return z / z.sum() if x.size else z
+
+
+def minmax(x: np.ndarray) -> np.ndarray:
+    """Affine map of the batch onto [0, 1]; a constant batch maps to 1."""
+    x = np.asarray(x, dtype=np.float64)
+    if x.size == 0:
+        return x
+    lo, hi = x.min(), x.max()
+    if hi - lo <= 1e-12:
+        return np.ones_like(x)
+    return (x - lo) / (hi - lo)
+
+
+def rank(x: np.ndarray) -> np.ndarray:
+    """Rank within the batch mapped to [0, 1] (best = 1, ties share their mean rank)."""
+    x = np.asarray(x, dtype=np.float64)
+    n = x.size
+    if n <= 1:
+        return np.ones_like(x)
+    order = np.argsort(x, kind="stable")
+    ranks = np.empty(n)
+    ranks[order] = np.arange(n, dtype=np.float64)
+    for v in np.unique(x):  # average ranks of ties
+        m = x == v
+        if m.sum() > 1:
+            ranks[m] = ranks[m].mean()
+    return ranks / (n - 1)
+
+
+NORMALIZERS: dict[str, Normalizer] = {"sigmoid": sigmoid, "softmax": softmax, "minmax": minmax, "rank": rank}
+
+
+def normalize(name: str, scores: np.ndarray) -> np.ndarray:
+    """Applies the named normaliser; unknown names list the allowed ones."""
+    try:
+        fn = NORMALIZERS[name]
+    except KeyError:
+        raise ValueError(f"unknown normalizer {name!r} (allowed: {', '.join(NORMALIZERS)})") from None
+    return fn(scores)
+
+
+def joint_scores(s_c: float, s_a_hat: np.ndarray) -> np.ndarray:
+    """S_ij = S_c(c_i) · Ŝ_a(a_ij) for the N actions of one reasoning trace."""
+    return float(s_c) * np.asarray(s_a_hat, dtype=np.float64)

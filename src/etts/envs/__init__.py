@@ -1,0 +1,1 @@
+"""Environments: `tabletop` (fast, pure numpy) and `libero` (the real benchmark)."""

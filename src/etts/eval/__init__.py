@@ -1,0 +1,1 @@
+"""Evaluation: run specs, the results store, runners, metrics and reports."""

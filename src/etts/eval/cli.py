@@ -1,0 +1,135 @@
+"""`etts run`, `etts config`, `etts list`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import yaml
+
+from etts.config import BUNDLED_DIR, ConfigError
+from etts.registry import (
+    ACTION_VERIFIERS,
+    ADVISORS,
+    ENVS,
+    POLICIES,
+    REASONING_VERIFIERS,
+    STRATEGIES,
+    Registry,
+    RegistryError,
+)
+
+DEFAULT_CONFIG = "default"
+
+
+def _plan_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("config", nargs="?", default=DEFAULT_CONFIG, help="YAML file or bundled config name")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key, e.g. --set strategy.epsilon=0.2 (repeatable)")
+
+
+def _fail(e: Exception) -> int:
+    print(f"etts: error: {e}", file=sys.stderr)
+    return 2
+
+
+def run_main(argv: list[str]) -> int:
+    """`etts run [CONFIG] [--set K=V]... [--out DIR] [--episodes N] [--runner local|ray] [--workers N] [--resume]`."""
+    p = argparse.ArgumentParser(prog="etts run", description="Run every arm of a config and print the table.")
+    _plan_args(p)
+    p.add_argument("--out", help="output directory (default runs/<name>)")
+    p.add_argument("--episodes", type=int, help="episodes per task (overrides the config)")
+    p.add_argument("--runner", choices=["local", "ray"], default="local")
+    p.add_argument("--workers", type=int, default=None, help="parallel workers (ray runner)")
+    p.add_argument("--resume", action="store_true", help="skip episodes already in the store")
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+    from etts.eval.spec import load_plan
+
+    try:
+        plan = load_plan(args.config, args.overrides, episodes=args.episodes, out=args.out)
+    except (ConfigError, RegistryError) as e:
+        return _fail(e)
+    out = plan.base.out_dir()
+    out.mkdir(parents=True, exist_ok=True)
+    from etts.eval.spec import resolved_dict
+
+    (out / "config.yaml").write_text(yaml.safe_dump(resolved_dict(plan), sort_keys=False))
+    from etts.eval.metrics import dump_summaries, format_table, summarize_store
+    from etts.eval.store import ResultsStore
+
+    with ResultsStore(out / "results.sqlite") as store:
+        try:
+            if args.runner == "ray":
+                try:
+                    from etts.eval.ray_runner import run_ray  # type: ignore[import-not-found]
+                except ImportError as e:
+                    return _fail(RuntimeError(f"the ray runner is not available: {e}"))
+                run_ray(plan, store, resume=args.resume, workers=args.workers, progress=not args.no_progress)
+            else:
+                from etts.eval.runner import run_local
+
+                run_local(plan, store, resume=args.resume, progress=not args.no_progress)
+        except (RuntimeError, KeyError, ValueError) as e:
+            return _fail(e)
+        summaries = summarize_store(store, list(plan.arms))
+    table = format_table(summaries)
+    (out / "summary.md").write_text(table + "\n")
+    (out / "summary.json").write_text(dump_summaries(summaries) + "\n")
+    print(f"\n{plan.base.name}: {out / 'results.sqlite'}\n")
+    print(table)
+    return 0
+
+
+def config_main(argv: list[str]) -> int:
+    """`etts config CONFIG [--set K=V]...`: print the resolved, validated config as YAML."""
+    p = argparse.ArgumentParser(prog="etts config", description="Print the resolved, validated config.")
+    _plan_args(p)
+    p.add_argument("--json", action="store_true", help="print JSON instead of YAML")
+    args = p.parse_args(argv)
+    from etts.eval.spec import load_plan, resolved_dict
+
+    try:
+        plan = load_plan(args.config, args.overrides)
+    except (ConfigError, RegistryError) as e:
+        return _fail(e)
+    data = resolved_dict(plan)
+    print(json.dumps(data, indent=2) if args.json else yaml.safe_dump(data, sort_keys=False), end="")
+    return 0
+
+
+def _describe(reg: Registry) -> list[str]:
+    lines = []
+    for name in reg.names():
+        doc = (reg.get(name).__doc__ or "").strip().split("\n\n")[0]
+        lines.append(f"  {name:<20} {' '.join(doc.split())}")
+    return lines
+
+
+def list_main(argv: list[str]) -> int:
+    """`etts list strategies|policies|verifiers|envs|configs`."""
+    kinds = ["strategies", "policies", "verifiers", "envs", "configs"]
+    p = argparse.ArgumentParser(prog="etts list", description="List registered components or bundled configs.")
+    p.add_argument("kind", choices=kinds)
+    args = p.parse_args(argv)
+    if args.kind == "configs":
+        for path in sorted(BUNDLED_DIR.rglob("*.yaml")):
+            name = str(path.relative_to(BUNDLED_DIR).with_suffix(""))
+            first = next((ln[1:].strip() for ln in path.read_text().splitlines() if ln.startswith("#")), "")
+            print(f"  {name:<28} {first}")
+        return 0
+    groups: dict[str, list[tuple[str, Registry]]] = {
+        "strategies": [("strategies", STRATEGIES)],
+        "policies": [("policies", POLICIES)],
+        "envs": [("envs", ENVS)],
+        "verifiers": [
+            ("reasoning verifiers (verifier:)", REASONING_VERIFIERS),
+            ("action verifiers (action_verifier:)", ACTION_VERIFIERS),
+            ("feedback advisors (advisor:)", ADVISORS),
+        ],
+    }
+    for title, reg in groups[args.kind]:
+        print(f"{title}:")
+        print("\n".join(_describe(reg)))
+    return 0

@@ -1,0 +1,159 @@
+"""The run configuration: what to evaluate (arms × tasks × episodes) and with which components.
+
+YAML layout::
+
+    name: default
+    env: {type: tabletop}
+    policy: {type: tabletop_scripted}
+    verifier: {type: tabletop_oracle}        # reasoning verifier V_c (`none` = off)
+    action_verifier: {type: tabletop_oracle}  # V_a (`none` = off)
+    advisor: {type: tabletop_oracle}          # feedback advisor (`none` = off)
+    strategy: {type: etts, epsilon: 0.1}
+    episodes: 10
+    arms:                                     # optional: each arm overrides the base
+      - {name: base, set: {strategy: {type: base}}}
+      - {name: etts_eps0, set: {strategy.epsilon: 0.0}}
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from etts.config import (
+    ConfigError,
+    deep_merge,
+    knob,
+    load_yaml,
+    parse,
+    parse_override,
+    resolve_config_path,
+    set_dotted,
+    to_dict,
+)
+from etts.engine.strategies import EttsConfig, StrategyConfig
+from etts.envs.base import EnvConfig
+from etts.policies.base import PolicyConfig
+from etts.verifiers.base import ActionVerifierConfig, AdvisorConfig, ReasoningVerifierConfig
+from etts.verifiers.none import NoActionVerifier, NoAdvisor, NoReasoningVerifier
+
+
+@dataclass
+class ArmConfig:
+    """One compared method: presets merged over the base config, then overrides.
+
+    Attributes:
+        name: the arm's name (a row of the results table).
+        include: preset names or paths (e.g. `strategies/etts`, `ablations/wo_feedback`), merged in order.
+        set: overrides, nested or with dotted keys (`strategy.epsilon: 0.2`).
+    """
+
+    name: str
+    include: list[str] = field(default_factory=list)
+    set: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class RunConfig:
+    """A fully resolved run (one arm).
+
+    Attributes:
+        name: run name (default output directory `runs/<name>`).
+        tasks: task names to run; empty means every task of the env.
+        episodes: episodes per task (episode k uses init state / layout k).
+        seed: master seed; per-episode env and policy seeds derive from (seed, task, episode).
+        max_steps: overrides the env's per-task step limit when set.
+        out: output directory (default `runs/<name>`).
+        arms: the compared methods; empty means a single arm named after the strategy.
+        all_arms: overrides applied to every arm after its presets (e.g. an env-specific Δ).
+    """
+
+    env: EnvConfig
+    policy: PolicyConfig
+    name: str = "run"
+    verifier: ReasoningVerifierConfig = field(default_factory=NoReasoningVerifier)
+    action_verifier: ActionVerifierConfig = field(default_factory=NoActionVerifier)
+    advisor: AdvisorConfig = field(default_factory=NoAdvisor)
+    strategy: StrategyConfig = field(default_factory=EttsConfig)
+    tasks: list[str] = field(default_factory=list)
+    episodes: int = knob(5, ge=1)
+    seed: int = 42
+    max_steps: int | None = knob(None, ge=1)
+    out: str | None = None
+    arms: list[ArmConfig] = field(default_factory=list)
+    all_arms: dict[str, Any] = field(default_factory=dict)
+
+    def out_dir(self) -> Path:
+        return Path(self.out or f"runs/{self.name}")
+
+
+@dataclass
+class RunPlan:
+    """A base config and its resolved arms (each a `RunConfig` with `arms=[]`)."""
+
+    base: RunConfig
+    arms: dict[str, RunConfig]
+    raw: dict[str, Any]
+
+
+def expand_dotted(data: dict[str, Any]) -> dict[str, Any]:
+    """Turns `{"strategy.epsilon": 0.2}` into `{"strategy": {"epsilon": 0.2}}` (recursively merged)."""
+    out: dict[str, Any] = {}
+    for k, v in data.items():
+        out = set_dotted(out, k, expand_dotted(v) if isinstance(v, dict) else v) if "." in k else deep_merge(
+            out, {k: expand_dotted(v) if isinstance(v, dict) else v}
+        )
+    return out
+
+
+def load_plan(config: str | Path, overrides: list[str] | None = None, episodes: int | None = None,
+              out: str | None = None) -> RunPlan:
+    """Loads a YAML config, applies `--set` overrides, validates the base and every arm."""
+    raw = load_yaml(config)
+    config_dir = resolve_config_path(config).resolve().parent
+    for ov in overrides or []:
+        key, value = parse_override(ov)
+        raw = set_dotted(raw, key, value)
+    if episodes is not None:
+        raw["episodes"] = episodes
+    if out is not None:
+        raw["out"] = out
+    base = parse(RunConfig, raw)
+    arms: dict[str, RunConfig] = {}
+    base_raw = {k: v for k, v in raw.items() if k not in ("arms", "all_arms")}
+    common = expand_dotted(base.all_arms)
+    for arm in base.arms or [ArmConfig(name=base.strategy.type)]:
+        if arm.name in arms:
+            raise ConfigError(f"arms: duplicate arm name {arm.name!r}")
+        try:
+            merged = base_raw
+            for inc in arm.include:
+                merged = deep_merge(merged, load_yaml(inc, config_dir))
+            merged = deep_merge(merged, common)
+            merged = deep_merge(merged, expand_dotted(arm.set))
+            arms[arm.name] = parse(RunConfig, merged)
+        except ConfigError as e:
+            raise ConfigError(f"arm {arm.name!r}: {e}") from None
+    return RunPlan(base=base, arms=arms, raw=raw)
+
+
+def resolved_dict(plan: RunPlan) -> dict[str, Any]:
+    """The plan as plain data: the base config and each arm's resolved sections."""
+    base = to_dict(plan.base)
+    base["arms"] = {name: {k: v for k, v in to_dict(cfg).items() if k != "arms"} for name, cfg in plan.arms.items()}
+    return base
+
+
+def episode_seeds(seed: int, task_index: int, episode: int) -> tuple[int, int]:
+    """Independent (env seed, policy seed) for one episode; the same for every arm (paired runs)."""
+    ss = np.random.SeedSequence([seed, task_index, episode])
+    env_ss, pol_ss = ss.spawn(2)
+    return int(env_ss.generate_state(1)[0]), int(pol_ss.generate_state(1)[0])
+
+
+def replace(cfg: RunConfig, **kw: Any) -> RunConfig:
+    return dataclasses.replace(cfg, **kw)

@@ -1,0 +1,1 @@
+"""Policy adapters: reasoning VLAs behind the `ReasoningPolicy` protocol."""

@@ -1,0 +1,109 @@
+"""The seams of etts: every pluggable component satisfies one of these Protocols.
+
+Nothing here has behaviour. Implementations live in `policies/`, `verifiers/`, `envs/` and
+`eval/`; the engine (`engine/`) only talks to these interfaces.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from etts.types import HistoryEntry, JointPair, Observation, Prompt, Reasoning, StepResult, TaskSpec
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """Anything that maps observations to actions (openpi's `BasePolicy` shape).
+
+    `act` returns one action (D,) or an action chunk (H, D). `TTSPolicy` is itself a Policy.
+    """
+
+    def reset(self) -> None: ...
+
+    def act(self, obs: Observation) -> np.ndarray: ...
+
+
+@runtime_checkable
+class ReasoningPolicy(Protocol):
+    """A reasoning VLA: samples reasoning traces, then actions conditioned on one trace.
+
+    Attributes:
+        reasoning_format: the format of the traces it emits (`ecot`, `molmoact`, `er1`, `text`...).
+        action_dim: dimension of one action.
+    """
+
+    reasoning_format: str
+    action_dim: int
+
+    def reset(self) -> None: ...
+
+    def sample_reasoning(
+        self, obs: Observation, prompt: Prompt, n: int, rng: np.random.Generator
+    ) -> list[Reasoning]:
+        """Samples `n` reasoning traces c ~ p(c | O, I') (temperature sampling)."""
+        ...
+
+    def sample_actions(
+        self, obs: Observation, prompt: Prompt, reasoning: Reasoning, n: int, rng: np.random.Generator
+    ) -> np.ndarray:
+        """Samples `n` actions a ~ p(a | c, O, I') for one trace; returns (n, D) or (n, H, D)."""
+        ...
+
+
+@runtime_checkable
+class ReasoningVerifier(Protocol):
+    """V_c: scores reasoning traces with P(yes) in [0, 1], aware of the history buffer."""
+
+    def score(
+        self,
+        obs: Observation,
+        instruction: str,
+        reasonings: Sequence[Reasoning],
+        history: Sequence[HistoryEntry],
+    ) -> np.ndarray:
+        """Returns one score per trace, shape (len(reasonings),)."""
+        ...
+
+
+@runtime_checkable
+class ActionVerifier(Protocol):
+    """V_a: a reward model scoring candidate actions (raw, unbounded scores)."""
+
+    def score(
+        self, obs: Observation, instruction: str, reasoning: Reasoning | None, actions: np.ndarray
+    ) -> np.ndarray:
+        """Returns one raw score per action, shape (len(actions),), in one batched call."""
+        ...
+
+
+@runtime_checkable
+class FeedbackAdvisor(Protocol):
+    """Writes corrective feedback F for the best pair of a rejected batch."""
+
+    def feedback(
+        self,
+        obs: Observation,
+        instruction: str,
+        pair: JointPair,
+        score: float,
+        action_score: float | None,
+        history: Sequence[HistoryEntry],
+    ) -> str:
+        """Returns the raw generated feedback text (cleaning happens in the engine)."""
+        ...
+
+
+@runtime_checkable
+class Env(Protocol):
+    """An episodic environment with named tasks and seeded, reproducible resets."""
+
+    def tasks(self) -> list[TaskSpec]: ...
+
+    def reset(self, task: str, episode: int, seed: int) -> Observation: ...
+
+    def step(self, action: np.ndarray) -> StepResult: ...
+
+    def close(self) -> None: ...

@@ -1,0 +1,105 @@
+"""Name -> component-config registries.
+
+Each registered object is a config dataclass (see `etts.config.ComponentConfig`) whose `build()`
+returns the component. Registering never imports heavy dependencies: those are imported inside
+`build()`.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+from collections.abc import Callable, Iterator
+from typing import Generic, TypeVar
+
+T = TypeVar("T")
+
+
+class RegistryError(KeyError):
+    """Raised for unknown or duplicate registry names; `str()` is the user-facing message."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
+class Registry(Generic[T]):
+    """A named collection of component configs of one kind.
+
+    Args:
+        kind: human name of the kind, used in messages ("strategy", "policy", ...).
+    """
+
+    def __init__(self, kind: str) -> None:
+        self.kind = kind
+        self._items: dict[str, T] = {}
+
+    def register(self, name: str) -> Callable[[T], T]:
+        """Decorator registering `obj` under `name`; a duplicate name is an error."""
+
+        def deco(obj: T) -> T:
+            if name in self._items and self._items[name] is not obj:
+                raise RegistryError(f"{self.kind} '{name}' is already registered by {self._items[name]!r}")
+            self._items[name] = obj
+            obj.type = name  # type: ignore[attr-defined]
+            return obj
+
+        return deco
+
+    def get(self, name: str) -> T:
+        """Returns the entry for `name`, or raises with the closest names as suggestions."""
+        load_builtins()
+        if name in self._items:
+            return self._items[name]
+        close = difflib.get_close_matches(name, list(self._items), n=3, cutoff=0.5)
+        hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+        raise RegistryError(
+            f"unknown {self.kind} '{name}'{hint} (registered: {', '.join(sorted(self._items)) or 'none'})"
+        )
+
+    def names(self) -> list[str]:
+        load_builtins()
+        return sorted(self._items)
+
+    def __contains__(self, name: object) -> bool:
+        load_builtins()
+        return name in self._items
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.names())
+
+
+STRATEGIES: Registry = Registry("strategy")
+POLICIES: Registry = Registry("policy")
+REASONING_VERIFIERS: Registry = Registry("reasoning verifier")
+ACTION_VERIFIERS: Registry = Registry("action verifier")
+ADVISORS: Registry = Registry("feedback advisor")
+ENVS: Registry = Registry("env")
+
+# Light modules whose import registers built-in components. They must not import torch,
+# transformers, vllm, mujoco or ray at module level.
+BUILTIN_MODULES = (
+    "etts.engine.strategies",
+    "etts.envs.tabletop",
+    "etts.policies.tabletop",
+    "etts.verifiers.scripted",
+    "etts.verifiers.none",
+)
+
+_loaded = False
+
+
+def load_builtins() -> None:
+    """Imports the built-in component modules (once) so that their registrations exist."""
+    global _loaded
+    if _loaded:
+        return
+    _loaded = True
+    for mod in BUILTIN_MODULES:
+        importlib.import_module(mod)
+    try:  # third-party plugins: `[project.entry-points."etts.plugins"]`
+        from importlib.metadata import entry_points
+
+        for ep in entry_points(group="etts.plugins"):
+            ep.load()
+    except Exception:  # pragma: no cover - a broken plugin must not break the core
+        pass
