@@ -15,8 +15,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("etts.eval.cli:run_main", "run a config (default: configs/default.yaml) and print the table"),
     "config": ("etts.eval.cli:config_main", "print the resolved, validated config"),
     "list": ("etts.eval.cli:list_main", "list strategies|policies|verifiers|envs|configs"),
-    "bench engine": ("etts.eval.bench:engine_main", "engine overhead per decision on tabletop (JSON)"),
+    "bench engine": ("etts.engine.bench:main", "engine overhead per decision on tabletop (JSON)"),
     "bench env": ("etts.envs.bench:main", "env steps/s (JSON last line)"),
+    "reasoning parse": ("etts.reasoning.cli:parse_main", "parse raw VLA reasoning output to JSON fields"),
 }
 
 

@@ -171,7 +171,12 @@ def parse(cls: type[C], data: Any, key: str = "") -> C:
             if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
                 raise ConfigError(f"missing required key '{full}'")
             continue
-        value = _coerce(hints[name], data[name], full)
+        raw = data[name]
+        if isinstance(raw, Mapping) and "type" not in raw and f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
+            if isinstance(default, ComponentConfig):  # a partial section refines the default component
+                raw = {"type": default.type, **raw}
+        value = _coerce(hints[name], raw, full)
         if isinstance(value, int | float) and not isinstance(value, bool):
             msg = _range_message(full, f.metadata, value)
             if msg:

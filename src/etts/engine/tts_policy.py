@@ -7,8 +7,8 @@ import time
 import numpy as np
 
 from etts.engine.history import HistoryBuffer
-from etts.engine.meter import Components, MeteredCalls, Meter
-from etts.engine.strategies import BaseStrategy, Strategy, StepContext, base_sample
+from etts.engine.meter import Components, Meter, MeteredCalls
+from etts.engine.strategies import BaseStrategy, StepContext, Strategy, base_sample
 from etts.protocols import ActionVerifier, FeedbackAdvisor, ReasoningPolicy, ReasoningVerifier
 from etts.types import Decision, Observation, StepRecord
 

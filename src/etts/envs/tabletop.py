@@ -12,6 +12,7 @@ Action: (dx, dy, grip), dx/dy clipped to ±`max_delta`, grip > 0 closes, ≤ 0 o
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -223,19 +224,19 @@ class TabletopEnv:
         return img.copy()
 
 
-def expert_action(privileged: dict[str, Any]) -> np.ndarray:
+def expert_action(privileged: Mapping[str, Any]) -> np.ndarray:
     """The scripted expert: go to the target block, grasp, carry it to the target bowl, release."""
     return action_towards(privileged, privileged["target_block"], privileged["target_bowl"])
 
 
-def subgoal(privileged: dict[str, Any], block: str, bowl: str) -> tuple[str, np.ndarray]:
+def subgoal(privileged: Mapping[str, Any], block: str, bowl: str) -> tuple[str, np.ndarray]:
     """The current subtask (`pick` or `place`) and its target point for moving `block` to `bowl`."""
     if privileged["held"] == block:
         return "place", np.asarray(privileged["bowls"][bowl])
     return "pick", np.asarray(privileged["blocks"][block])
 
 
-def action_towards(privileged: dict[str, Any], block: str, bowl: str) -> np.ndarray:
+def action_towards(privileged: Mapping[str, Any], block: str, bowl: str) -> np.ndarray:
     """Expert action for moving `block` into `bowl` from the current state."""
     d = float(privileged["max_delta"])
     grip = np.asarray(privileged["gripper"])

@@ -63,7 +63,7 @@ def run_main(argv: list[str]) -> int:
         try:
             if args.runner == "ray":
                 try:
-                    from etts.eval.ray_runner import run_ray  # type: ignore[import-not-found]
+                    from etts.eval.ray_runner import run_ray
                 except ImportError as e:
                     return _fail(RuntimeError(f"the ray runner is not available: {e}"))
                 run_ray(plan, store, resume=args.resume, workers=args.workers, progress=not args.no_progress)

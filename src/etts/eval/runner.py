@@ -8,6 +8,7 @@ import traceback
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -105,7 +106,7 @@ def run_local(
     """Runs every unfinished episode serially, one env per arm config, writing each result."""
     env = plan.base.env.build()
     try:
-        done = store.finished() if resume else set()
+        done = store.finished()
         if not resume and done:
             raise RuntimeError(
                 f"{store.path} already holds {len(done)} episodes; pass --resume to continue it "
@@ -141,7 +142,7 @@ def run_local(
         env.close()
 
 
-def _progress(total: int, enabled: bool):  # type: ignore[no-untyped-def]
+def _progress(total: int, enabled: bool) -> Any:
     if not enabled or total == 0:
         return None
     from tqdm import tqdm

@@ -13,6 +13,9 @@ YAML layout::
     arms:                                     # optional: each arm overrides the base
       - {name: base, set: {strategy: {type: base}}}
       - {name: etts_eps0, set: {strategy.epsilon: 0.0}}
+      - {name: etts, sweep: {strategy.history: [1, 3, 5]}}   # -> etts[history=1], ...
+    baseline: base                            # relative SR gain / latency increase against it
+    videos: 2                                 # record the first 2 episodes per arm and task
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -36,6 +39,7 @@ from etts.config import (
     to_dict,
 )
 from etts.engine.strategies import EttsConfig, StrategyConfig
+from etts.eval.sweep import expand_sweep
 from etts.envs.base import EnvConfig
 from etts.policies.base import PolicyConfig
 from etts.verifiers.base import ActionVerifierConfig, AdvisorConfig, ReasoningVerifierConfig
@@ -55,6 +59,23 @@ class ArmConfig:
     name: str
     include: list[str] = field(default_factory=list)
     set: dict[str, Any] = field(default_factory=dict)
+    sweep: dict[str, Any] = field(default_factory=dict)
+    group: Literal["method", "ablation", "sweep"] | None = None
+
+
+@dataclass(frozen=True)
+class ArmMeta:
+    """What the report needs to know about an arm besides its config.
+
+    Attributes:
+        group: `method` (a row of the main table), `ablation` or `sweep`.
+        family: the arm's name before sweep expansion (one sweep plot per family and axis).
+        sweep: axis -> value of this sweep point (empty outside sweeps).
+    """
+
+    group: str
+    family: str
+    sweep: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -70,6 +91,13 @@ class RunConfig:
         out: output directory (default `runs/<name>`).
         arms: the compared methods; empty means a single arm named after the strategy.
         all_arms: overrides applied to every arm after its presets (e.g. an env-specific Δ).
+        sweep: axes expanding every arm into a grid (see `etts.eval.sweep`); arms may have their own.
+        baseline: arm the relative SR gain and latency increase are computed against
+            (default: `base` when present, else the first arm).
+        reference: the full method the ablation table compares against (default: `etts` when
+            present, else the last `method` arm).
+        videos: record agentview videos of the first `videos` episodes per arm and task.
+        video_fps: frame rate of the recorded videos.
     """
 
     env: EnvConfig
@@ -86,6 +114,11 @@ class RunConfig:
     out: str | None = None
     arms: list[ArmConfig] = field(default_factory=list)
     all_arms: dict[str, Any] = field(default_factory=dict)
+    sweep: dict[str, Any] = field(default_factory=dict)
+    baseline: str | None = None
+    reference: str | None = None
+    videos: int = knob(0, ge=0, doc="record the first K episodes per arm and task as MP4")
+    video_fps: int = knob(10, ge=1, le=60)
 
     def out_dir(self) -> Path:
         return Path(self.out or f"runs/{self.name}")
@@ -98,6 +131,24 @@ class RunPlan:
     base: RunConfig
     arms: dict[str, RunConfig]
     raw: dict[str, Any]
+    meta: dict[str, ArmMeta] = field(default_factory=dict)
+
+    @property
+    def baseline(self) -> str:
+        """The arm relative gains are computed against."""
+        if self.base.baseline is not None:
+            return self.base.baseline
+        return "base" if "base" in self.arms else next(iter(self.arms))
+
+    @property
+    def reference(self) -> str | None:
+        """The full method of the ablation table."""
+        if self.base.reference is not None:
+            return self.base.reference
+        if "etts" in self.arms:
+            return "etts"
+        methods = [a for a, m in self.meta.items() if m.group == "method"]
+        return methods[-1] if methods else None
 
 
 def expand_dotted(data: dict[str, Any]) -> dict[str, Any]:
@@ -112,7 +163,7 @@ def expand_dotted(data: dict[str, Any]) -> dict[str, Any]:
 
 def load_plan(config: str | Path, overrides: list[str] | None = None, episodes: int | None = None,
               out: str | None = None) -> RunPlan:
-    """Loads a YAML config, applies `--set` overrides, validates the base and every arm."""
+    """Loads a YAML config, applies `--set` overrides, expands sweeps, validates the base and every arm."""
     raw = load_yaml(config)
     config_dir = resolve_config_path(config).resolve().parent
     for ov in overrides or []:
@@ -123,28 +174,44 @@ def load_plan(config: str | Path, overrides: list[str] | None = None, episodes: 
     if out is not None:
         raw["out"] = out
     base = parse(RunConfig, raw)
-    arms: dict[str, RunConfig] = {}
-    base_raw = {k: v for k, v in raw.items() if k not in ("arms", "all_arms")}
+    base_raw = {k: v for k, v in raw.items() if k not in ("arms", "all_arms", "sweep")}
     common = expand_dotted(base.all_arms)
+    arms: dict[str, RunConfig] = {}
+    meta: dict[str, ArmMeta] = {}
     for arm in base.arms or [ArmConfig(name=base.strategy.type)]:
-        if arm.name in arms:
-            raise ConfigError(f"arms: duplicate arm name {arm.name!r}")
         try:
             merged = base_raw
             for inc in arm.include:
                 merged = deep_merge(merged, load_yaml(inc, config_dir))
             merged = deep_merge(merged, common)
             merged = deep_merge(merged, expand_dotted(arm.set))
-            arms[arm.name] = parse(RunConfig, merged)
+            grid = {**base.sweep, **arm.sweep}
+            group = arm.group or ("sweep" if grid else _infer_group(arm.include))
+            for point in expand_sweep(grid):
+                name = f"{arm.name}[{point.label}]" if point.label else arm.name
+                if name in arms:
+                    raise ConfigError(f"duplicate arm name {name!r}")
+                arms[name] = parse(RunConfig, deep_merge(merged, expand_dotted(point.overrides)))
+                meta[name] = ArmMeta(group=group, family=arm.name, sweep=dict(point.values))
         except ConfigError as e:
             raise ConfigError(f"arm {arm.name!r}: {e}") from None
-    return RunPlan(base=base, arms=arms, raw=raw)
+    plan = RunPlan(base=base, arms=arms, raw=raw, meta=meta)
+    for key in ("baseline", "reference"):
+        name = getattr(base, key)
+        if name is not None and name not in arms:
+            raise ConfigError(f"{key}: no arm named {name!r} (arms: {', '.join(arms)})")
+    return plan
+
+
+def _infer_group(include: list[str]) -> str:
+    return "ablation" if any("ablations/" in str(i) for i in include) else "method"
 
 
 def resolved_dict(plan: RunPlan) -> dict[str, Any]:
     """The plan as plain data: the base config and each arm's resolved sections."""
     base = to_dict(plan.base)
-    base["arms"] = {name: {k: v for k, v in to_dict(cfg).items() if k != "arms"} for name, cfg in plan.arms.items()}
+    base["arms"] = {name: {k: v for k, v in to_dict(cfg).items() if k not in ("arms", "sweep")}
+                    for name, cfg in plan.arms.items()}
     return base
 
 

@@ -123,7 +123,7 @@ class ResultsStore:
         if conds:
             q += " WHERE " + " AND ".join(conds)
         out = []
-        for a, t, e, s, st, rec in self.conn.execute(q, args):
+        for a, t, e, s, _step, rec in self.conn.execute(q, args):
             d = json.loads(rec)
             d.update(arm=a, task=t, episode=e, seed=s)
             out.append(d)

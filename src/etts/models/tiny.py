@@ -47,19 +47,19 @@ QWEN_SPECIAL_TOKENS = (
 
 # Qwen2.5-VL's chat layout: a default system turn, images as vision_start/pad/end.
 CHAT_TEMPLATE = (
-    "{%- if messages[0]['role'] != 'system' -%}"
+    "{% if messages[0]['role'] != 'system' %}"
     "<|im_start|>system\nYou are a helpful assistant.<|im_end|>\n"
-    "{%- endif -%}"
-    "{%- for m in messages -%}"
+    "{% endif %}"
+    "{% for m in messages %}"
     "<|im_start|>{{ m['role'] }}\n"
-    "{%- if m['content'] is string -%}{{ m['content'] }}"
-    "{%- else -%}{%- for c in m['content'] -%}"
-    "{%- if c['type'] == 'image' -%}<|vision_start|><|image_pad|><|vision_end|>"
-    "{%- elif c['type'] == 'text' -%}{{ c['text'] }}{%- endif -%}"
-    "{%- endfor -%}{%- endif -%}"
+    "{% if m['content'] is string %}{{ m['content'] }}"
+    "{% else %}{% for c in m['content'] %}"
+    "{% if c['type'] == 'image' %}<|vision_start|><|image_pad|><|vision_end|>"
+    "{% elif c['type'] == 'text' %}{{ c['text'] }}{% endif %}"
+    "{% endfor %}{% endif %}"
     "<|im_end|>\n"
-    "{%- endfor -%}"
-    "{%- if add_generation_prompt -%}<|im_start|>assistant\n{%- endif -%}"
+    "{% endfor %}"
+    "{% if add_generation_prompt %}<|im_start|>assistant\n{% endif %}"
 )
 
 _CORPUS_WORDS = (
@@ -77,7 +77,7 @@ _CORPUS_WORDS = (
 def _corpus() -> list[str]:
     from etts.verifiers import prompts  # the prompts are the text this model will see most
 
-    texts = [_CORPUS_WORDS] * 40
+    texts = [_CORPUS_WORDS] * 40 + ["yes", "Yes", "no", "No"] * 200  # answers start a turn: no space
     texts += [v for k, v in vars(prompts).items() if k.isupper() and isinstance(v, str)] * 4
     return texts
 
@@ -108,7 +108,8 @@ def build_tiny_tokenizer(vocab_size: int = 1024) -> PreTrainedTokenizerFast:
     )
     for word in ("yes", "Yes", "no", "No"):
         ids = fast.encode(word, add_special_tokens=False)
-        assert len(ids) == 1, f"tiny tokenizer split {word!r} into {ids}"
+        if len(ids) != 1:  # pragma: no cover - guards the corpus above
+            raise RuntimeError(f"tiny tokenizer split {word!r} into {ids}")
     return fast
 
 

@@ -1,0 +1,53 @@
+"""`etts bench env`: env steps/s of a vector of workers; prints a JSON line last.
+
+Example: `etts bench env --suite libero_object --size 128 --steps 200 --workers 2`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="etts bench env", description=__doc__)
+    p.add_argument("--suite", default="libero_object")
+    p.add_argument("--size", type=int, default=128, help="image height and width (px)")
+    p.add_argument("--steps", type=int, default=200, help="control steps per worker")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="env processes (default: one per core)")
+    p.add_argument("--cameras", default="agentview,wrist", help="comma-separated; empty = no images")
+    p.add_argument("--mode", choices=("lockstep", "free"), default="lockstep")
+    p.add_argument("--msaa", type=int, default=0)
+    p.add_argument("--shadow-size", type=int, default=0)
+    p.add_argument("--shadows", action="store_true")
+    p.add_argument("--reflections", action="store_true")
+    p.add_argument("--skybox", action="store_true")
+    p.add_argument("--mesh-detail", type=float, default=None, help="visual-mesh vertex fraction (1 = original)")
+    p.add_argument("--seed", type=int, default=0)
+    return p
+
+
+def main(argv: list[str]) -> int:
+    """Runs the benchmark; returns the exit code."""
+    args = _parser().parse_args(argv)
+    from etts.envs.libero import LiberoConfig
+    from etts.envs.libero.bench import run_bench
+
+    extra = {} if args.mesh_detail is None else {"mesh_detail": args.mesh_detail}
+    config = LiberoConfig(
+        suite=args.suite,
+        image_size=args.size,
+        cameras=tuple(c for c in args.cameras.split(",") if c),
+        msaa=args.msaa,
+        shadow_size=args.shadow_size,
+        shadows=args.shadows,
+        reflections=args.reflections,
+        skybox=args.skybox,
+        **extra,
+    )
+    print(f"load average before: {os.getloadavg()}", file=sys.stderr)
+    result = run_bench(config, args.workers, args.steps, args.mode, args.seed)
+    print(json.dumps(result))
+    return 0

@@ -1,0 +1,215 @@
+"""`LiberoEnv`: one LIBERO task at a time behind `etts.protocols.Env`.
+
+Task names are `<suite>/<index>` (`libero_object/3`); an episode is an init-state index. The
+simulator is robosuite's LIBERO env without robosuite's own renderer or camera observables: we
+render with `SceneRenderer` (render.py) so that quality knobs and upright images live in one place.
+
+Observation.state is 8 floats (openpi's LIBERO layout): end-effector position (3, world frame,
+metres), end-effector orientation as an axis-angle vector (3), gripper finger joint positions (2).
+Actions are LIBERO's 7-D OSC_POSE deltas in [-1, 1]: xyz (x0.05 m), rotation (axis-angle,
+x0.5 rad), gripper (-1 open, +1 close).
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+
+from etts.envs.libero import CAMERAS, LiberoConfig, suite_max_steps
+from etts.envs.libero.render import RenderOptions, SceneRenderer
+from etts.envs.libero.scene import Scene
+from etts.types import Observation, StepResult, TaskSpec
+
+NOOP = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
+
+
+def _benchmarks() -> dict[str, Any]:
+    from libero.libero import benchmark
+
+    return benchmark.get_benchmark_dict()
+
+
+def parse_task(name: str) -> tuple[str, int]:
+    """Splits `suite/index`, checking both against the installed benchmark."""
+    suites = _benchmarks()
+    suite, _, idx = name.partition("/")
+    if suite not in suites:
+        raise ValueError(f"unknown LIBERO suite {suite!r} in task {name!r}; valid suites: {', '.join(suites)}")
+    n = suites[suite]().n_tasks
+    if not idx.isdigit() or int(idx) >= n:
+        raise ValueError(f"unknown task {name!r}; valid tasks: {', '.join(f'{suite}/{i}' for i in range(n))}")
+    return suite, int(idx)
+
+
+def quat_to_axis_angle(quat_xyzw: np.ndarray) -> np.ndarray:
+    """robosuite quaternion (x, y, z, w) -> axis-angle vector (as openpi's LIBERO state)."""
+    q = np.asarray(quat_xyzw, dtype=np.float64).copy()
+    q[3] = np.clip(q[3], -1.0, 1.0)
+    den = np.sqrt(1.0 - q[3] * q[3])
+    if den < 1e-9:
+        return np.zeros(3)
+    return q[:3] * 2.0 * np.arccos(q[3]) / den
+
+
+class LiberoEnv:
+    """LIBERO behind the `Env` protocol. See the module docstring for spaces and conventions.
+
+    Args:
+        config: the env config; `config.suite` is the suite `tasks()` lists, but `reset` accepts
+            any installed suite's task names.
+    """
+
+    def __init__(self, config: LiberoConfig) -> None:
+        self.config = config
+        self.options = RenderOptions(
+            msaa=config.msaa,
+            shadow_size=config.shadow_size,
+            shadows=config.shadows,
+            reflections=config.reflections,
+            skybox=config.skybox,
+            mesh_detail=config.mesh_detail,
+        )
+        self._suite_cache: dict[str, Any] = {}
+        self._task: str | None = None
+        self._env: Any = None
+        self._renderer: SceneRenderer | None = None
+        self.scene: Scene | None = None
+        self._step = 0
+        self._max_steps = 0
+        self._done = False
+        self._instruction = ""
+
+    # ------------------------------------------------------------------ Env protocol
+
+    def tasks(self) -> list[TaskSpec]:
+        suite = self._suite(self.config.suite)
+        return [
+            TaskSpec(
+                name=f"{self.config.suite}/{i}",
+                instruction=suite.get_task(i).language,
+                max_steps=self.config.max_steps or suite_max_steps(self.config.suite),
+                num_episodes=None if self.config.init == "random" else len(suite.get_task_init_states(i)),
+            )
+            for i in range(suite.n_tasks)
+        ]
+
+    def reset(self, task: str, episode: int, seed: int) -> Observation:
+        """Resets to `task`'s init state `episode` (or a seeded random placement) and settles."""
+        suite_name, idx = parse_task(task)
+        if task != self._task:
+            self._load(task, suite_name, idx)
+        assert self._env is not None
+        np.random.seed(np.random.SeedSequence([seed, episode]).generate_state(1)[0])  # robosuite samplers
+        self._env.reset()
+        if self.config.init == "bundled":
+            states = self._suite(suite_name).get_task_init_states(idx)
+            if not 0 <= episode < len(states):
+                raise ValueError(f"episode {episode} out of range for {task}: {len(states)} init states")
+            self._env.set_init_state(states[episode])
+        for _ in range(self.config.settle_steps):
+            self._env.step(NOOP)
+        self._step, self._done = 0, False
+        self._max_steps = self.config.max_steps or suite_max_steps(suite_name)
+        return self._observe()
+
+    def step(self, action: np.ndarray) -> StepResult:
+        """Applies one 7-D OSC_POSE delta action; done on success or at the step limit."""
+        if self._env is None:
+            raise RuntimeError("step() before reset()")
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (7,):
+            raise ValueError(f"LIBERO actions are 7-D (xyz, rotation, gripper), got shape {a.shape}")
+        _, reward, success, _ = self._env.step(np.clip(a, -1.0, 1.0))
+        self._step += 1
+        success = bool(success)
+        self._done = self._done or success or self._step >= self._max_steps
+        return StepResult(
+            observation=self._observe(),
+            reward=float(reward),
+            done=self._done,
+            success=success,
+            info={"task": self._task, "step": self._step, "max_steps": self._max_steps},
+        )
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self._env is not None:
+            self._env.close()
+            self._env = None
+        self._task = None
+
+    # ------------------------------------------------------------------ internals
+
+    @property
+    def raw(self) -> Any:
+        """The underlying robosuite env (for scripted experts and tests)."""
+        return self._env.env if self._env is not None else None
+
+    @property
+    def renderer(self) -> SceneRenderer:
+        assert self._renderer is not None, "reset() first"
+        return self._renderer
+
+    def _suite(self, name: str) -> Any:
+        if name not in self._suite_cache:
+            self._suite_cache[name] = _benchmarks()[name]()
+        return self._suite_cache[name]
+
+    def _load(self, task: str, suite_name: str, idx: int) -> None:
+        from libero.libero import get_libero_path
+        from libero.libero.envs.env_wrapper import ControlEnv
+
+        self.close()
+        spec = self._suite(suite_name).get_task(idx)
+        bddl = os.path.join(get_libero_path("bddl_files"), spec.problem_folder, spec.bddl_file)
+        # Our renderer replaces robosuite's; hard_reset=False keeps one model (and GL context) per task.
+        self._env = ControlEnv(
+            bddl_file_name=bddl, has_offscreen_renderer=False, use_camera_obs=False, hard_reset=False
+        )
+        sim = self._env.sim
+        self._renderer = SceneRenderer(
+            sim.model._model, sim.data._data, self.config.image_size, self.config.image_size, self.options
+        )
+        self.scene = Scene(self._env.env)
+        self._instruction = spec.language
+        self._task = task
+
+    def _observe(self) -> Observation:
+        env, renderer, scene = self._env.env, self.renderer, self.scene
+        assert scene is not None
+        images, cameras = {}, {}
+        for name in self.config.cameras:
+            cid = renderer.camera_id(CAMERAS[name])
+            rgb, depth = renderer.render(cid, depth=self.config.depth)
+            images[name] = rgb
+            cameras[name] = renderer.camera_model(cid, depth)
+        robot = env.robots[0]
+        eef_pos = np.array(env.sim.data.site_xpos[robot.eef_site_id])
+        eef_quat = _eef_quat_xyzw(env)
+        gripper = np.array(env.sim.data.qpos[robot._ref_gripper_joint_pos_indexes])
+        state = np.concatenate([eef_pos, quat_to_axis_angle(eef_quat), gripper]).astype(np.float32)
+        privileged: dict[str, Any] = scene.state()
+        privileged.update(eef_pos=eef_pos, eef_quat=eef_quat, gripper_qpos=gripper)
+        privileged["sim_state"] = env.sim.get_state().flatten()
+        if self.config.segmentation:
+            privileged["segmentation"] = scene.segmentation(renderer.segment(renderer.camera_id(CAMERAS["agentview"])))
+        return Observation(
+            images=images,
+            state=state,
+            instruction=self._instruction,
+            step=self._step,
+            cameras=cameras,
+            privileged=privileged,
+        )
+
+
+def _eef_quat_xyzw(env: Any) -> np.ndarray:
+    """The end-effector orientation as robosuite reports it (`robot0_eef_quat`, x y z w)."""
+    import robosuite.utils.transform_utils as T
+
+    robot = env.robots[0]
+    return np.asarray(T.convert_quat(env.sim.data.get_body_xquat(robot.robot_model.eef_name), to="xyzw"))

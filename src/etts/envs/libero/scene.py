@@ -1,0 +1,107 @@
+"""Privileged scene state of a LIBERO env: object poses, 3-D extents, regions, goal, segmentation.
+
+What scripted experts and the reasoning labels read (through `Observation.privileged`); real
+policies never see it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import mujoco
+import numpy as np
+
+
+class Scene:
+    """Indexes a robosuite LIBERO env's objects, fixtures and region sites once per model.
+
+    Args:
+        env: the robosuite env (`ControlEnv.env`).
+    """
+
+    def __init__(self, env: Any) -> None:
+        self.env = env
+        model = env.sim.model._model
+        self.model = model
+        self.goal = [list(p) for p in env.parsed_problem["goal_state"]]
+        self.obj_of_interest = list(env.obj_of_interest)
+        self.movable = list(env.objects_dict)
+        self.fixtures = list(env.fixtures_dict)
+        self.names = self.movable + self.fixtures
+        self.body_ids = {n: int(env.obj_body_id[n]) for n in self.names}
+        subtree = _subtree_bodies(model)
+        # Visual geoms (group 1) of each object's body subtree; collision geoms give similar boxes.
+        self.geoms: dict[str, np.ndarray] = {}
+        for n in self.names:
+            bodies = subtree[self.body_ids[n]]
+            ids = [g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies and model.geom_group[g] == 1]
+            if not ids:
+                ids = [g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies]
+            self.geoms[n] = np.array(ids, dtype=np.int64)
+        self.geom_owner = np.full(model.ngeom, -1, np.int32)
+        for i, n in enumerate(self.names):
+            self.geom_owner[self.geoms[n]] = i
+        self.sites = list(env.object_sites_dict)
+
+    def corners(self, name: str) -> np.ndarray:
+        """World coordinates (8*G, 3) of the oriented bounding-box corners of `name`'s geoms."""
+        data = self.env.sim.data._data
+        ids = self.geoms[name]
+        aabb = self.model.geom_aabb[ids]  # center (3), half-size (3) in the geom frame
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
+        local = aabb[:, None, :3] + signs[None] * aabb[:, None, 3:]
+        rot = data.geom_xmat[ids].reshape(-1, 3, 3)
+        world = np.einsum("gij,gkj->gki", rot, local) + data.geom_xpos[ids][:, None, :]
+        return world.reshape(-1, 3)
+
+    def state(self) -> dict[str, Any]:
+        """Poses and extents of every object, region sites, the goal and the object names."""
+        data = self.env.sim.data._data
+        objects = {}
+        for n in self.names:
+            b = self.body_ids[n]
+            c = self.corners(n)
+            objects[n] = {
+                "pos": np.array(data.xpos[b]),
+                "quat": np.array(data.xquat[b]),  # w, x, y, z
+                "corners": c,
+                "aabb": np.stack([c.min(0), c.max(0)]),
+                "fixture": n in self.fixtures,
+            }
+        sites = {}
+        for s in self.sites:
+            sid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, s)
+            if sid >= 0:
+                sites[s] = {
+                    "pos": np.array(data.site_xpos[sid]),
+                    "mat": np.array(data.site_xmat[sid]).reshape(3, 3),
+                    "size": np.array(self.model.site_size[sid]),
+                }
+        joints = {}
+        for n in self.names:
+            obj = self.env.get_object(n)
+            for j in getattr(obj, "joints", None) or []:
+                jid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j)
+                if jid >= 0 and self.model.jnt_type[jid] in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
+                    joints[j] = float(data.qpos[self.model.jnt_qposadr[jid]])
+        return {
+            "objects": objects,
+            "object_names": list(self.names),
+            "sites": sites,
+            "joints": joints,
+            "goal": self.goal,
+            "obj_of_interest": self.obj_of_interest,
+        }
+
+    def segmentation(self, geom_ids: np.ndarray) -> dict[str, Any]:
+        """Maps a geom-id image to object indices into `names` (-1: robot, table, background)."""
+        owner = np.where(geom_ids >= 0, self.geom_owner[np.clip(geom_ids, 0, None)], -1)
+        return {"objects": owner.astype(np.int32), "names": list(self.names), "geoms": geom_ids}
+
+
+def _subtree_bodies(model: mujoco.MjModel) -> dict[int, set[int]]:
+    """Body id -> the set of body ids in its subtree (itself included)."""
+    out: dict[int, set[int]] = {b: {b} for b in range(model.nbody)}
+    for b in range(model.nbody - 1, 0, -1):  # children have larger ids than parents
+        out[int(model.body_parentid[b])] |= out[b]
+    return out

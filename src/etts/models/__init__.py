@@ -1,0 +1,1 @@
+"""In-house small torch models (tiny VLMs for tests, benchmarks and the embedded default)."""

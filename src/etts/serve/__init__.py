@@ -1,0 +1,10 @@
+"""E-TTS behind openpi's websocket policy protocol, for robot clients (`etts serve`).
+
+- `codec`: msgpack frames with numpy arrays, wire-compatible with `openpi_client.msgpack_numpy`
+  but safe against untrusted input (no object arrays, sizes checked).
+- `mapping`: robot observation dicts (LIBERO, DROID, tabletop key presets) -> `Observation`.
+- `server`: the websocket server: metadata on connect, `infer`, `reset` control frames, `/healthz`.
+- `cli`: `etts serve`; `bench`: `etts bench serve`.
+
+See `docs/serving.md`.
+"""

@@ -1,0 +1,156 @@
+"""The paper's prompts, verbatim (appendix "Prompts Used in the E-TTS" and "Reasoning Verifier").
+
+The LaTeX `\\textbf{...}` of the appendix is written as Markdown `**...**`. Placeholders keep the
+paper's names. Images are placed with `IMAGE` markers inside the filled-in text; `split_images`
+turns a filled prompt into interleaved text and image slots for a chat message.
+
+Parts the paper leaves unspecified, and what we use (documented in docs/verifiers.md):
+`{image_description}` (which images follow and in what order), `{history_context}` (the last K
+executed pairs), `{reward_section}` (the action-verifier score) and the few-shot example block
+of the spatial prompt (omitted when no examples are configured).
+"""
+
+from __future__ import annotations
+
+IMAGE = "<|etts_image|>"
+"""Marker for an image slot in a filled-in prompt (never produced by tokenizers or models)."""
+
+# ------------------------------------------------------------ reasoning verifier (textual/multimodal)
+
+REASONING_VERIFIER_PROMPT = """You are an expert robot task supervisor.
+Your role is to determine if a robot's thinking process is sound for the current situation.
+
+**Your Task:**
+Based on the **Overall Objective**, the **visual progression from historical to current observations**, the **Recent Action History** (if provided), and the **Current Robot's Internal Reasoning**, evaluate: Is the robot's current plan logical, coherent, and does it represent a promising step toward achieving the objective? Consider whether it builds upon or contradicts previous actions.
+
+Answer with only the single word "yes" or "no".
+
+**Overall Objective:**
+"{instruction}"
+
+{image_description}
+{history_context}
+
+**Current Robot's Internal Reasoning for its Next Action:**
+---
+{ecot_reasoning_text}
+---"""
+
+# ------------------------------------------------------------------------ reasoning verifier (spatial)
+
+SPATIAL_VERIFIER_PROMPT = """You are an expert robot task supervisor. Your role is to determine whether a robot's reasoning is correct for the given task.
+
+**Your Task:**
+We draw the robot's reasoning on the image with points and lines. The trajectory visualization uses a blue-to-red color gradient to represent the temporal sequence: blue lines and points indicate the starting position and early stages of the robot's planning, while red lines and points represent the ending position and later stages. The gradient shows the chronological progression of the robot's end-effector path through time. Based on the **Overall Objective** and the current image, examine the **Robot's Reasoning**. Is the reasoning logical, coherent, and a promising step toward achieving the objective? Answer only "yes" or "no".
+{examples}
+**Overall Objective:**
+"{instruction}"
+
+**Current Observation:**
+{image_observation}
+{history}"""
+
+SPATIAL_EXAMPLES_HEADER = "\n**Below are several examples for reference:**\n"
+
+SPATIAL_EXAMPLE = """
+**Example {k}:**
+Instruction: {instruction}
+Observation: {image}
+Answer: {answer}
+"""
+
+SPATIAL_HISTORY_HEADER = """
+**Recent History (optional):**
+For each historical observation and reasoning pair:
+"""
+
+SPATIAL_HISTORY_ITEM = """Observation: {image}
+Reasoning Trace: {reasoning}
+"""
+
+# ----------------------------------------------------------------------------- feedback generation
+
+FEEDBACK_PROMPT = """You are an expert robot task supervisor providing constructive feedback.
+
+**Your Task:**
+Analyze the current situation in the image and the robot's reasoning and action.
+Provide specific, actionable feedback:
+1. What might be problematic with the current approach?
+2. What should the robot focus on or prioritize?
+3. What specific aspect needs adjustment?
+{reward_question}
+Provide concise, actionable feedback in 2-3 sentences. Be constructive and specific.
+
+**Overall Objective:**
+{instruction}
+
+**Robot's Current Reasoning:**
+{reasoning_text}
+
+**Evaluation Score:** {score:.2f}
+(Low score indicates potential issues with the current plan)
+
+{reward_section}"""
+
+FEEDBACK_REWARD_QUESTION = "4. How can the action quality (reward) be improved?"
+
+# Ours: the paper's template names `{reward_section}` without giving its text.
+FEEDBACK_REWARD_SECTION = """**Action Quality (Reward):** {action_score:.2f}
+(Score of the proposed action from the learned action verifier; higher is better)
+**Robot's Proposed Action:** {action}"""
+
+# ------------------------------------------------------ sampling with feedback (per policy format)
+# Used by the reasoning formats in `etts.reasoning` to render I' = Concat(I, F).
+
+ECOT_FEEDBACK_PROMPT = """What action should the robot take to {task}
+You are a robotic assistant. Execute the following task based on observations.
+
+**Previous Attempt:**
+Robot's Reasoning: {reasoning}
+Supervisor Feedback: {feedback}
+
+**Consider the feedback above when planning your next action.**
+ASSISTANT: TASK:"""
+
+MOLMOACT_FEEDBACK_PROMPT = """The task is {task}.
+What is the action that the robot should take?
+To figure out the action that the robot should take to {task}, please consider the following.
+
+**Here is the previous reasoning and feedback:**
+- Previous Reasoning (Trace thought): {reasoning}
+- Supervisor Feedback: {feedback}
+
+Please take into account the supervisor's feedback above to improve your next reasoning and action decision.
+
+Let's think through it step by step.
+First, what is the depth map for this image?
+Second, what is the trajectory of the end effector?
+Based on the depth map of the image and the trajectory of the end effector, what is the action that the robot should take?"""
+
+ER1_FEEDBACK_PROMPT = """Provide one or more points coordinate of objects region this sentence describes: {task}.
+The results are presented in a format <point>[[x1,y1], [x2,y2], ...]</point>.
+
+**Previous Attempt:**
+Robot's Reasoning: {reasoning}
+Supervisor Feedback: {feedback}
+
+You FIRST think about the reasoning process as an internal monologue and then provide the final answer.
+The reasoning process and answer are enclosed within <think> </think> and <answer> </answer> tags.
+The answer consists only of several coordinate points, with the overall format being:
+<think> reasoning process here </think><answer><point>[[x1, y1], [x2, y2], ...]</point></answer>"""
+
+
+def split_images(text: str) -> list[str | None]:
+    """Splits a filled prompt at `IMAGE` markers: text pieces with `None` where an image goes."""
+    out: list[str | None] = []
+    for i, piece in enumerate(text.split(IMAGE)):
+        if i:
+            out.append(None)
+        if piece:
+            out.append(piece)
+    return out
+
+
+def sanitize(text: str) -> str:
+    """Removes image markers from model-written text before it is put into a prompt."""
+    return text.replace(IMAGE, "")

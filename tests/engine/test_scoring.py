@@ -1,0 +1,40 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from etts.engine.scoring import NORMALIZERS, minmax, normalize, rank, sigmoid, softmax
+from etts.engine.selection import clean_feedback
+
+arrays = st.lists(st.floats(-50, 50), min_size=1, max_size=20).map(np.array)
+
+
+@given(arrays)
+def test_normalizers_are_monotone_and_bounded(x):
+    for name in NORMALIZERS:
+        y = normalize(name, x)
+        assert y.shape == x.shape and np.all(y >= 0) and np.all(y <= 1 + 1e-12)
+        order = np.argsort(x, kind="stable")
+        assert np.all(np.diff(y[order]) >= -1e-12), name
+
+
+def test_normalizer_values():
+    np.testing.assert_allclose(sigmoid(np.array([0.0, 800.0, -800.0])), [0.5, 1.0, 0.0])
+    np.testing.assert_allclose(softmax(np.array([0.0, 0.0])), [0.5, 0.5])
+    np.testing.assert_allclose(minmax(np.array([1.0, 3.0, 2.0])), [0.0, 1.0, 0.5])
+    np.testing.assert_allclose(minmax(np.array([2.0, 2.0])), [1.0, 1.0])
+    np.testing.assert_allclose(rank(np.array([10.0, 30.0, 20.0, 20.0])), [0.0, 1.0, 0.5, 0.5])
+
+
+def test_unknown_normalizer_lists_allowed():
+    with pytest.raises(ValueError, match="allowed: sigmoid, softmax, minmax, rank"):
+        normalize("zscore", np.zeros(2))
+
+
+def test_clean_feedback():
+    assert clean_feedback("") is None and clean_feedback(None) is None
+    assert clean_feedback("%%% 123 ### !!") is None
+    text = "Move left.  The block is there! Then descend. Finally close the gripper."
+    assert clean_feedback(text) == "Move left. The block is there! Then descend."

@@ -1,0 +1,76 @@
+"""The `etts` command line: run, config, list, errors."""
+
+from __future__ import annotations
+
+import shutil
+import sqlite3
+import subprocess
+
+import pytest
+
+from etts.cli import main
+
+
+def test_run_all_strategies_prints_table_and_writes_store(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = main(["run", "--out", str(out), "--episodes", "1", "--set", "tasks=[tabletop/0]", "--no-progress"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    arms = ["base", "best_of_n", "robomonkey", "wo_feedback", "wo_reasoning_scaling", "wo_action_scaling",
+            "wo_joint_scoring", "wo_history", "wo_epsilon_greedy", "etts"]
+    for arm in arms:
+        assert f"| {arm} |" in text
+    con = sqlite3.connect(out / "results.sqlite")
+    rows = con.execute("SELECT arm, task, episode, seed, success, steps, status FROM episodes").fetchall()
+    assert sorted(r[0] for r in rows) == sorted(arms)
+    assert all(r[1] == "tabletop/0" and r[3] == 42 and r[6] == "ok" and r[5] > 0 for r in rows)
+    assert (out / "config.yaml").is_file() and (out / "summary.md").is_file()
+
+
+def test_run_refuses_to_mix_into_existing_store_without_resume(tmp_path, capsys):
+    args = ["run", "tabletop", "--out", str(tmp_path), "--episodes", "1", "--set", "tasks=[tabletop/1]",
+            "--no-progress"]
+    assert main(args) == 0
+    assert main(args) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert main([*args, "--resume"]) == 0
+    con = sqlite3.connect(tmp_path / "results.sqlite")
+    assert con.execute("SELECT COUNT(*) FROM episodes").fetchone()[0] == 1
+
+
+def test_config_prints_resolved(capsys):
+    assert main(["config", "default", "--set", "strategy.epsilon=0.25"]) == 0
+    out = capsys.readouterr().out
+    assert "epsilon: 0.25" in out and "wo_feedback:" in out
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("strategy.epsilon=1.5", "strategy.epsilon must be in [0, 1], got 1.5"),
+        ("strategy.type=etss", "unknown strategy 'etss'; did you mean 'etts'?"),
+        ("strategy.normalizer=zscore", "strategy.normalizer must be one of"),
+        ("env.type=tabletopp", "unknown env 'tabletopp'; did you mean 'tabletop'?"),
+    ],
+)
+def test_bad_config_exits_nonzero_naming_key(override, message, capsys):
+    assert main(["config", "tabletop", "--set", override]) == 2
+    assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("kind", ["strategies", "policies", "verifiers", "envs", "configs"])
+def test_list(kind, capsys):
+    assert main(["list", kind]) == 0
+    assert capsys.readouterr().out.strip()
+
+
+def test_unknown_command(capsys):
+    assert main(["frobnicate"]) == 2
+    assert "unknown command" in capsys.readouterr().err
+
+
+def test_entry_point_installed():
+    exe = shutil.which("etts")
+    assert exe is not None
+    r = subprocess.run([exe, "list", "strategies"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and "robomonkey" in r.stdout

@@ -1,0 +1,123 @@
+"""Typed configs: validation errors name the key and what is allowed; YAML includes and overrides."""
+
+from __future__ import annotations
+
+import pytest
+
+from etts.config import ConfigError, load_yaml, parse, parse_override, set_dotted, to_dict
+from etts.engine.strategies import EttsConfig
+from etts.eval.spec import RunConfig, load_plan
+
+
+def plan(tmp_path, text, overrides=()):
+    p = tmp_path / "c.yaml"
+    p.write_text(text)
+    return load_plan(p, list(overrides))
+
+
+BASE = "env: tabletop\npolicy: tabletop_scripted\n"
+
+
+def test_range_error_names_key(tmp_path):
+    with pytest.raises(ConfigError, match=r"strategy\.epsilon must be in \[0, 1\], got 1.5"):
+        plan(tmp_path, BASE + "strategy: {type: etts, epsilon: 1.5}\n")
+
+
+def test_unknown_strategy_suggests(tmp_path):
+    with pytest.raises(ConfigError, match="unknown strategy 'etss'; did you mean 'etts'"):
+        plan(tmp_path, BASE + "strategy: {type: etss}\n")
+
+
+def test_unknown_key_suggests_and_lists(tmp_path):
+    with pytest.raises(ConfigError, match=r"unknown key 'strategy.epsilonn'; did you mean 'strategy.epsilon'"):
+        plan(tmp_path, BASE + "strategy: {type: etts, epsilonn: 0.1}\n")
+
+
+def test_literal_lists_allowed(tmp_path):
+    with pytest.raises(ConfigError, match=r"strategy.normalizer must be one of 'sigmoid', 'softmax', 'minmax', 'rank'"):
+        plan(tmp_path, BASE + "strategy: {type: etts, normalizer: zscore}\n")
+
+
+def test_type_errors(tmp_path):
+    with pytest.raises(ConfigError, match="strategy.action_samples must be an integer, got 'many'"):
+        plan(tmp_path, BASE + "strategy: {type: etts, action_samples: many}\n")
+    with pytest.raises(ConfigError, match="strategy.feedback must be true or false"):
+        plan(tmp_path, BASE + "strategy: {type: etts, feedback: 3}\n")
+    with pytest.raises(ConfigError, match="missing required key 'policy'"):
+        plan(tmp_path, "env: tabletop\n")
+
+
+def test_override_errors_in_arms_name_the_arm(tmp_path):
+    text = BASE + "arms:\n  - {name: a, set: {strategy.epsilon: 2.0}}\n"
+    with pytest.raises(ConfigError, match=r"arm 'a': strategy.epsilon must be in \[0, 1\], got 2"):
+        plan(tmp_path, text)
+
+
+def test_dotted_overrides(tmp_path):
+    p = plan(tmp_path, BASE, ["strategy.epsilon=0.2", "strategy.feedback=false", "episodes=3"])
+    s = p.arms["etts"].strategy
+    assert isinstance(s, EttsConfig) and s.epsilon == 0.2 and s.feedback is False and p.base.episodes == 3
+
+
+def test_type_change_replaces_section(tmp_path):
+    p = plan(tmp_path, BASE + "strategy: {type: etts, epsilon: 0.3}\n", ["strategy.type=base"])
+    assert p.arms["base"].strategy.type == "base"
+
+
+def test_include_and_arm_presets():
+    p = load_plan("default")
+    assert list(p.arms)[:3] == ["base", "best_of_n", "robomonkey"]
+    e = p.arms["etts"].strategy
+    assert (e.interval, e.epsilon, e.threshold, e.action_samples, e.reasoning_samples, e.history) == (
+        2, 0.1, 0.4, 20, 20, 3)  # paper defaults; Δ overridden to 2 for tabletop by all_arms
+    assert p.arms["etts"].seed == 42
+    assert p.arms["wo_feedback"].strategy.feedback is False
+    assert p.arms["wo_history"].strategy.history == 0
+    assert p.arms["best_of_n"].strategy.samples == 15
+    rm = p.arms["robomonkey"].strategy
+    assert (rm.initial_samples, rm.resamples) == (2, 10)
+
+
+def test_paper_preset_values():
+    raw = load_yaml("strategies/etts")
+    s = parse(EttsConfig, {k: v for k, v in raw["strategy"].items() if k != "type"}, "strategy")
+    assert (s.interval, s.epsilon, s.threshold, s.action_samples, s.reasoning_samples, s.history) == (10, 0.1, 0.4, 20, 20, 3)
+    assert raw["seed"] == 42
+
+
+def test_ablations_only_change_etts_knobs():
+    base = load_yaml("strategies/etts")
+    for name, knob_, value in [("wo_feedback", "feedback", False), ("wo_reasoning_scaling", "reasoning_samples", 1),
+                               ("wo_action_scaling", "action_samples", 1), ("wo_joint_scoring", "joint_scoring", False),
+                               ("wo_history", "history", 0), ("wo_epsilon_greedy", "epsilon", 0.0)]:
+        ab = load_yaml(f"ablations/{name}")
+        assert ab["strategy"]["type"] == "etts"
+        diff = {k for k in ab["strategy"] if ab["strategy"][k] != base["strategy"].get(k)}
+        assert diff == {knob_} and ab["strategy"][knob_] == value
+
+
+def test_missing_config_suggests():
+    with pytest.raises(ConfigError, match="did you mean 'default'"):
+        load_yaml("defualt")
+
+
+def test_include_cycle(tmp_path):
+    (tmp_path / "a.yaml").write_text("include: b.yaml\n")
+    (tmp_path / "b.yaml").write_text("include: a.yaml\n")
+    with pytest.raises(ConfigError, match="include cycle"):
+        load_yaml(tmp_path / "a.yaml")
+
+
+def test_parse_override_values():
+    assert parse_override("a.b=0.5") == ("a.b", 0.5)
+    assert parse_override("--x=[1, 2]") == ("x", [1, 2])
+    assert parse_override("x=hello") == ("x", "hello")
+    with pytest.raises(ConfigError):
+        parse_override("novalue")
+    assert set_dotted({"a": {"b": 1, "c": 2}}, "a.b", 3) == {"a": {"b": 3, "c": 2}}
+
+
+def test_round_trip(tmp_path):
+    cfg = load_plan("default").arms["etts"]
+    again = parse(RunConfig, to_dict(cfg))
+    assert to_dict(again) == to_dict(cfg)
