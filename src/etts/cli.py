@@ -15,9 +15,16 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("etts.eval.cli:run_main", "run a config (default: configs/default.yaml) and print the table"),
     "config": ("etts.eval.cli:config_main", "print the resolved, validated config"),
     "list": ("etts.eval.cli:list_main", "list strategies|policies|verifiers|envs|configs"),
+    "report": ("etts.eval.cli:report_main", "write report.md + self-contained report.html for a run dir"),
+    "bench runner": ("etts.eval.bench_runner:main", "episodes/s of the local vs ray runner (JSON last line)"),
     "bench engine": ("etts.engine.bench:main", "engine overhead per decision on tabletop (JSON)"),
     "bench env": ("etts.envs.bench:main", "env steps/s (JSON last line)"),
+    "serve": ("etts.serve.cli:main", "serve a config's TTSPolicy over openpi's websocket protocol"),
+    "bench serve": ("etts.serve.bench:main", "served vs in-process latency per call (JSON last line)"),
     "reasoning parse": ("etts.reasoning.cli:parse_main", "parse raw VLA reasoning output to JSON fields"),
+    "train action-verifier": ("etts.train.action_verifier:main", "train the reward-model action verifier (graded BT)"),
+    "bench verifier": ("etts.eval.bench_verifier:main", "VLM verifier candidates/s: single, batched, prefix (JSON)"),
+    "serve-vlm": ("etts.serve_vlm:main", "OpenAI-compatible chat-completions server for a local VLM (loopback)"),
 }
 
 

@@ -81,8 +81,15 @@ BUILTIN_MODULES = (
     "etts.engine.strategies",
     "etts.envs.tabletop",
     "etts.policies.tabletop",
+    "etts.policies.ecot",
+    "etts.policies.molmoact",
+    "etts.policies.er1",
+    "etts.policies.composed",
+    "etts.policies.openpi",
     "etts.verifiers.scripted",
     "etts.verifiers.none",
+    "etts.verifiers.vlm",
+    "etts.verifiers.reward_model",
 )
 
 _loaded = False

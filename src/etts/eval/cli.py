@@ -36,49 +36,73 @@ def _fail(e: Exception) -> int:
 
 def run_main(argv: list[str]) -> int:
     """`etts run [CONFIG] [--set K=V]... [--out DIR] [--episodes N] [--runner local|ray] [--workers N] [--resume]`."""
-    p = argparse.ArgumentParser(prog="etts run", description="Run every arm of a config and print the table.")
+    p = argparse.ArgumentParser(prog="etts run", description="Run every arm of a config, print the table, write the report.")
     _plan_args(p)
     p.add_argument("--out", help="output directory (default runs/<name>)")
     p.add_argument("--episodes", type=int, help="episodes per task (overrides the config)")
     p.add_argument("--runner", choices=["local", "ray"], default="local")
-    p.add_argument("--workers", type=int, default=None, help="parallel workers (ray runner)")
+    p.add_argument("--workers", type=int, default=None, help="parallel workers (ray runner; default: CPUs)")
+    p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
     p.add_argument("--resume", action="store_true", help="skip episodes already in the store")
+    p.add_argument("--retry-errors", action="store_true", help="with --resume, rerun episodes that failed")
+    p.add_argument("--videos", type=int, default=None, metavar="K",
+                   help="record MP4 rollouts of the first K episodes per arm and task")
+    p.add_argument("--no-report", action="store_true", help="do not write report.md / report.html")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
-    from etts.eval.spec import load_plan
+    from etts.eval.spec import load_plan, resolved_dict
 
+    overrides = list(args.overrides) + ([f"videos={args.videos}"] if args.videos is not None else [])
     try:
-        plan = load_plan(args.config, args.overrides, episodes=args.episodes, out=args.out)
+        plan = load_plan(args.config, overrides, episodes=args.episodes, out=args.out)
     except (ConfigError, RegistryError) as e:
         return _fail(e)
     out = plan.base.out_dir()
     out.mkdir(parents=True, exist_ok=True)
-    from etts.eval.spec import resolved_dict
-
     (out / "config.yaml").write_text(yaml.safe_dump(resolved_dict(plan), sort_keys=False))
     from etts.eval.metrics import dump_summaries, format_table, summarize_store
     from etts.eval.store import ResultsStore
 
     with ResultsStore(out / "results.sqlite") as store:
         try:
+            kw = {"resume": args.resume, "progress": not args.no_progress, "retry_errors": args.retry_errors}
             if args.runner == "ray":
-                try:
-                    from etts.eval.ray_runner import run_ray
-                except ImportError as e:
-                    return _fail(RuntimeError(f"the ray runner is not available: {e}"))
-                run_ray(plan, store, resume=args.resume, workers=args.workers, progress=not args.no_progress)
+                from etts.eval.ray_runner import run_ray
+
+                run_ray(plan, store, workers=args.workers, address=args.address, **kw)
             else:
                 from etts.eval.runner import run_local
 
-                run_local(plan, store, resume=args.resume, progress=not args.no_progress)
+                run_local(plan, store, **kw)
         except (RuntimeError, KeyError, ValueError) as e:
             return _fail(e)
-        summaries = summarize_store(store, list(plan.arms))
+        summaries = summarize_store(store, list(plan.arms), baseline=plan.baseline)
     table = format_table(summaries)
     (out / "summary.md").write_text(table + "\n")
     (out / "summary.json").write_text(dump_summaries(summaries) + "\n")
     print(f"\n{plan.base.name}: {out / 'results.sqlite'}\n")
     print(table)
+    if not args.no_report:
+        from etts.eval.report import write_report
+
+        md, page = write_report(out)
+        print(f"\nreport: {md}  {page}")
+    return 0
+
+
+def report_main(argv: list[str]) -> int:
+    """`etts report DIR [--max-videos N]`: write DIR/report.md and the self-contained DIR/report.html."""
+    p = argparse.ArgumentParser(prog="etts report", description="Markdown + self-contained HTML report of a run.")
+    p.add_argument("dir", help="run directory (holds results.sqlite)")
+    p.add_argument("--max-videos", type=int, default=12, help="annotated rollouts to include (one per arm)")
+    args = p.parse_args(argv)
+    from etts.eval.report import write_report
+
+    try:
+        md, page = write_report(args.dir, max_videos=args.max_videos)
+    except FileNotFoundError as e:
+        return _fail(e)
+    print(f"{md}\n{page}")
     return 0
 
 

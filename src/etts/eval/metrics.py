@@ -1,16 +1,27 @@
-"""Per-arm metrics computed from the results store (never re-derived from logs)."""
+"""Per-arm metrics computed from the results store (never re-derived from logs).
+
+Latency: `decision_latency_*` is over verified decision steps; an arm without any (the `base`
+strategy) uses all its steps instead (`latency_scope` says which). `step_latency_mean` is the mean
+policy time over every control step, decision or not: the per-step cost a robot sees, and what the
+relative latency increase against the baseline arm is computed on.
+"""
 
 from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from collections import Counter, defaultdict
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+Z95 = 1.959963984540054
+COMPONENTS = ("policy", "reasoning_verifier", "action_verifier", "feedback", "engine")
+MODEL_CALLS = ("policy_calls", "reasoning_verifier_calls", "action_verifier", "feedback")
 
-def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+
+def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
     """Wilson score interval for a binomial proportion (95% by default)."""
     if n <= 0:
         return (0.0, 1.0)
@@ -21,8 +32,21 @@ def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tup
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
+def relative_change(value: float, reference: float) -> float | None:
+    """(value - reference) / reference, or None when the reference is 0 or not finite."""
+    if not (math.isfinite(value) and math.isfinite(reference)) or reference == 0:
+        return None
+    return (value - reference) / reference
+
+
 @dataclass
 class ArmSummary:
+    """Aggregates of one arm. Rates are fractions; latencies in seconds; component times in ms.
+
+    `per_task` maps task -> [successes, ok episodes]; `rel_sr_gain` and `rel_latency_increase`
+    are fractions relative to `baseline` (None for the baseline itself or when undefined).
+    """
+
     arm: str
     episodes: int
     successes: int
@@ -35,18 +59,58 @@ class ArmSummary:
     decision_latency_p95: float
     samples_per_decision: float
     engine_overhead_ms: float
+    group: str = "method"
+    decisions: int = 0
+    latency_scope: str = "decision"
+    step_latency_mean: float = 0.0
+    episode_wall_mean: float = 0.0
+    reasoning_samples_per_decision: float = 0.0
+    model_calls_per_decision: float = 0.0
+    component_ms: dict[str, float] = field(default_factory=dict)
+    per_task: dict[str, list[int]] = field(default_factory=dict)
+    sweep: dict[str, Any] = field(default_factory=dict)
+    family: str = ""
+    baseline: str | None = None
+    rel_sr_gain: float | None = None
+    rel_latency_increase: float | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
 
+    def task_rate(self, task: str) -> float:
+        s, n = self.per_task.get(task, [0, 0])
+        return s / n if n else float("nan")
 
-def summarize(arm: str, episodes: list[dict[str, Any]], decisions: list[dict[str, Any]]) -> ArmSummary:
-    """Aggregates one arm's episode rows and decision-step records."""
+
+def _percentiles(x: np.ndarray) -> tuple[float, float, float]:
+    if not x.size:
+        return 0.0, 0.0, 0.0
+    return float(x.mean()), float(np.percentile(x, 50)), float(np.percentile(x, 95))
+
+
+def summarize(
+    arm: str, episodes: list[dict[str, Any]], steps: list[tuple[int, float, dict[str, int], dict[str, float]]],
+    group: str = "method",
+) -> ArmSummary:
+    """Aggregates one arm's episode rows and its step stats (`ResultsStore.step_stats`)."""
     ok = [e for e in episodes if e["status"] == "ok"]
     succ = sum(int(e["success"]) for e in ok)
-    lat = np.array([d["timings"].get("total", 0.0) for d in decisions]) if decisions else np.zeros(0)
-    eng = np.array([d["timings"].get("engine", 0.0) for d in decisions]) if decisions else np.zeros(0)
-    samples = [d["calls"].get("action_samples", 0) for d in decisions]
+    per_task: dict[str, list[int]] = defaultdict(lambda: [0, 0])
+    for e in ok:
+        per_task[e["task"]][0] += int(e["success"])
+        per_task[e["task"]][1] += 1
+    dec = [s for s in steps if s[0]]
+    scope = "decision" if dec else "all steps"
+    used = dec or steps
+    lat = np.array([s[1] for s in used], dtype=float)
+    calls: Counter[str] = Counter()
+    comp: Counter[str] = Counter()
+    for _, _, c, t in used:
+        calls.update(c)
+        comp.update({k: v for k, v in t.items() if k in COMPONENTS})
+    n = max(len(used), 1)
+    mean, p50, p95 = _percentiles(lat)
+    all_lat = np.array([s[1] for s in steps], dtype=float)
     return ArmSummary(
         arm=arm,
         episodes=len(ok),
@@ -55,34 +119,79 @@ def summarize(arm: str, episodes: list[dict[str, Any]], decisions: list[dict[str
         success_rate=succ / len(ok) if ok else float("nan"),
         ci=wilson_interval(succ, len(ok)),
         mean_steps=float(np.mean([e["steps"] for e in ok])) if ok else float("nan"),
-        decision_latency_mean=float(lat.mean()) if lat.size else 0.0,
-        decision_latency_p50=float(np.percentile(lat, 50)) if lat.size else 0.0,
-        decision_latency_p95=float(np.percentile(lat, 95)) if lat.size else 0.0,
-        samples_per_decision=float(np.mean(samples)) if samples else 0.0,
-        engine_overhead_ms=float(eng.mean() * 1e3) if eng.size else 0.0,
+        decision_latency_mean=mean,
+        decision_latency_p50=p50,
+        decision_latency_p95=p95,
+        samples_per_decision=calls["action_samples"] / n,
+        engine_overhead_ms=1e3 * comp["engine"] / n,
+        group=group,
+        decisions=len(dec),
+        latency_scope=scope,
+        step_latency_mean=float(all_lat.mean()) if all_lat.size else 0.0,
+        episode_wall_mean=float(np.mean([e["wall_s"] for e in ok])) if ok else float("nan"),
+        reasoning_samples_per_decision=calls["reasoning_samples"] / n,
+        model_calls_per_decision=sum(calls[k] for k in MODEL_CALLS) / n,
+        component_ms={k: 1e3 * comp[k] / n for k in COMPONENTS},
+        per_task={k: list(v) for k, v in sorted(per_task.items())},
     )
 
 
-def summarize_store(store: Any, arms: list[str]) -> list[ArmSummary]:
+def add_relative(summaries: list[ArmSummary], baseline: str | None) -> None:
+    """Fills `rel_sr_gain` and `rel_latency_increase` against the arm named `baseline`."""
+    ref = next((s for s in summaries if s.arm == baseline), None)
+    for s in summaries:
+        s.baseline = baseline if ref is not None else None
+        if ref is None or s is ref:
+            continue
+        s.rel_sr_gain = relative_change(s.success_rate, ref.success_rate)
+        s.rel_latency_increase = relative_change(s.step_latency_mean, ref.step_latency_mean)
+
+
+def summarize_store(store: Any, arms: list[str] | None = None, baseline: str | None = None) -> list[ArmSummary]:
+    """Summaries of `arms` (default: every arm recorded in the store, in plan order).
+
+    `baseline` defaults to the plan's baseline recorded in the store.
+    """
+    recorded = {a["name"]: a["meta"] for a in store.arms()}
     eps = store.episodes()
+    names = arms if arms is not None else (list(recorded) or sorted({e["arm"] for e in eps}))
     out = []
-    for arm in arms:
-        rows = [e for e in eps if e["arm"] == arm]
-        out.append(summarize(arm, rows, store.decision_rows(arm)))
+    for arm in names:
+        meta = recorded.get(arm, {})
+        s = summarize(arm, [e for e in eps if e["arm"] == arm], store.step_stats(arm), meta.get("group", "method"))
+        s.sweep, s.family = dict(meta.get("sweep", {})), meta.get("family", arm)
+        out.append(s)
+    plan = store.get_meta("plan", {}) or {}
+    add_relative(out, baseline if baseline is not None else plan.get("baseline"))
     return out
 
 
+def _pct(x: float | None, signed: bool = False) -> str:
+    if x is None or not math.isfinite(x):
+        return "–"
+    return f"{100 * x:+.1f}%" if signed else f"{100 * x:.1f}%"
+
+
 def format_table(summaries: list[ArmSummary]) -> str:
-    """A Markdown table: arm, SR with 95% CI, steps, decision latency, samples per decision."""
-    head = "| arm | success | SR | 95% CI | mean steps | decision ms (mean / p95) | samples/decision | errors |"
-    lines = [head, "|---|---|---|---|---|---|---|---|"]
+    """A Markdown table: SR with 95% CI, steps, latency, samples and calls, gains vs the baseline."""
+    base = next((s.baseline for s in summaries if s.baseline), None)
+    rel = f"vs {base}: SR / latency" if base else "relative SR / latency"
+    head = (f"| arm | success | SR | 95% CI | mean steps | decision ms (mean / p50 / p95) | step ms | "
+            f"samples/decision (R / A) | calls/decision | {rel} | errors |")
+    lines = [head, "|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in summaries:
+        star = "*" if s.latency_scope != "decision" else ""
         lines.append(
-            f"| {s.arm} | {s.successes}/{s.episodes} | {100 * s.success_rate:.1f}% | "
+            f"| {s.arm} | {s.successes}/{s.episodes} | {_pct(s.success_rate)} | "
             f"[{100 * s.ci[0]:.1f}, {100 * s.ci[1]:.1f}] | {s.mean_steps:.1f} | "
-            f"{1e3 * s.decision_latency_mean:.2f} / {1e3 * s.decision_latency_p95:.2f} | "
-            f"{s.samples_per_decision:.1f} | {s.errors} |"
+            f"{1e3 * s.decision_latency_mean:.2f} / {1e3 * s.decision_latency_p50:.2f} / "
+            f"{1e3 * s.decision_latency_p95:.2f}{star} | {1e3 * s.step_latency_mean:.2f} | "
+            f"{s.reasoning_samples_per_decision:.1f} / {s.samples_per_decision:.1f} | "
+            f"{s.model_calls_per_decision:.1f} | "
+            f"{_pct(s.rel_sr_gain, True)} / {_pct(s.rel_latency_increase, True)} | {s.errors} |"
         )
+    if any(s.latency_scope != "decision" for s in summaries):
+        lines.append("\n\\* no verified decision steps: latency and per-decision counts over all steps.")
     return "\n".join(lines)
 
 

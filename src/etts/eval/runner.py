@@ -1,12 +1,19 @@
-"""The serial (`local`) runner: arms × tasks × episodes into a resumable results store."""
+"""Running episodes: the worker (shared by the local and Ray runners) and the serial `local` runner.
+
+An `EpisodeWorker` holds one env per distinct env config and builds each model once, sharing it
+between arms whose sections are identical; a job names an arm, a task and an episode. Seeds come
+from (seed, task, episode) only, so which worker runs a job, and in what order, does not change
+its result. The driver (`run_local`, `etts.eval.ray_runner.run_ray`) plans jobs, writes every
+result to the store as it arrives and shows progress.
+"""
 
 from __future__ import annotations
 
-import sys
+import json
 import time
 import traceback
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -14,21 +21,29 @@ import numpy as np
 
 from etts.config import to_dict
 from etts.engine.tts_policy import TTSPolicy
+from etts.eval.progress import Progress
 from etts.eval.records import record_dict
 from etts.eval.spec import RunConfig, RunPlan, episode_seeds
 from etts.eval.store import EpisodeKey, EpisodeResult, ResultsStore
 from etts.protocols import Env
-from etts.types import TaskSpec
+from etts.types import Observation, TaskSpec
+
+SECTIONS = ("policy", "verifier", "action_verifier", "advisor")
 
 
-def build_policy(cfg: RunConfig) -> TTSPolicy:
-    """Builds the policy, verifiers, advisor and strategy of one arm into a TTSPolicy."""
+def build_policy(cfg: RunConfig, build: Callable[[str, Any], Any] | None = None) -> TTSPolicy:
+    """Builds the policy, verifiers, advisor and strategy of one arm into a TTSPolicy.
+
+    `build(section, config)` returns a component (default: `config.build()`); workers pass a
+    cache so that arms sharing a model load it once.
+    """
+    make = build or (lambda _section, c: c.build())
     return TTSPolicy(
-        policy=cfg.policy.build(),
+        policy=make("policy", cfg.policy),
         strategy=cfg.strategy.build(),
-        reasoning_verifier=cfg.verifier.build(),
-        action_verifier=cfg.action_verifier.build(),
-        advisor=cfg.advisor.build(),
+        reasoning_verifier=make("verifier", cfg.verifier),
+        action_verifier=make("action_verifier", cfg.action_verifier),
+        advisor=make("advisor", cfg.advisor),
         seed=cfg.seed,
     )
 
@@ -45,10 +60,18 @@ def select_tasks(env: Env, names: list[str]) -> list[tuple[int, TaskSpec]]:
     return [by_name[n] for n in names]
 
 
+def _frame(obs: Observation) -> np.ndarray:
+    return np.asarray(obs.images.get("agentview", obs.image))
+
+
 def run_episode(
-    env: Env, tts: TTSPolicy, key: EpisodeKey, spec: TaskSpec, task_index: int, max_steps: int | None
+    env: Env, tts: TTSPolicy, key: EpisodeKey, spec: TaskSpec, task_index: int, max_steps: int | None,
+    frames: list[np.ndarray] | None = None,
 ) -> EpisodeResult:
-    """Runs one episode; any exception is caught and recorded as `status='error'`."""
+    """Runs one episode; any exception is caught and recorded as `status='error'`.
+
+    With `frames`, the agentview image of every observation (reset included) is appended to it.
+    """
     env_seed, policy_seed = episode_seeds(key.seed, task_index, key.episode)
     t0 = time.perf_counter()
     calls: Counter[str] = Counter()
@@ -57,16 +80,20 @@ def run_episode(
     limit = max_steps or spec.max_steps
     try:
         obs = env.reset(spec.name, key.episode, env_seed)
+        if frames is not None:
+            frames.append(_frame(obs))
         tts.reset(policy_seed)
         done = False
         while not done and steps < limit:
             rec = tts.step(obs)
             calls.update(rec.calls)
-            decisions.append(record_dict(rec))
+            decisions.append(record_dict(rec, obs))
             chunk = np.asarray(rec.decision.action)
             for action in chunk.reshape(-1, chunk.shape[-1]) if chunk.ndim > 1 else [chunk]:
                 res = env.step(action)
                 obs, steps = res.observation, steps + 1
+                if frames is not None:
+                    frames.append(_frame(obs))
                 success = success or res.success
                 done = res.done or steps >= limit
                 if done:
@@ -80,71 +107,158 @@ def run_episode(
     )
 
 
-@dataclass
+@dataclass(frozen=True)
 class Job:
+    """One episode to run: an arm, a task (with its index in the env) and an episode number."""
+
     arm: str
     task_index: int
     spec: TaskSpec
     episode: int
+    seed: int = 42
+    record_video: bool = False
+    video_fps: int = 10
+
+    @property
+    def key(self) -> EpisodeKey:
+        return EpisodeKey(self.arm, self.spec.name, self.episode, self.seed)
 
 
-def plan_jobs(plan: RunPlan, env: Env, done: set[EpisodeKey]) -> list[Job]:
-    """Every (arm, task, episode) of the plan not yet in `done`."""
+def _cache_key(section: str, cfg: Any) -> str:
+    return section + ":" + json.dumps(to_dict(cfg), sort_keys=True, default=str)
+
+
+class EpisodeWorker:
+    """Runs jobs in one process (the local runner's, or one Ray actor).
+
+    Args:
+        arms: the plan's resolved arms by name.
+    """
+
+    def __init__(self, arms: Mapping[str, RunConfig]) -> None:
+        self.arms = dict(arms)
+        self._envs: dict[str, Env] = {}
+        self._components: dict[str, Any] = {}
+        self._policies: dict[str, TTSPolicy] = {}
+
+    def env(self, arm: str) -> Env:
+        key = _cache_key("env", self.arms[arm].env)
+        if key not in self._envs:
+            self._envs[key] = self.arms[arm].env.build()
+        return self._envs[key]
+
+    def _component(self, section: str, cfg: Any) -> Any:
+        key = _cache_key(section, cfg)
+        if key not in self._components:
+            self._components[key] = cfg.build()
+        return self._components[key]
+
+    def policy(self, arm: str) -> TTSPolicy:
+        if arm not in self._policies:
+            self._policies[arm] = build_policy(self.arms[arm], self._component)
+        return self._policies[arm]
+
+    def tasks(self, arm: str) -> list[tuple[int, TaskSpec]]:
+        """(index, spec) of the arm's tasks."""
+        return select_tasks(self.env(arm), self.arms[arm].tasks)
+
+    def run(self, job: Job) -> EpisodeResult:
+        """Runs one job; a failure to build the arm's components is an error episode too."""
+        cfg = self.arms[job.arm]
+        frames: list[np.ndarray] | None = [] if job.record_video else None
+        try:
+            env, tts = self.env(job.arm), self.policy(job.arm)
+        except Exception:
+            return EpisodeResult(job.key, False, 0, "error", 0.0, {}, job.spec.instruction, traceback.format_exc())
+        res = run_episode(env, tts, job.key, job.spec, job.task_index, cfg.max_steps, frames)
+        if frames:
+            from etts.eval.videos import encode_mp4
+
+            try:
+                res.video = encode_mp4(frames, job.video_fps)
+            except Exception:  # a broken encoder must not lose the episode
+                res.error = (res.error or "") + "video encoding failed:\n" + traceback.format_exc()
+        return res
+
+    def close(self) -> None:
+        for env in self._envs.values():
+            env.close()
+        self._envs.clear()
+
+
+# ----------------------------------------------------------------------------- driver side
+
+
+def plan_jobs(
+    plan: RunPlan, tasks: Callable[[str], list[tuple[int, TaskSpec]]], done: set[EpisodeKey]
+) -> list[Job]:
+    """Every (arm, task, episode) not yet in `done`, episode-major so that every arm advances together."""
     jobs = []
     for arm, cfg in plan.arms.items():
-        for ti, spec in select_tasks(env, cfg.tasks):
+        for ti, spec in tasks(arm):
             for ep in range(cfg.episodes):
-                if EpisodeKey(arm, spec.name, ep, cfg.seed) not in done:
-                    jobs.append(Job(arm, ti, spec, ep))
-    return jobs
+                job = Job(arm, ti, spec, ep, cfg.seed, ep < cfg.videos, cfg.video_fps)
+                if job.key not in done:
+                    jobs.append(job)
+    order = {a: i for i, a in enumerate(plan.arms)}
+    return sorted(jobs, key=lambda j: (j.episode, j.task_index, order[j.arm]))
+
+
+def start_run(
+    plan: RunPlan, store: ResultsStore, tasks: Callable[[str], list[tuple[int, TaskSpec]]],
+    resume: bool, retry_errors: bool = False,
+) -> list[Job]:
+    """Checks the store, records the arms and the plan, and returns the jobs still to run."""
+    recorded = store.finished()
+    if recorded and not resume:
+        raise RuntimeError(
+            f"{store.path} already holds {len(recorded)} episodes; pass --resume to continue it "
+            "or choose another --out"
+        )
+    done = store.finished(include_errors=not retry_errors)
+    for pos, (arm, cfg) in enumerate(plan.arms.items()):
+        meta = plan.meta.get(arm)
+        store.save_arm(arm, to_dict(cfg), meta.__dict__ if meta else None, position=pos)
+    store.set_meta("plan", {
+        "name": plan.base.name, "arms": list(plan.arms), "baseline": plan.baseline,
+        "reference": plan.reference,
+    })
+    return plan_jobs(plan, tasks, done)
+
+
+def record_result(store: ResultsStore, res: EpisodeResult) -> None:
+    """Writes the episode's video (if any) under the run directory, then its rows, atomically."""
+    if res.video:
+        from etts.eval.videos import video_relpath
+
+        rel = video_relpath(res.key)
+        path = store.path.parent / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".part")
+        tmp.write_bytes(res.video)
+        tmp.replace(path)
+        res.video_path = rel
+    store.write(res)
 
 
 def run_local(
     plan: RunPlan, store: ResultsStore, resume: bool = False, progress: bool = True,
-    on_result: Callable[[EpisodeResult], None] | None = None,
+    on_result: Callable[[EpisodeResult], None] | None = None, retry_errors: bool = False,
 ) -> list[EpisodeResult]:
-    """Runs every unfinished episode serially, one env per arm config, writing each result."""
-    env = plan.base.env.build()
+    """Runs every unfinished episode serially in this process, writing each result as it ends."""
+    worker = EpisodeWorker(plan.arms)
     try:
-        done = store.finished()
-        if not resume and done:
-            raise RuntimeError(
-                f"{store.path} already holds {len(done)} episodes; pass --resume to continue it "
-                "or choose another --out"
-            )
-        jobs = plan_jobs(plan, env, done)
-        for arm, cfg in plan.arms.items():
-            store.save_arm(arm, to_dict(cfg))
-        policies: dict[str, TTSPolicy] = {}
+        jobs = start_run(plan, store, worker.tasks, resume, retry_errors)
         results: list[EpisodeResult] = []
-        bar = _progress(len(jobs), progress)
-        wins: Counter[str] = Counter()
-        seen: Counter[str] = Counter()
-        for job in jobs:
-            cfg = plan.arms[job.arm]
-            if job.arm not in policies:
-                policies[job.arm] = build_policy(cfg)
-            key = EpisodeKey(job.arm, job.spec.name, job.episode, cfg.seed)
-            res = run_episode(env, policies[job.arm], key, job.spec, job.task_index, cfg.max_steps)
-            store.write(res)
-            results.append(res)
-            seen[job.arm] += 1
-            wins[job.arm] += int(res.success)
-            if on_result:
-                on_result(res)
-            if bar is not None:
-                bar.set_postfix_str(" ".join(f"{a}={wins[a]}/{seen[a]}" for a in seen), refresh=False)
-                bar.update(1)
-        if bar is not None:
-            bar.close()
+        with Progress(len(jobs), list(plan.arms), enabled=progress) as bar:
+            for job in jobs:
+                res = worker.run(job)
+                record_result(store, res)
+                res.video = None  # written; do not keep every video in memory
+                results.append(res)
+                bar.update(res)
+                if on_result:
+                    on_result(res)
         return results
     finally:
-        env.close()
-
-
-def _progress(total: int, enabled: bool) -> Any:
-    if not enabled or total == 0:
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc="episodes", unit="ep", file=sys.stderr, dynamic_ncols=True)
+        worker.close()

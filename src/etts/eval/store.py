@@ -18,6 +18,7 @@ CREATE TABLE IF NOT EXISTS episodes (
     arm TEXT NOT NULL, task TEXT NOT NULL, episode INTEGER NOT NULL, seed INTEGER NOT NULL,
     success INTEGER, steps INTEGER, status TEXT NOT NULL, wall_s REAL,
     decisions INTEGER, calls TEXT, error TEXT, instruction TEXT, finished_at TEXT DEFAULT CURRENT_TIMESTAMP,
+    video TEXT,
     PRIMARY KEY (arm, task, episode, seed)
 );
 CREATE TABLE IF NOT EXISTS decisions (
@@ -26,8 +27,12 @@ CREATE TABLE IF NOT EXISTS decisions (
     total_s REAL, record TEXT NOT NULL,
     PRIMARY KEY (arm, task, episode, seed, step)
 );
-CREATE TABLE IF NOT EXISTS arms (name TEXT PRIMARY KEY, config TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS arms (name TEXT PRIMARY KEY, config TEXT NOT NULL, meta TEXT, position INTEGER);
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 """
+
+# Columns added after the first schema: (table, column, SQL type). Older stores are migrated on open.
+_ADDED_COLUMNS = [("episodes", "video", "TEXT"), ("arms", "meta", "TEXT"), ("arms", "position", "INTEGER")]
 
 
 @dataclass(frozen=True)
@@ -51,6 +56,8 @@ class EpisodeResult:
     instruction: str = ""
     error: str | None = None
     decisions: Sequence[dict[str, Any]] = ()
+    video: bytes | None = None  # encoded MP4 from the worker; the driver writes it to `video_path`
+    video_path: str | None = None  # relative to the run directory
 
 
 class ResultsStore:
@@ -63,6 +70,14 @@ class ResultsStore:
         self.conn.execute("PRAGMA journal_mode=WAL")
         self.conn.execute("PRAGMA synchronous=NORMAL")
         self.conn.executescript(SCHEMA)
+        self._migrate()
+
+    def _migrate(self) -> None:
+        for table, col, sql_type in _ADDED_COLUMNS:
+            have = {r[1] for r in self.conn.execute(f"PRAGMA table_info({table})")}
+            if col not in have:
+                with self.conn:
+                    self.conn.execute(f"ALTER TABLE {table} ADD COLUMN {col} {sql_type}")
 
     def close(self) -> None:
         self.conn.close()
@@ -73,13 +88,32 @@ class ResultsStore:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def save_arm(self, name: str, config: dict[str, Any]) -> None:
+    def save_arm(self, name: str, config: dict[str, Any], meta: dict[str, Any] | None = None,
+                 position: int | None = None) -> None:
+        """Records an arm's resolved config and report metadata (group, family, sweep values)."""
         with self.conn:
-            self.conn.execute("INSERT OR REPLACE INTO arms VALUES (?, ?)", (name, json.dumps(config, default=str)))
+            self.conn.execute(
+                "INSERT OR REPLACE INTO arms (name, config, meta, position) VALUES (?, ?, ?, ?)",
+                (name, json.dumps(config, default=str), json.dumps(meta or {}, default=str), position),
+            )
 
-    def finished(self) -> set[EpisodeKey]:
-        rows = self.conn.execute("SELECT arm, task, episode, seed FROM episodes")
-        return {EpisodeKey(*r) for r in rows}
+    def arms(self) -> list[dict[str, Any]]:
+        """Every recorded arm as {name, config, meta}, in plan order."""
+        rows = self.conn.execute("SELECT name, config, meta FROM arms ORDER BY position IS NULL, position, rowid")
+        return [{"name": n, "config": json.loads(c), "meta": json.loads(m or "{}")} for n, c, m in rows]
+
+    def set_meta(self, key: str, value: Any) -> None:
+        with self.conn:
+            self.conn.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, json.dumps(value, default=str)))
+
+    def get_meta(self, key: str, default: Any = None) -> Any:
+        row = self.conn.execute("SELECT value FROM meta WHERE key=?", (key,)).fetchone()
+        return json.loads(row[0]) if row else default
+
+    def finished(self, include_errors: bool = True) -> set[EpisodeKey]:
+        """Keys of the recorded episodes (without the failed ones when `include_errors` is False)."""
+        q = "SELECT arm, task, episode, seed FROM episodes" + ("" if include_errors else " WHERE status='ok'")
+        return {EpisodeKey(*r) for r in self.conn.execute(q)}
 
     def write(self, res: EpisodeResult) -> None:
         """Writes an episode and its step rows atomically (replacing a previous attempt)."""
@@ -99,10 +133,10 @@ class ResultsStore:
             )
             self.conn.execute(
                 "INSERT OR REPLACE INTO episodes (arm, task, episode, seed, success, steps, status, wall_s,"
-                " decisions, calls, error, instruction) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
+                " decisions, calls, error, instruction, video) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
                 (k.arm, k.task, k.episode, k.seed, int(res.success), res.steps, res.status, res.wall_s,
                  sum(1 for d in res.decisions if d["is_decision_step"]), json.dumps(res.calls), res.error,
-                 res.instruction),
+                 res.instruction, res.video_path),
             )
 
     def episodes(self, arms: Iterable[str] | None = None) -> list[dict[str, Any]]:
@@ -111,6 +145,13 @@ class ResultsStore:
         rows = [dict(zip(cols, r, strict=True)) for r in cur]
         wanted = set(arms) if arms is not None else None
         return [r for r in rows if wanted is None or r["arm"] in wanted]
+
+    def step_stats(self, arm: str) -> list[tuple[int, float, dict[str, int], dict[str, float]]]:
+        """(is_decision, total seconds, calls, timings) of every step of an arm, without candidates."""
+        q = ("SELECT is_decision, total_s, json_extract(record, '$.calls'), json_extract(record, '$.timings')"
+             " FROM decisions WHERE arm=?")
+        return [(int(d), float(t or 0.0), json.loads(c or "{}"), json.loads(tm or "{}"))
+                for d, t, c, tm in self.conn.execute(q, (arm,))]
 
     def decision_rows(self, arm: str | None = None, decisions_only: bool = True) -> list[dict[str, Any]]:
         q = "SELECT arm, task, episode, seed, step, record FROM decisions"
@@ -128,3 +169,39 @@ class ResultsStore:
             d.update(arm=a, task=t, episode=e, seed=s)
             out.append(d)
         return out
+
+    def executed_scores(self) -> list[dict[str, Any]]:
+        """S_c, Ŝ_a and S of the executed pair of every decision step, with its episode's outcome."""
+        q = """
+            SELECT d.arm, d.task, d.episode, d.step, e.success,
+                   json_extract(d.record, '$.candidates[' || json_extract(d.record, '$.executed') || '].s_c'),
+                   json_extract(d.record, '$.candidates[' || json_extract(d.record, '$.executed') || '].s_a_hat'),
+                   json_extract(d.record, '$.candidates[' || json_extract(d.record, '$.executed') || '].score')
+            FROM decisions d JOIN episodes e
+              ON d.arm = e.arm AND d.task = e.task AND d.episode = e.episode AND d.seed = e.seed
+            WHERE d.is_decision = 1 AND e.status = 'ok'"""
+        cols = ["arm", "task", "episode", "step", "success", "s_c", "s_a_hat", "score"]
+        return [dict(zip(cols, r, strict=True)) for r in self.conn.execute(q)]
+
+    def candidate_labels(self) -> list[dict[str, Any]]:
+        """One row per distinct scored reasoning with a ground-truth label: (arm, s_c, label)."""
+        q = """
+            SELECT d.arm, d.task, d.episode, d.step, json_extract(c.value, '$.batch'),
+                   json_extract(c.value, '$.reasoning'), json_extract(c.value, '$.s_c'),
+                   json_extract(c.value, '$.label')
+            FROM decisions d, json_each(d.record, '$.candidates') c
+            WHERE d.is_decision = 1 AND json_extract(c.value, '$.label') IS NOT NULL
+              AND json_extract(c.value, '$.s_c') IS NOT NULL"""
+        seen: set[tuple[Any, ...]] = set()
+        out = []
+        for arm, task, ep, step, batch, text, s_c, label in self.conn.execute(q):
+            key = (arm, task, ep, step, batch, text)
+            if key not in seen:
+                seen.add(key)
+                out.append({"arm": arm, "s_c": float(s_c), "label": bool(label)})
+        return out
+
+    def episode_records(self, key: EpisodeKey) -> list[dict[str, Any]]:
+        """Every step record of one episode, in step order."""
+        q = "SELECT record FROM decisions WHERE arm=? AND task=? AND episode=? AND seed=? ORDER BY step"
+        return [json.loads(r[0]) for r in self.conn.execute(q, (key.arm, key.task, key.episode, key.seed))]

@@ -210,13 +210,14 @@ def build_tiny_vlm(
 
 
 def save_tiny(model: Any, processor: Any, path: str | Path) -> Path:
-    """Saves model and processor in the standard HF folder layout; returns the folder."""
+    """Saves any model and processor in the standard HF folder layout; returns the folder."""
     out = Path(path)
     out.mkdir(parents=True, exist_ok=True)
     model.save_pretrained(out)
     processor.save_pretrained(out)
-    meta = {"factory": "etts.models.tiny", "processor_class": type(processor).__name__}
-    (out / "etts_tiny.json").write_text(json.dumps(meta, indent=2))
+    if isinstance(processor, TinyQwenVLProcessor):  # marks the folder for `load_processor`
+        meta = {"factory": "etts.models.tiny", "processor_class": type(processor).__name__}
+        (out / "etts_tiny.json").write_text(json.dumps(meta, indent=2))
     return out
 
 

@@ -105,6 +105,7 @@ def load_model(checkpoint: str, *, dtype: str, device: str, trust_remote_code: b
     cfg = tf.AutoConfig.from_pretrained(checkpoint, trust_remote_code=trust_remote_code)
     auto_map = getattr(cfg, "auto_map", None) or {}
     kwargs: dict[str, Any] = {"dtype": getattr(torch, dtype), "trust_remote_code": trust_remote_code}
+    cls: Any
     for key in ("AutoModelForImageTextToText", "AutoModelForVision2Seq", "AutoModelForCausalLM"):
         if trust_remote_code and key in auto_map:
             cls = get_class_from_dynamic_module(auto_map[key], checkpoint)
@@ -195,8 +196,7 @@ def sample(
     prompt_len = int(inputs["input_ids"].shape[1])
     outs: list[list[int]] = []
     with torch.inference_mode():
-        calls = [(n, n)] if batched else [(1, 1)] * n
-        for _, k in calls:
+        for k in [n] if batched else [1] * n:
             ids = model.generate(**inputs, num_return_sequences=k, **kwargs)
             for row in ids[:, prompt_len:].tolist():
                 outs.append(_strip(row, eos_ids))
@@ -208,3 +208,52 @@ def _strip(row: list[int], eos_ids: set[int]) -> list[int]:
         if t in eos_ids:
             return row[:i]
     return row
+
+
+def cut_after(tokenizer: Any, ids: list[int], marker: str) -> int | None:
+    """The smallest k such that ``decode(ids[:k])`` contains `marker`, or None."""
+    if marker not in tokenizer.decode(ids, skip_special_tokens=True):
+        return None
+    lo, hi = 1, len(ids)
+    while lo < hi:  # decode(ids[:k]) containing the marker is monotone in k
+        mid = (lo + hi) // 2
+        if marker in tokenizer.decode(ids[:mid], skip_special_tokens=True):
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+def append_ids(inputs: dict[str, Any], ids: Sequence[int]) -> dict[str, Any]:
+    """`inputs` with token ids appended to `input_ids` (and ones to `attention_mask`)."""
+    torch, _ = require_hf()
+    x = inputs["input_ids"]
+    extra = torch.tensor([list(ids)], dtype=x.dtype, device=x.device)
+    out = dict(inputs, input_ids=torch.cat([x, extra], dim=1))
+    if "attention_mask" in inputs:
+        m = inputs["attention_mask"]
+        out["attention_mask"] = torch.cat([m, torch.ones_like(extra, dtype=m.dtype)], dim=1)
+    return out
+
+
+def chat_inputs(
+    processor: Any, model: Any, images: Sequence[np.ndarray], text: str, image_in_chat: bool, nest_images: bool = False
+) -> tuple[dict[str, Any], str]:
+    """Encodes one user turn (`text` plus `images`) with the processor's chat template.
+
+    `image_in_chat` puts image entries in the chat content (Qwen2.5-VL, LLaVA); MolmoAct's
+    processor inserts its image tokens itself from `images=`, so its turn is text only, and it takes
+    the images of one prompt as a nested list (`nest_images`).
+    Returns (model inputs on the model's device, the templated prompt text).
+    """
+    from PIL import Image
+
+    content: list[dict[str, Any]] = [{"type": "image"} for _ in images] if image_in_chat else []
+    content.append({"type": "text", "text": text})
+    prompt = processor.apply_chat_template(
+        [{"role": "user", "content": content}], tokenize=False, add_generation_prompt=True
+    )
+    pil = [Image.fromarray(np.asarray(im)) for im in images]
+    arg: Any = [pil] if nest_images else (pil if len(pil) != 1 else pil[0])
+    enc = processor(text=prompt, images=arg, return_tensors="pt")
+    return to_device(dict(enc), model), prompt

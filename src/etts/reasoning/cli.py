@@ -47,7 +47,11 @@ def parse_main(argv: list[str]) -> int:
               file=sys.stderr)
         return 2
     try:
-        text = sys.stdin.read() if args.file == "-" else open(args.file, encoding="utf-8", errors="replace").read()
+        if args.file == "-":
+            text = sys.stdin.read()
+        else:
+            with open(args.file, encoding="utf-8", errors="replace") as f:
+                text = f.read()
     except OSError as e:
         print(f"etts reasoning parse: cannot read {args.file}: {e.strerror}", file=sys.stderr)
         return 2

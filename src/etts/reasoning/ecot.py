@@ -48,6 +48,8 @@ _TAG_RE = re.compile(
     + "|".join(re.escape(t) for t in sorted([t for t, _ in TAGS] + [ACTION_TAG], key=len, reverse=True))
     + ")"
 )
+_ALL_TAGS = tuple(t for t, _ in TAGS) + (ACTION_TAG,)
+_PARTIAL_TAG_RE = re.compile(r"(?:^|\s)([A-Z][A-Z ]*:?)$")
 _BOX_RE = re.compile(r"([^\[\]]*?)\s*\[\s*(-?\d+)\s*,\s*(-?\d+)\s*,\s*(-?\d+)\s*,\s*(-?\d+)\s*\]")
 
 
@@ -57,7 +59,12 @@ def split_tags(text: str) -> dict[str, str]:
     matches = list(_TAG_RE.finditer(text))
     for i, m in enumerate(matches):
         end = matches[i + 1].start() if i + 1 < len(matches) else len(text)
-        found.setdefault(m.group(1), text[m.end() : end].strip())
+        value = text[m.end() : end].strip()
+        if i + 1 == len(matches):  # output cut inside the next tag ("... spoon. VISIBLE OBJ")
+            frag = _PARTIAL_TAG_RE.search(value)
+            if frag and any(t.startswith(frag.group(1)) and t != frag.group(1) for t in _ALL_TAGS):
+                value = value[: frag.start()].rstrip()
+        found.setdefault(m.group(1), value)
     return found
 
 
@@ -93,7 +100,7 @@ class ECoTFormat(ReasoningFormat):
                 boxes, ok = parse_boxes(value)
                 fields[key] = boxes
             elif key == "points":
-                nums = [int(round(v)) for v in numbers(value)]
+                nums: list[int | float] = [round(v) for v in numbers(value)]
                 fields[key] = pairs(nums)
                 ok = bool(re.fullmatch(r"\[[\s\d,.-]*\]", value)) and len(nums) >= 2 and len(nums) % 2 == 0
             else:

@@ -17,14 +17,21 @@ import re
 from collections.abc import Mapping
 from typing import Any
 
-from etts.reasoning.base import COORD_SCALE, FORMATS, ReasoningFormat, format_points, point_list, rescale_points
+from etts.reasoning.base import (
+    COORD_SCALE,
+    FORMATS,
+    ReasoningFormat,
+    format_points,
+    point_list,
+    rescale_points,
+)
 
 _THINK = re.compile(r"<think>(.*?)(?:</think>|$)", re.DOTALL)
 _POINT = re.compile(r"<point>(.*?)(?:</point>|$)", re.DOTALL)
 
 
 def _tidy(points: list[list[float]]) -> list[list[int | float]]:
-    return [[int(round(v)) if abs(v - round(v)) < 1e-6 else round(v, 2) for v in p] for p in points]
+    return [[round(v) if abs(v - round(v)) < 1e-6 else round(v, 2) for v in p] for p in points]
 
 
 class ER1Format(ReasoningFormat):

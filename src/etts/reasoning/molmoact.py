@@ -58,7 +58,7 @@ class MolmoActFormat(ReasoningFormat):
             missing.append("points")
         else:
             pts, ok = point_list(m.group(0))
-            fields["points"] = [[int(round(v)) for v in p] for p in pts]
+            fields["points"] = [[round(v) for v in p] for p in pts]
             if not ok:
                 missing.append("points")
         return fields, missing

@@ -15,8 +15,8 @@ from typing import Any
 import msgpack
 import numpy as np
 
-# bool, signed/unsigned int, float, complex; never object, void, or string dtypes.
-SAFE_KINDS = frozenset("biufc")
+# bool, signed/unsigned int, float (as openpi); never object, void, string or complex dtypes.
+SAFE_KINDS = frozenset("biuf")
 MAX_NDIM = 8
 
 
@@ -28,7 +28,7 @@ def _pack_default(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         if obj.dtype.kind not in SAFE_KINDS:
             raise TypeError(f"cannot send arrays of dtype {obj.dtype}")
-        arr = np.ascontiguousarray(obj)
+        arr = np.require(obj, requirements="C")  # ascontiguousarray would turn 0-d into 1-d
         return {b"__ndarray__": True, b"data": arr.tobytes(), b"dtype": arr.dtype.str, b"shape": arr.shape}
     if isinstance(obj, np.generic):
         if obj.dtype.kind not in SAFE_KINDS:
@@ -75,7 +75,7 @@ def _object_hook(obj: dict[Any, Any]) -> Any:
     if b"__npgeneric__" in obj:
         dt = _dtype(obj.get(b"dtype"))
         value = obj.get(b"data")
-        if not isinstance(value, bool | int | float | complex):
+        if not isinstance(value, bool | int | float):
             raise FrameError(f"numpy scalar data must be a number, got {type(value).__name__}")
         return dt.type(value)
     return obj

@@ -134,7 +134,7 @@ def _image(key: str, value: Any) -> np.ndarray:
     if img.ndim != 3 or img.shape[-1] != 3 or img.shape[0] == 0 or img.shape[1] == 0:
         raise ObservationError(f"'{key}' must be HxWx3 or 3xHxW, got shape {value.shape}")
     if img.dtype == np.uint8:
-        return np.ascontiguousarray(img)
+        return np.array(img, order="C")  # a writable copy: decoded frames are read-only views
     if img.dtype.kind == "f":
         if not (np.all(np.isfinite(img)) and img.min() >= 0.0 and img.max() <= 1.0):
             raise ObservationError(f"float image '{key}' must hold values in [0, 1]")
@@ -146,7 +146,7 @@ def _vector(key: str, value: Any, dim: int) -> np.ndarray:
     if isinstance(value, str | bytes | Mapping) or value is None:
         raise ObservationError(f"'{key}' must be a numeric vector, got {type(value).__name__}")
     try:
-        vec = np.asarray(value, dtype=np.float32).reshape(-1)
+        vec = np.array(value, dtype=np.float32).reshape(-1)
     except (TypeError, ValueError) as e:
         raise ObservationError(f"'{key}' must be a numeric vector: {e}") from None
     if dim and vec.shape[0] != dim:

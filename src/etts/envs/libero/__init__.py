@@ -78,7 +78,7 @@ class LiberoConfig(EnvConfig):
     shadows: bool = False
     reflections: bool = False
     skybox: bool = False
-    mesh_detail: float = knob(0.3, gt=0.0, le=1.0, doc="visual-mesh vertex fraction kept for rendering")
+    mesh_detail: float = knob(0.2, gt=0.0, le=1.0, doc="visual-mesh vertex fraction kept for rendering")
 
     def __post_init__(self) -> None:
         unknown = [c for c in self.cameras if c not in CAMERAS]

@@ -42,7 +42,7 @@ class RenderOptions:
         shadows: MuJoCo's shadow render flag.
         reflections: MuJoCo's reflection render flag.
         skybox: MuJoCo's skybox render flag.
-        mesh_detail: fraction of visual-mesh vertices kept by clustering (1.0 = original meshes).
+        mesh_detail: fraction of mesh faces kept by vertex clustering (1.0 = original meshes).
     """
 
     msaa: int = 0
@@ -69,55 +69,58 @@ def make_gl_context(width: int, height: int):
 
 
 def simplify_meshes(model: mujoco.MjModel, detail: float, min_faces: int = 200) -> None:
-    """Simplifies every mesh of `model` in place by vertex clustering; faces keep original vertices.
+    """Simplifies every mesh of `model` in place to about `detail` of its faces; faces keep original vertices.
 
-    Each mesh's vertices are snapped to a grid whose cell count targets `detail` of its vertices;
-    a cell is represented by its vertex nearest the cell mean, triangles whose corners collapse are
-    dropped and the survivors are written to the front of the mesh's face range (`mesh_facenum`
-    shrinks). Normals and texture coordinates come from a corner where the representative vertex
-    was used, so materials and textures still apply.
+    Vertex clustering: vertices are snapped to a grid, each cell is represented by its vertex
+    nearest the cell mean, triangles whose corners collapse are dropped and the survivors are
+    written to the front of the mesh's face range (`mesh_facenum` shrinks). The cell size is set
+    from the surface area for the target face count and corrected once. Normals and texture
+    coordinates come from a corner where the representative vertex was used.
     """
     if detail >= 1.0:
         return
-    for mid in range(model.nmesh):
+    is_mesh = model.geom_type == mujoco.mjtGeom.mjGEOM_MESH
+    drawn = set(model.geom_dataid[is_mesh & (model.geom_group != 0)].tolist())  # group 0: collision, hidden
+    for mid in sorted(drawn):
         nface = int(model.mesh_facenum[mid])
         if nface <= min_faces:
             continue
         fa, va, nv = int(model.mesh_faceadr[mid]), int(model.mesh_vertadr[mid]), int(model.mesh_vertnum[mid])
         faces = model.mesh_face[fa : fa + nface].astype(np.int64)
         verts = model.mesh_vert[va : va + nv].astype(np.float64)
-        rep = _cluster(verts, max(8, int(nv * detail)))
-        new = rep[faces]
-        keep = (new[:, 0] != new[:, 1]) & (new[:, 1] != new[:, 2]) & (new[:, 0] != new[:, 2])
-        canon = np.sort(new, axis=1)
-        _, first = np.unique(canon[keep], axis=0, return_index=True)
-        idx = np.flatnonzero(keep)[np.sort(first)]
-        if len(idx) < 4:
+        target = max(min_faces, int(nface * detail))
+        tri = verts[faces]
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
+        cell = max(np.sqrt(2.0 * area / target), 1e-6)
+        out = _collapse(faces, verts, cell)
+        if len(out) > 1.2 * target:  # one correction: face count scales about as 1/cell²
+            out = _collapse(faces, verts, cell * np.sqrt(len(out) / target))
+        if len(out) < 4 or len(out) >= nface:
             continue
         corner_norm = np.zeros(nv, np.int64)
-        corner_tex = np.zeros(nv, np.int64)
         corner_norm[faces.ravel()] = model.mesh_facenormal[fa : fa + nface].ravel()
-        has_tex = model.mesh_texcoordnum[mid] > 0
-        if has_tex:
-            corner_tex[faces.ravel()] = model.mesh_facetexcoord[fa : fa + nface].ravel()
-        out = new[idx]
         k = len(out)
+        if model.mesh_texcoordnum[mid] > 0:
+            corner_tex = np.zeros(nv, np.int64)
+            corner_tex[faces.ravel()] = model.mesh_facetexcoord[fa : fa + nface].ravel()
+            model.mesh_facetexcoord[fa : fa + k] = corner_tex[out]
         model.mesh_face[fa : fa + k] = out
         model.mesh_facenormal[fa : fa + k] = corner_norm[out]
-        if has_tex:
-            model.mesh_facetexcoord[fa : fa + k] = corner_tex[out]
         model.mesh_facenum[mid] = k
 
 
-def _cluster(verts: np.ndarray, target: int) -> np.ndarray:
-    """Maps each vertex to a representative vertex index, with about `target` clusters."""
-    lo, hi = verts.min(0), verts.max(0)
-    span = np.maximum(hi - lo, 1e-9)
-    # Cells per axis proportional to the extent so that cells are roughly cubic.
-    volume = float(np.prod(span))
-    cell = (volume / target) ** (1.0 / 3.0) if volume > 0 else float(span.max()) / target
-    cell = max(cell, float(span.max()) / 512)
-    grid = np.floor((verts - lo) / cell).astype(np.int64)
+def _collapse(faces: np.ndarray, verts: np.ndarray, cell: float) -> np.ndarray:
+    """Faces (K, 3) over representative vertices after clustering on a grid of size `cell`."""
+    rep = _cluster(verts, cell)
+    new = rep[faces]
+    keep = (new[:, 0] != new[:, 1]) & (new[:, 1] != new[:, 2]) & (new[:, 0] != new[:, 2])
+    _, first = np.unique(np.sort(new[keep], axis=1), axis=0, return_index=True)
+    return new[np.flatnonzero(keep)[np.sort(first)]]
+
+
+def _cluster(verts: np.ndarray, cell: float) -> np.ndarray:
+    """Maps each vertex to the index of its grid cell's representative vertex."""
+    grid = np.floor((verts - verts.min(0)) / cell).astype(np.int64)
     _, inv = np.unique(grid, axis=0, return_inverse=True)
     inv = inv.ravel()
     ncell = int(inv.max()) + 1

@@ -18,7 +18,7 @@ import numpy as np
 
 from etts.types import Observation, StepResult, TaskSpec
 
-WORKER_ENV = {"LP_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+WORKER_ENV = {"LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS", "1"), "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 
 
 def _worker(conn: Any, config: Any, env_vars: Mapping[str, str]) -> None:

@@ -1,0 +1,1 @@
+"""VLM engines behind one interface (`base.VLMBackend`): transformers, vllm, openai."""

@@ -1,0 +1,209 @@
+"""`etts report DIR`: a Markdown page and a self-contained HTML page from a run's results store.
+
+Everything is computed from `DIR/results.sqlite` (and the raw videos under `DIR/videos/raw`):
+the paper-style method × task table, the ablation table, efficiency and per-component timing,
+SR-vs-latency, one plot per swept parameter, verifier diagnostics and annotated rollout videos.
+The Markdown references `DIR/report_files/*.png` and `DIR/videos/annotated/*.mp4`; the HTML inlines
+the same images and videos as base64, so it can be mailed or archived alone.
+"""
+
+from __future__ import annotations
+
+import base64
+import datetime
+import html
+import re
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from etts.eval import plots, tables
+from etts.eval.diagnostics import verifier_diagnostics
+from etts.eval.metrics import ArmSummary, summarize_store
+from etts.eval.store import EpisodeKey, ResultsStore
+
+
+@dataclass
+class Block:
+    """One element of the page: `h2`/`p` text, a table, a PNG image or an MP4 video."""
+
+    kind: str
+    text: str = ""
+    table: tables.Table | None = None
+    data: bytes = b""
+    path: str = ""  # relative to the run directory
+
+
+def _natural(name: str) -> list[Any]:
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", name)]
+
+
+def _headline(summaries: list[ArmSummary], reference: str | None) -> str:
+    ref = next((s for s in summaries if s.arm == reference), None)
+    if ref is None or ref.baseline is None or ref.rel_sr_gain is None:
+        return ""
+    base = next(s for s in summaries if s.arm == ref.baseline)
+    lat = ref.rel_latency_increase
+    lat_text = f"{100 * lat:+.1f}% latency per step" if lat is not None else "latency change undefined"
+    return (f"{ref.arm} vs {base.arm}: success {100 * base.success_rate:.1f}% → {100 * ref.success_rate:.1f}% "
+            f"({100 * ref.rel_sr_gain:+.1f}% relative) for {lat_text}.")
+
+
+def _sweep_blocks(summaries: list[ArmSummary]) -> list[Block]:
+    families: dict[str, list[ArmSummary]] = defaultdict(list)
+    for s in summaries:
+        if s.sweep:
+            families[s.family].append(s)
+    blocks: list[Block] = []
+    for family, arms in families.items():
+        for axis in arms[0].sweep:
+            points = [(s.sweep[axis], s) for s in arms if axis in s.sweep]
+            if len(arms[0].sweep) > 1:  # a grid: plot each axis at the other axes' first values
+                others = {k: v for k, v in arms[0].sweep.items() if k != axis}
+                points = [(s.sweep[axis], s) for s in arms if all(s.sweep.get(k) == v for k, v in others.items())]
+            blocks.append(Block("h3", f"{family}: {axis}"))
+            blocks.append(Block("table", table=tables.sweep_table(axis, points)))
+            blocks.append(Block("img", f"{family} over {axis}", data=plots.sweep_plot(family, axis, points),
+                                path=f"report_files/sweep_{_slug(family)}_{_slug(axis)}.png"))
+    return blocks
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "_"
+
+
+def _video_blocks(store: ResultsStore, run_dir: Path, max_videos: int) -> list[Block]:
+    from etts.eval.videos import annotate_video, video_relpath
+
+    configs = {a["name"]: a["config"] for a in store.arms()}
+    by_arm: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for e in store.episodes():
+        if e.get("video") and (run_dir / e["video"]).is_file():
+            by_arm[e["arm"]].append(e)
+    order = [a for a in configs if a in by_arm] + [a for a in by_arm if a not in configs]
+    picked = [sorted(by_arm[a], key=lambda e: (_natural(e["task"]), e["episode"]))[0] for a in order][:max_videos]
+    blocks = []
+    for e in picked:
+        key = EpisodeKey(e["arm"], e["task"], e["episode"], e["seed"])
+        cfg = configs.get(e["arm"], {})
+        out = run_dir / video_relpath(key, "annotated")
+        raw = run_dir / e["video"]
+        if not out.is_file() or out.stat().st_mtime < raw.stat().st_mtime:
+            annotate_video(raw, store.episode_records(key), out, fps=int(cfg.get("video_fps", 10)),
+                           threshold=cfg.get("strategy", {}).get("threshold"))
+        outcome = "success" if e["success"] else ("error" if e["status"] != "ok" else "failure")
+        caption = f"{e['arm']} — {e['task']} episode {e['episode']}: {outcome} in {e['steps']} steps"
+        blocks.append(Block("video", caption, data=out.read_bytes(), path=str(out.relative_to(run_dir))))
+    return blocks
+
+
+def build_blocks(store: ResultsStore, run_dir: Path, max_videos: int = 12) -> list[Block]:
+    """The page's content, in order."""
+    plan = store.get_meta("plan", {}) or {}
+    summaries = summarize_store(store)
+    tasks = sorted({t for s in summaries for t in s.per_task}, key=_natural)
+    instructions = {e["task"]: e["instruction"] for e in store.episodes()}
+    reference = plan.get("reference")
+    methods = [s for s in summaries if s.group != "ablation"]
+    ablations = [s for s in summaries if s.group == "ablation"]
+    b: list[Block] = [Block("h1", f"Run {plan.get('name', run_dir.name)}")]
+    n_eps = sum(s.episodes + s.errors for s in summaries)
+    b.append(Block("p", f"{len(summaries)} arms, {len(tasks)} tasks, {n_eps} episodes "
+                        f"({sum(s.errors for s in summaries)} errors). Baseline: {plan.get('baseline', '–')}."))
+    if head := _headline(summaries, reference):
+        b.append(Block("p", head))
+    b.append(Block("h2", "Success rate by task"))
+    b.append(Block("table", table=tables.task_table(methods or summaries, tasks)))
+    b.append(Block("table", table=tables.Table(["Task", "Instruction"], [[t, instructions.get(t, "")] for t in tasks])))
+    ref = next((s for s in summaries if s.arm == reference), None)
+    if ablations:
+        b.append(Block("h2", "Ablations"))
+        rows = ([ref] if ref is not None else []) + ablations
+        b.append(Block("table", table=tables.task_table(rows, tasks, reference=ref)))
+    b.append(Block("h2", "Efficiency"))
+    b.append(Block("table", table=tables.efficiency_table(summaries)))
+    b.append(Block("img", "SR vs latency", data=plots.sr_vs_latency(summaries), path="report_files/sr_vs_latency.png"))
+    b.append(Block("h3", "Time per component"))
+    b.append(Block("table", table=tables.component_table(summaries)))
+    if sweeps := _sweep_blocks(summaries):
+        b.append(Block("h2", "Parameter sweeps"))
+        b.extend(sweeps)
+    diags = verifier_diagnostics(store)
+    b.append(Block("h2", "Verifier diagnostics"))
+    if diags:
+        b.append(Block("table", table=tables.diagnostics_table(diags)))
+        pooled = [d for d in diags if d.arm == "all"]
+        b.append(Block("img", "reliability", data=plots.reliability_plot(pooled), path="report_files/reliability.png"))
+    else:
+        b.append(Block("p", "No verified decision steps with verifier scores."))
+    if videos := _video_blocks(store, run_dir, max_videos):
+        b.append(Block("h2", "Rollouts"))
+        b.append(Block("p", "Under each frame: the step's mode and executed reasoning, and the candidate scores "
+                            "of the latest verified decision (executed in green, threshold η dashed)."))
+        b.extend(videos)
+    return b
+
+
+def render_markdown(blocks: list[Block]) -> str:
+    out = []
+    for bl in blocks:
+        if bl.kind in ("h1", "h2", "h3"):
+            out.append("#" * int(bl.kind[1]) + " " + bl.text)
+        elif bl.kind == "p":
+            out.append(bl.text)
+        elif bl.kind == "table" and bl.table is not None:
+            out.append(bl.table.to_markdown())
+        elif bl.kind == "img":
+            out.append(f"![{bl.text}]({bl.path})")
+        elif bl.kind == "video":
+            out.append(f"[{bl.text}]({bl.path})")
+    return "\n\n".join(out) + "\n"
+
+
+CSS = """body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}
+table{border-collapse:collapse;margin:.8em 0;font-size:13px}td,th{border:1px solid #ccc;padding:3px 7px;text-align:right}
+td:first-child,th:first-child{text-align:left}th{background:#f3f3f3}.note{color:#666;font-size:12px}
+figure{display:inline-block;margin:.5em}img{max-width:100%}figcaption{font-size:12px;color:#555}"""
+
+
+def render_html(blocks: list[Block], title: str) -> str:
+    parts = []
+    for bl in blocks:
+        t = html.escape(bl.text)
+        if bl.kind in ("h1", "h2", "h3"):
+            parts.append(f"<{bl.kind}>{t}</{bl.kind}>")
+        elif bl.kind == "p":
+            parts.append(f"<p>{t}</p>")
+        elif bl.kind == "table" and bl.table is not None:
+            parts.append(bl.table.to_html())
+        elif bl.kind == "img":
+            src = "data:image/png;base64," + base64.b64encode(bl.data).decode()
+            parts.append(f'<figure><img src="{src}" alt="{t}"></figure>')
+        elif bl.kind == "video":
+            src = "data:video/mp4;base64," + base64.b64encode(bl.data).decode()
+            parts.append(f'<figure><video controls loop muted src="{src}"></video><figcaption>{t}</figcaption></figure>')
+    stamp = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
+    return (f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+            f"<style>{CSS}</style></head><body>\n" + "\n".join(parts)
+            + f"\n<p class='note'>Generated by etts report, {stamp}.</p></body></html>\n")
+
+
+def write_report(run_dir: str | Path, max_videos: int = 12) -> tuple[Path, Path]:
+    """Writes `DIR/report.md` (+ `DIR/report_files/`) and `DIR/report.html`; returns both paths."""
+    run_dir = Path(run_dir)
+    db = run_dir / "results.sqlite"
+    if not db.is_file():
+        raise FileNotFoundError(f"{db} not found: is {run_dir} a run directory?")
+    with ResultsStore(db) as store:
+        blocks = build_blocks(store, run_dir, max_videos)
+        title = str((store.get_meta("plan", {}) or {}).get("name", run_dir.name))
+    for bl in blocks:
+        if bl.kind == "img":
+            path = run_dir / bl.path
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(bl.data)
+    md, page = run_dir / "report.md", run_dir / "report.html"
+    md.write_text(render_markdown(blocks))
+    page.write_text(render_html(blocks, f"etts report: {title}"))
+    return md, page

@@ -1,0 +1,128 @@
+"""Report tables: one `Table` value rendered to Markdown and to HTML, and the builders of each table."""
+
+from __future__ import annotations
+
+import html
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from etts.eval.diagnostics import ScoreDiagnostic
+from etts.eval.metrics import COMPONENTS, ArmSummary
+
+
+@dataclass
+class Table:
+    """Headers, string cells and the (row, column) cells to set in bold."""
+
+    headers: list[str]
+    rows: list[list[str]]
+    bold: set[tuple[int, int]] = field(default_factory=set)
+    note: str = ""
+
+    def to_markdown(self) -> str:
+        def cell(r: int, c: int, v: str) -> str:
+            v = v.replace("|", "\\|")
+            return f"**{v}**" if (r, c) in self.bold and v not in ("", "–") else v
+
+        lines = ["| " + " | ".join(self.headers) + " |", "|" + "---|" * len(self.headers)]
+        lines += ["| " + " | ".join(cell(r, c, v) for c, v in enumerate(row)) + " |" for r, row in enumerate(self.rows)]
+        if self.note:
+            lines += ["", self.note]
+        return "\n".join(lines)
+
+    def to_html(self) -> str:
+        head = "".join(f"<th>{html.escape(h)}</th>" for h in self.headers)
+        body = []
+        for r, row in enumerate(self.rows):
+            cells = []
+            for c, v in enumerate(row):
+                text = html.escape(v)
+                cells.append(f"<td><b>{text}</b></td>" if (r, c) in self.bold else f"<td>{text}</td>")
+            body.append("<tr>" + "".join(cells) + "</tr>")
+        note = f"<p class='note'>{html.escape(self.note)}</p>" if self.note else ""
+        return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>{note}"
+
+
+def _pct(x: float | None, signed: bool = False) -> str:
+    if x is None or not math.isfinite(x):
+        return "–"
+    return f"{100 * x:+.1f}%" if signed else f"{100 * x:.1f}"
+
+
+def average_sr(s: ArmSummary, tasks: Sequence[str]) -> float:
+    """The paper's average: the mean of the per-task success rates (tasks the arm ran)."""
+    rates = [s.task_rate(t) for t in tasks if s.per_task.get(t, [0, 0])[1]]
+    return sum(rates) / len(rates) if rates else float("nan")
+
+
+def _bold_best(values: list[list[float]]) -> set[tuple[int, int]]:
+    """(row, col) of the column maxima (every tied row)."""
+    bold = set()
+    for c in range(len(values[0]) if values else 0):
+        col = [v[c] for v in values]
+        finite = [v for v in col if math.isfinite(v)]
+        if finite:
+            best = max(finite)
+            bold |= {(r, c + 1) for r, v in enumerate(col) if math.isfinite(v) and abs(v - best) < 1e-12}
+    return bold
+
+
+def task_table(summaries: Sequence[ArmSummary], tasks: Sequence[str], reference: ArmSummary | None = None) -> Table:
+    """Method × task SR (%) and the average, best of each column in bold; with `reference`, the
+    change of the average against it (the ablation table)."""
+    headers = ["Method", *tasks, "Average"] + (["Δ avg vs " + reference.arm] if reference else [])
+    values = [[s.task_rate(t) for t in tasks] + [average_sr(s, tasks)] for s in summaries]
+    ref_avg = average_sr(reference, tasks) if reference else float("nan")
+    rows = []
+    for s, v in zip(summaries, values, strict=True):
+        row = [s.arm, *(_pct(x) for x in v)]
+        if reference:
+            row.append("–" if s is reference else f"{100 * (v[-1] - ref_avg):+.1f} pt")
+        rows.append(row)
+    return Table(headers, rows, _bold_best(values), note="Success rate (%) per task; best of each column in bold.")
+
+
+def efficiency_table(summaries: Sequence[ArmSummary]) -> Table:
+    """SR with CI, steps, latency, samples and calls per decision, and the gains vs the baseline."""
+    base = next((s.baseline for s in summaries if s.baseline), None)
+    headers = ["Arm", "SR (%)", "95% CI", "episodes", "mean steps", "decision ms mean", "p50", "p95",
+               "step ms", "R samples/dec", "A samples/dec", "model calls/dec",
+               f"rel. SR vs {base}" if base else "rel. SR", "rel. latency" if base else "rel. latency", "errors"]
+    rows = []
+    for s in summaries:
+        star = "*" if s.latency_scope != "decision" else ""
+        rows.append([
+            s.arm, _pct(s.success_rate), f"[{100 * s.ci[0]:.1f}, {100 * s.ci[1]:.1f}]", str(s.episodes),
+            f"{s.mean_steps:.1f}", f"{1e3 * s.decision_latency_mean:.2f}{star}", f"{1e3 * s.decision_latency_p50:.2f}",
+            f"{1e3 * s.decision_latency_p95:.2f}", f"{1e3 * s.step_latency_mean:.2f}",
+            f"{s.reasoning_samples_per_decision:.1f}", f"{s.samples_per_decision:.1f}",
+            f"{s.model_calls_per_decision:.1f}", _pct(s.rel_sr_gain, True), _pct(s.rel_latency_increase, True),
+            str(s.errors),
+        ])
+    note = ("Decision latency over verified decision steps (* = no decision steps: over all steps). "
+            "Step ms: mean over every control step; the relative latency increase is computed on it.")
+    return Table(headers, rows, note=note)
+
+
+def component_table(summaries: Sequence[ArmSummary]) -> Table:
+    """Mean time per decision (ms) by component."""
+    headers = ["Arm", *COMPONENTS, "total"]
+    rows = [[s.arm, *(f"{s.component_ms.get(c, 0.0):.3f}" for c in COMPONENTS), f"{1e3 * s.decision_latency_mean:.3f}"]
+            for s in summaries]
+    return Table(headers, rows, note="Milliseconds per decision step; `engine` is time outside model calls.")
+
+
+def sweep_table(axis: str, points: Sequence[tuple[object, ArmSummary]]) -> Table:
+    values = [[s.success_rate] for _, s in points]
+    rows = [[str(v), s.arm, _pct(s.success_rate), f"[{100 * s.ci[0]:.1f}, {100 * s.ci[1]:.1f}]",
+             f"{1e3 * s.decision_latency_mean:.2f}", f"{s.reasoning_samples_per_decision:.1f} / {s.samples_per_decision:.1f}"]
+            for v, s in points]
+    bold = {(r, 2) for (r, _c) in _bold_best(values)}
+    return Table([axis, "arm", "SR (%)", "95% CI", "decision ms", "samples R / A per decision"], rows, bold)
+
+
+def diagnostics_table(diags: Sequence[ScoreDiagnostic]) -> Table:
+    rows = [[str(x) for x in d.row()] for d in diags]
+    return Table(["Arm", "score", "target", "n", "positives", "AUROC", "ECE"], rows,
+                 note="AUROC 0.5 = no better than chance; ECE: expected calibration error over 10 bins.")

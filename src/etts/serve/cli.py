@@ -1,0 +1,134 @@
+"""`etts serve CONFIG [--host H] [--port P] [--api-key KEY] [--arm NAME] [--embodiment E] [--set K=V]...`."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import os
+import signal
+import sys
+from typing import Any
+
+from etts.config import ConfigError, to_dict
+from etts.eval.spec import RunConfig, RunPlan
+from etts.registry import RegistryError
+from etts.serve.mapping import PRESETS, ObsMapping, load_mapping
+from etts.serve.server import PolicyServer, ServerOptions
+
+ENV_EMBODIMENT = {"tabletop": "tabletop", "libero": "libero"}
+
+
+def select_arm(plan: RunPlan, name: str | None) -> tuple[str, RunConfig]:
+    """The arm to serve: `name`, or the config's last arm."""
+    if name is None:
+        name = list(plan.arms)[-1]
+    if name not in plan.arms:
+        raise ConfigError(f"unknown arm {name!r} (arms: {', '.join(plan.arms)})")
+    return name, plan.arms[name]
+
+
+def default_mapping(cfg: RunConfig, embodiment: str | None) -> ObsMapping:
+    """`--embodiment` if given, else the preset matching the config's env type."""
+    if embodiment is None:
+        env_type = cfg.env.type
+        embodiment = next((v for k, v in ENV_EMBODIMENT.items() if env_type.startswith(k)), None)
+        if embodiment is None:
+            raise ConfigError(
+                f"no observation preset for env {env_type!r}: pass --embodiment "
+                f"({', '.join(PRESETS)} or a YAML mapping file)"
+            )
+    return load_mapping(embodiment)
+
+
+def server_metadata(
+    arm: str, cfg: RunConfig, mapping: ObsMapping, options: ServerOptions, action_dim: int, reasoning_format: str
+) -> dict[str, Any]:
+    """What clients receive on connect: strategy, models, action space, observation keys, protocol."""
+    from etts import __version__
+
+    return {
+        "server": "etts",
+        "version": __version__,
+        "config": cfg.name,
+        "arm": arm,
+        "strategy": to_dict(cfg.strategy),
+        "models": {
+            "policy": to_dict(cfg.policy),
+            "reasoning_verifier": to_dict(cfg.verifier),
+            "action_verifier": to_dict(cfg.action_verifier),
+            "advisor": to_dict(cfg.advisor),
+        },
+        "reasoning_format": reasoning_format,
+        "action_space": {"dim": int(action_dim), "reply_key": "actions", "shape": "(H, dim) chunk; H = 1 for single actions"},
+        "observation": mapping.describe(),
+        "control": {"key": "__ctrl__", "commands": ["reset", "episode_start", "episode_end"]},
+        "max_message_bytes": options.max_message_bytes,
+        "auth": bool(options.api_key),
+    }
+
+
+def build_server(cfg: RunConfig, arm: str, mapping: ObsMapping, options: ServerOptions) -> PolicyServer:
+    """Loads the arm's models once and returns the server (not yet listening)."""
+    from etts.eval.runner import build_policy
+    from etts.serve.session import session_policy
+
+    options.check()  # fail before loading models
+    template = build_policy(cfg)
+    meta = server_metadata(arm, cfg, mapping, options, template.policy.action_dim, template.policy.reasoning_format)
+    return PolicyServer(lambda: session_policy(template), mapping, meta, options)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="etts serve", description="Serve a config's TTSPolicy over openpi's websocket protocol.")
+    p.add_argument("config", help="YAML file or bundled config name")
+    p.add_argument("--host", default="127.0.0.1", help="bind address (default loopback; others need an API key)")
+    p.add_argument("--port", type=int, default=8000)
+    p.add_argument("--api-key", default=os.environ.get("ETTS_API_KEY"), help="required client key (default $ETTS_API_KEY)")
+    p.add_argument("--arm", help="arm of the config to serve (default: the last one)")
+    p.add_argument("--embodiment", help=f"observation keys: {', '.join(PRESETS)} or a YAML file (default: from env type)")
+    p.add_argument("--max-message-mb", type=float, default=16.0, help="largest accepted frame, MiB")
+    p.add_argument("--max-clients", type=int, default=8)
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key (repeatable)")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    """Entry point of `etts serve`."""
+    args = _parser().parse_args(argv)
+    from etts.eval.spec import load_plan
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    logging.getLogger("websockets").setLevel(logging.WARNING)  # not one line per health check
+    options = ServerOptions(
+        host=args.host, port=args.port, api_key=args.api_key or None,
+        max_message_bytes=int(args.max_message_mb * 2**20), max_clients=args.max_clients,
+    )
+    try:
+        options.check()
+        plan = load_plan(args.config, args.overrides)
+        arm, cfg = select_arm(plan, args.arm)
+        server = build_server(cfg, arm, default_mapping(cfg, args.embodiment), options)
+    except (ConfigError, RegistryError, ValueError) as e:
+        print(f"etts serve: error: {e}", file=sys.stderr)
+        return 2
+    print(f"etts serve: arm {arm!r} ({cfg.strategy.type}) on ws://{args.host}:{args.port}", file=sys.stderr)
+    try:
+        asyncio.run(_serve_until_signal(server))
+    finally:
+        server.close()
+    return 0
+
+
+async def _serve_until_signal(server: PolicyServer) -> None:
+    loop = asyncio.get_running_loop()
+    stop = loop.create_future()
+
+    def _stop() -> None:
+        if not stop.done():
+            stop.set_result(None)
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, _stop)
+    await server.serve(stop=stop)

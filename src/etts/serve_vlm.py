@@ -1,0 +1,202 @@
+"""`etts serve-vlm`: a small OpenAI-compatible chat-completions server over the transformers engine.
+
+For CPU users and tests: it serves a local model folder (or `tiny:<hidden>`) on loopback with
+`POST /v1/chat/completions` (text and base64 `image_url` parts, `max_tokens`, `temperature`,
+`seed`, `logprobs`, `top_logprobs` <= 20), `GET /v1/models` and `GET /health`. One request runs
+at a time. Not a production server: use vLLM or SGLang on GPUs.
+
+    etts serve-vlm --model tiny:64 --port 8000
+    # verifier: {type: vlm, backend: {type: openai, base_url: http://127.0.0.1:8000/v1, model: tiny:64}}
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+import uuid
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from typing import Any
+
+from etts.backends.base import Conversation, ImageTypeError, Message, data_url_to_image
+
+
+class RequestError(ValueError):
+    """A malformed request (answered with HTTP 400)."""
+
+
+def parse_messages(raw: Any) -> Conversation:
+    """OpenAI `messages` -> a Conversation; raises RequestError naming the bad part."""
+    if not isinstance(raw, list) or not raw:
+        raise RequestError("'messages' must be a non-empty list")
+    out = []
+    for i, msg in enumerate(raw):
+        if not isinstance(msg, dict) or msg.get("role") not in ("system", "user", "assistant"):
+            raise RequestError(f"messages[{i}] must have role system|user|assistant")
+        content = msg.get("content")
+        if isinstance(content, str):
+            out.append(Message(msg["role"], (content,)))
+            continue
+        if not isinstance(content, list):
+            raise RequestError(f"messages[{i}].content must be a string or a list of parts")
+        parts: list[Any] = []
+        for j, part in enumerate(content):
+            kind = part.get("type") if isinstance(part, dict) else None
+            if kind == "text" and isinstance(part.get("text"), str):
+                parts.append(part["text"])
+            elif kind == "image_url":
+                url = part.get("image_url")
+                url = url.get("url") if isinstance(url, dict) else url
+                try:
+                    parts.append(data_url_to_image(url))
+                except ImageTypeError as e:
+                    raise RequestError(f"messages[{i}].content[{j}]: {e}") from None
+            else:
+                raise RequestError(f"messages[{i}].content[{j}] must be a text or image_url part")
+        out.append(Message(msg["role"], tuple(parts)))
+    return out
+
+
+class VLMServer:
+    """Owns the engine and answers chat-completions requests (one at a time)."""
+
+    def __init__(self, backend: Any, model_name: str) -> None:
+        self.backend = backend
+        self.model_name = model_name
+        self._lock = threading.Lock()
+
+    def _int(self, body: dict[str, Any], key: str, default: int, lo: int, hi: int) -> int:
+        value = body.get(key, default)
+        if value is None:
+            return default
+        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+            raise RequestError(f"'{key}' must be an integer in [{lo}, {hi}]")
+        return value
+
+    def complete(self, body: Any) -> dict[str, Any]:
+        import torch
+
+        if not isinstance(body, dict):
+            raise RequestError("the request body must be a JSON object")
+        conv = parse_messages(body.get("messages"))
+        max_tokens = self._int(body, "max_completion_tokens", self._int(body, "max_tokens", 16, 1, 4096), 1, 4096)
+        top_k = self._int(body, "top_logprobs", 0, 0, 20)
+        seed = self._int(body, "seed", 0, 0, 2**63 - 1)
+        temperature = body.get("temperature", 1.0)
+        if isinstance(temperature, bool) or not isinstance(temperature, int | float) or temperature < 0:
+            raise RequestError("'temperature' must be a number >= 0")
+        tok = self.backend.tokenizer
+        with self._lock:
+            new, logits = self.backend.generate_ids([conv], max_tokens, float(temperature), seed)
+        ids = new[0].tolist()
+        eos = tok.eos_token_id
+        finish = "stop" if eos in ids else "length"
+        ids = ids[: ids.index(eos)] if eos in ids else ids
+        choice: dict[str, Any] = {
+            "index": 0,
+            "message": {"role": "assistant", "content": tok.decode(ids, skip_special_tokens=True)},
+            "finish_reason": finish,
+            "logprobs": None,
+        }
+        if body.get("logprobs"):
+            entries = []
+            for step, tid in enumerate(ids or new[0].tolist()[:1]):
+                lp = torch.log_softmax(logits[step][0].float(), dim=-1)
+                top = torch.topk(lp, k=max(top_k, 1))
+                entries.append(
+                    {
+                        "token": tok.decode([tid]),
+                        "logprob": float(lp[tid]),
+                        "top_logprobs": [
+                            {"token": tok.decode([int(i)]), "logprob": float(v)}
+                            for v, i in zip(top.values.tolist(), top.indices.tolist(), strict=True)
+                        ][:top_k],
+                    }
+                )
+            choice["logprobs"] = {"content": entries}
+        return {
+            "id": f"chatcmpl-{uuid.uuid4().hex[:12]}",
+            "object": "chat.completion",
+            "created": int(time.time()),
+            "model": self.model_name,
+            "choices": [choice],
+            "usage": {"completion_tokens": len(ids)},
+        }
+
+
+def _handler(server: VLMServer) -> type[BaseHTTPRequestHandler]:
+    class Handler(BaseHTTPRequestHandler):
+        def _send(self, code: int, payload: Any) -> None:
+            data = json.dumps(payload).encode()
+            self.send_response(code)
+            self.send_header("Content-Type", "application/json")
+            self.send_header("Content-Length", str(len(data)))
+            self.end_headers()
+            self.wfile.write(data)
+
+        def _error(self, code: int, message: str) -> None:
+            self._send(code, {"error": {"message": message, "type": "invalid_request_error", "code": code}})
+
+        def do_GET(self) -> None:
+            if self.path.rstrip("/") in ("/health", "/v1/health"):
+                self._send(200, {"status": "ok"})
+            elif self.path.rstrip("/") == "/v1/models":
+                self._send(200, {"object": "list", "data": [{"id": server.model_name, "object": "model"}]})
+            else:
+                self._error(404, f"no route {self.path}")
+
+        def do_POST(self) -> None:
+            if self.path.rstrip("/") != "/v1/chat/completions":
+                self._error(404, f"no route {self.path}")
+                return
+            try:
+                length = int(self.headers.get("Content-Length", "0"))
+                body = json.loads(self.rfile.read(length) or b"null")
+                self._send(200, server.complete(body))
+            except (json.JSONDecodeError, UnicodeDecodeError):
+                self._error(400, "the request body is not valid JSON")
+            except RequestError as e:
+                self._error(400, str(e))
+            except Exception as e:  # a model failure must not kill the server
+                self._error(500, f"{type(e).__name__}: {e}")
+
+        def log_message(self, format: str, *args: Any) -> None:
+            pass
+
+    return Handler
+
+
+def serve(backend: Any, model_name: str, host: str = "127.0.0.1", port: int = 0) -> ThreadingHTTPServer:
+    """Starts the server in a daemon thread; returns it (`server_address` has the bound port)."""
+    httpd = ThreadingHTTPServer((host, port), _handler(VLMServer(backend, model_name)))
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    return httpd
+
+
+def main(argv: list[str]) -> int:
+    """`etts serve-vlm`: serve a model until interrupted."""
+    ap = argparse.ArgumentParser(prog="etts serve-vlm", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--model", default="tiny:64", help="model folder, hub name or tiny:<hidden>")
+    ap.add_argument("--name", default=None, help="model name reported to clients (default: --model)")
+    ap.add_argument("--host", default="127.0.0.1")
+    ap.add_argument("--port", type=int, default=8000, help="0 picks a free port")
+    ap.add_argument("--device", default="cpu")
+    args = ap.parse_args(argv)
+    from etts.backends.transformers import TransformersBackend
+
+    backend = TransformersBackend.from_pretrained(args.model, device=args.device)
+    httpd = serve(backend, args.name or args.model, args.host, args.port)
+    host, port = httpd.server_address[:2]
+    print(f"etts serve-vlm: listening on http://{host}:{port}/v1 (model {args.name or args.model})", flush=True)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        httpd.shutdown()
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main(sys.argv[1:]))

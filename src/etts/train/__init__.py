@@ -1,0 +1,1 @@
+"""Training: preference-data synthesis and the action verifier (graded Bradley-Terry)."""

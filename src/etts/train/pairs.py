@@ -1,0 +1,126 @@
+"""Preference data for the action verifier: candidate actions around an expert action, graded by
+normalised RMSE, and (winner, loser) pairs.
+
+For each (observation, instruction, expert action) we sample candidates, from a policy when one
+is given, else around the expert with noise at several scales, and compute
+e = sqrt(mean(((a - a*) / (high - low))^2)). Pairs (w, l) have e_w < e_l - min_gap; the errors
+are kept so the graded Bradley-Terry loss can ask the reward gap to match the error gap.
+
+File format (`.npz`, written by `PreferenceData.save`): `images` (S,H,W,3) uint8,
+`instructions` (S,) str, `experts` (S,D), `candidates` (S,K,D), `errors` (S,K), `pairs` (P,3)
+int rows (sample, winner, loser), `low`/`high` (D,). A demo file with only `images`,
+`instructions` and `actions` is turned into preferences by `synthesize_preferences`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+Sampler = Callable[[int, int, np.random.Generator], np.ndarray]
+"""(sample index, n, rng) -> (n, D) candidate actions from a policy."""
+
+
+def normalized_rmse(actions: np.ndarray, expert: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """Per-candidate RMSE to the expert, each dimension scaled by its range -> (K,)."""
+    span = np.maximum(np.asarray(high, np.float64) - np.asarray(low, np.float64), 1e-8)
+    diff = (np.asarray(actions, np.float64) - np.asarray(expert, np.float64)) / span
+    return np.sqrt(np.mean(diff.reshape(diff.shape[0], -1) ** 2, axis=1))
+
+
+def candidates_around(
+    expert: np.ndarray, n: int, rng: np.random.Generator, low: np.ndarray, high: np.ndarray,
+    scales: tuple[float, ...] = (0.02, 0.1, 0.3),
+) -> np.ndarray:
+    """`n` actions: Gaussian noise of a range-relative scale drawn from `scales`, clipped."""
+    span = np.asarray(high, np.float64) - np.asarray(low, np.float64)
+    scale = rng.choice(np.asarray(scales), size=(n, 1))
+    out = np.asarray(expert, np.float64)[None] + rng.normal(size=(n, expert.shape[-1])) * scale * span
+    return np.clip(out, low, high)
+
+
+def make_pairs(errors: np.ndarray, rng: np.random.Generator, min_gap: float = 0.01, max_pairs: int = 16) -> np.ndarray:
+    """(winner, loser) index pairs of one sample's candidates -> (P, 2)."""
+    k = len(errors)
+    i, j = np.triu_indices(k, 1)
+    keep = np.abs(errors[i] - errors[j]) > min_gap
+    i, j = i[keep], j[keep]
+    w = np.where(errors[i] < errors[j], i, j)
+    lo = np.where(errors[i] < errors[j], j, i)
+    pairs = np.stack([w, lo], axis=1)
+    if len(pairs) > max_pairs:
+        pairs = pairs[rng.choice(len(pairs), size=max_pairs, replace=False)]
+    return pairs.astype(np.int64)
+
+
+@dataclass
+class PreferenceData:
+    """Graded preference pairs over candidate actions (see the module docstring)."""
+
+    images: np.ndarray
+    instructions: np.ndarray
+    experts: np.ndarray
+    candidates: np.ndarray
+    errors: np.ndarray
+    pairs: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+
+    def save(self, path: str | Path) -> Path:
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(p, **{k: getattr(self, k) for k in self.__dataclass_fields__})
+        return p
+
+    @classmethod
+    def load(cls, path: str | Path) -> PreferenceData:
+        with np.load(path, allow_pickle=False) as z:
+            return cls(**{k: z[k] for k in cls.__dataclass_fields__})
+
+    def split(self, val_fraction: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Pair indices (train, val), split by sample so held-out pairs show unseen observations."""
+        samples = rng.permutation(len(self.images))
+        n_val = round(val_fraction * len(samples))
+        val = np.isin(self.pairs[:, 0], samples[:n_val])
+        return np.flatnonzero(~val), np.flatnonzero(val)
+
+
+def synthesize_preferences(
+    images: np.ndarray, instructions: np.ndarray, experts: np.ndarray, rng: np.random.Generator,
+    low: np.ndarray, high: np.ndarray, n_candidates: int = 8, sampler: Sampler | None = None,
+    min_gap: float = 0.01, max_pairs: int = 16,
+) -> PreferenceData:
+    """Candidates (from `sampler`, or around each expert), their errors and graded pairs."""
+    low, high = np.asarray(low, np.float64), np.asarray(high, np.float64)
+    cands, errs, pairs = [], [], []
+    for s, expert in enumerate(np.asarray(experts, np.float64)):
+        c = sampler(s, n_candidates, rng) if sampler else candidates_around(expert, n_candidates, rng, low, high)
+        e = normalized_rmse(c, expert, low, high)
+        cands.append(c)
+        errs.append(e)
+        p = make_pairs(e, rng, min_gap, max_pairs)
+        pairs.append(np.concatenate([np.full((len(p), 1), s), p], axis=1))
+    return PreferenceData(
+        images=np.asarray(images, np.uint8), instructions=np.asarray(instructions, dtype=str),
+        experts=np.asarray(experts, np.float64), candidates=np.stack(cands), errors=np.stack(errs),
+        pairs=np.concatenate(pairs).astype(np.int64), low=low, high=high,
+    )
+
+
+def load_preferences(path: str | Path, rng: np.random.Generator, low: np.ndarray | None = None,
+                     high: np.ndarray | None = None, n_candidates: int = 8) -> PreferenceData:
+    """A preference file as is, or a demo file (`images`, `instructions`, `actions`) synthesised."""
+    with np.load(path, allow_pickle=False) as z:
+        keys = set(z.files)
+        if "pairs" in keys:
+            return PreferenceData.load(path)
+        missing = {"images", "instructions", "actions"} - keys
+        if missing:
+            raise ValueError(f"{path}: a demo file needs arrays images, instructions, actions (missing {sorted(missing)})")
+        actions = z["actions"].astype(np.float64)
+        lo = np.asarray(low if low is not None else actions.min(0), np.float64)
+        hi = np.asarray(high if high is not None else actions.max(0), np.float64)
+        return synthesize_preferences(z["images"], z["instructions"], actions, rng, lo, hi, n_candidates)

@@ -1,0 +1,290 @@
+"""The VLM reasoning verifier V_c and the VLM feedback advisor F, over any engine in `backends/`.
+
+V_c asks the paper's yes/no question (appendix "Reasoning Verifier") about each reasoning trace,
+with the last K executed pairs and their observations, and scores it with P(yes). E-CoT/ER-1
+style traces use the textual/multimodal prompt, with the trace's boxes and points drawn on the
+current observation as a visual prompt; MolmoAct traces use the spatial prompt, where the
+trace drawn on the image is the reasoning. F writes feedback with the paper's feedback prompt.
+
+Engine answers without a yes/no token, and empty or garbage feedback, are recorded in
+`records` and count as failures (P(yes) = 0, feedback "" which the engine treats as none).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from etts.backends.base import BackendError, Message, VLMBackend
+from etts.backends.config import TransformersBackendConfig, VLMBackendConfig
+from etts.config import knob
+from etts.registry import ADVISORS, REASONING_VERIFIERS
+from etts.types import HistoryEntry, JointPair, Observation, Reasoning
+from etts.verifiers import prompts as P
+from etts.verifiers.base import AdvisorConfig, ReasoningVerifierConfig
+from etts.verifiers.overlay import draw_visual_prompt, has_visual_prompt
+
+SPATIAL_FORMATS = ("molmoact",)
+
+
+@dataclass
+class SpatialExample:
+    """A few-shot example of the spatial prompt: an image with a trace drawn on it."""
+
+    instruction: str
+    image: str = knob("", doc="path to an RGB image file")
+    answer: Literal["yes", "no"] = "yes"
+
+
+def format_action(action: np.ndarray) -> str:
+    """Compact text of an action (the first step of a chunk)."""
+    a = np.asarray(action, dtype=np.float64)
+    a = a[0] if a.ndim > 1 else a
+    return "[" + ", ".join(f"{v:.3f}" for v in a.ravel()) + "]"
+
+
+def build_user_message(text: str, images: Sequence[np.ndarray]) -> Message:
+    """Interleaves a prompt filled with `prompts.IMAGE` markers with `images`, in order."""
+    parts: list[str | np.ndarray] = []
+    it = iter(images)
+    for piece in P.split_images(text):
+        parts.append(next(it) if piece is None else piece)
+    if next(it, None) is not None:
+        raise ValueError("more images than image markers in the prompt")
+    return Message("user", tuple(parts))
+
+
+class _Recorder:
+    def __init__(self, size: int = 1000) -> None:
+        self.records: deque[dict[str, Any]] = deque(maxlen=size)
+        self.failures = 0
+
+    def _record(self, **item: Any) -> None:
+        self.failures += int(not item.get("ok", True))
+        self.records.append(item)
+
+
+class VLMReasoningVerifier(_Recorder):
+    """V_c(H_t, c, O_t, I) = P(yes) of a VLM asked the paper's question."""
+
+    def __init__(self, config: VLMReasoningVerifierConfig, backend: VLMBackend) -> None:
+        super().__init__()
+        self.config = config
+        self.backend = backend
+        self._examples = [(ex, _load_image(ex.image)) for ex in config.examples]
+
+    def _image(self, obs: Observation) -> np.ndarray:
+        cam = self.config.camera
+        return np.asarray(obs.images[cam] if cam else obs.image)
+
+    def _drawn(self, obs: Observation, reasoning: Reasoning) -> np.ndarray | None:
+        if self.config.visual_prompt and has_visual_prompt(reasoning.fields):
+            return draw_visual_prompt(self._image(obs), reasoning.fields)
+        return None
+
+    def textual(self, obs: Observation, instruction: str, reasoning: Reasoning, history: Sequence[HistoryEntry]) -> Message:
+        """The textual/multimodal prompt for one trace."""
+        images: list[np.ndarray] = []
+        if history and self.config.history_images:
+            desc = "**Visual Progression (historical to current observations):**\n"
+            for h in history:
+                desc += f"Historical observation (step {h.step}): {P.IMAGE}\n"
+                images.append(self._image(h.observation))
+            desc += f"Current observation (step {obs.step}): {P.IMAGE}"
+        else:
+            desc = f"**Current Observation:**\n{P.IMAGE}"
+        images.append(self._image(obs))
+        ctx = ""
+        if history:
+            ctx = "**Recent Action History:**\n" + "".join(
+                f"Step {h.step}: Reasoning: {self._text(h.pair.reasoning)}\nAction: {format_action(h.pair.action)}\n"
+                for h in history
+            )
+        body = self._text(reasoning)
+        drawn = self._drawn(obs, reasoning)
+        if drawn is not None:
+            body = f"Visual prompt (the reasoning drawn on the current observation): {P.IMAGE}\n{body}"
+            images.append(drawn)
+        text = P.REASONING_VERIFIER_PROMPT.format(
+            instruction=instruction, image_description=desc, history_context=ctx, ecot_reasoning_text=body
+        )
+        return build_user_message(text, images)
+
+    def spatial(self, obs: Observation, instruction: str, reasoning: Reasoning, history: Sequence[HistoryEntry]) -> Message:
+        """The spatial prompt for one trace (the trace drawn on the current observation)."""
+        images: list[np.ndarray] = []
+        examples = ""
+        if self._examples:
+            examples = P.SPATIAL_EXAMPLES_HEADER
+            for k, (ex, img) in enumerate(self._examples, 1):
+                examples += P.SPATIAL_EXAMPLE.format(k=k, instruction=ex.instruction, image=P.IMAGE, answer=ex.answer)
+                images.append(img)
+        drawn = self._drawn(obs, reasoning)
+        images.append(self._image(obs) if drawn is None else drawn)
+        hist = ""
+        if history:
+            hist = P.SPATIAL_HISTORY_HEADER
+            for h in history:
+                hist += P.SPATIAL_HISTORY_ITEM.format(image=P.IMAGE, reasoning=self._text(h.pair.reasoning))
+                past = self._drawn(h.observation, h.pair.reasoning)
+                images.append(self._image(h.observation) if past is None else past)
+        text = P.SPATIAL_VERIFIER_PROMPT.format(
+            examples=examples, instruction=instruction, image_observation=P.IMAGE, history=hist
+        )
+        return build_user_message(text, images)
+
+    def _text(self, reasoning: Reasoning) -> str:
+        return P.sanitize(reasoning.text)[: self.config.max_reasoning_chars]
+
+    def prompt(self, obs: Observation, instruction: str, reasoning: Reasoning, history: Sequence[HistoryEntry]) -> Message:
+        """The user message asking about `reasoning` (prompt style per `config.prompt`)."""
+        style = self.config.prompt
+        if style == "auto":
+            style = "spatial" if reasoning.format in SPATIAL_FORMATS else "textual"
+        history = list(history)[-self.config.history :] if self.config.history else []
+        build = self.spatial if style == "spatial" else self.textual
+        return build(obs, instruction, reasoning, history)
+
+    def score(
+        self, obs: Observation, instruction: str, reasonings: Sequence[Reasoning], history: Sequence[HistoryEntry]
+    ) -> np.ndarray:
+        """P(yes) per trace, shape (len(reasonings),); failures score 0."""
+        if not reasonings:
+            return np.zeros(0)
+        convs = [[self.prompt(obs, instruction, r, history)] for r in reasonings]
+        try:
+            answers = self.backend.score_yes_no(convs)
+        except BackendError as e:
+            if self.config.on_error == "raise":
+                raise
+            self._record(step=obs.step, ok=False, note=f"{type(e).__name__}: {e}", p_yes=None)
+            return np.zeros(len(reasonings))
+        for a in answers:
+            self._record(step=obs.step, ok=a.ok, note=a.note, p_yes=a.p_yes, yes=a.yes_mass, no=a.no_mass)
+        return np.clip(np.array([a.p_yes for a in answers], dtype=np.float64), 0.0, 1.0)
+
+
+def _load_image(path: str) -> np.ndarray:
+    from PIL import Image
+
+    try:
+        return np.asarray(Image.open(path).convert("RGB"))
+    except OSError as e:
+        raise ValueError(f"spatial example image {path!r} cannot be read: {e}") from None
+
+
+class VLMFeedbackAdvisor(_Recorder):
+    """F: the paper's feedback prompt, answered by a VLM (raw text; the engine cleans it)."""
+
+    def __init__(self, config: VLMAdvisorConfig, backend: VLMBackend) -> None:
+        super().__init__()
+        self.config = config
+        self.backend = backend
+        self._calls = 0
+
+    def prompt(self, obs: Observation, instruction: str, pair: JointPair, score: float, action_score: float | None) -> Message:
+        """The feedback request for the rejected best pair."""
+        reward = action_score is not None and np.isfinite(action_score)
+        text = P.FEEDBACK_PROMPT.format(
+            reward_question=P.FEEDBACK_REWARD_QUESTION if reward else "",
+            instruction=instruction,
+            reasoning_text=P.sanitize(pair.reasoning.text)[: self.config.max_reasoning_chars],
+            score=float(score),
+            reward_section=(
+                P.FEEDBACK_REWARD_SECTION.format(action_score=float(action_score), action=format_action(pair.action))  # type: ignore[arg-type]
+                if reward
+                else ""
+            ),
+        ).rstrip()
+        image = np.asarray(obs.image)
+        if self.config.visual_prompt and has_visual_prompt(pair.reasoning.fields):
+            image = draw_visual_prompt(image, pair.reasoning.fields)
+        return Message("user", (image, text))
+
+    def feedback(
+        self,
+        obs: Observation,
+        instruction: str,
+        pair: JointPair,
+        score: float,
+        action_score: float | None,
+        history: Sequence[HistoryEntry],
+    ) -> str:
+        """Raw generated feedback ("" on an engine failure when `on_error: fail`)."""
+        conv = [self.prompt(obs, instruction, pair, score, action_score)]
+        seed = self.config.seed + self._calls
+        self._calls += 1
+        try:
+            raw = self.backend.generate([conv], self.config.max_new_tokens, self.config.temperature, seed)[0]
+        except BackendError as e:
+            if self.config.on_error == "raise":
+                raise
+            self._record(step=obs.step, ok=False, raw="", note=f"{type(e).__name__}: {e}")
+            return ""
+        from etts.engine.selection import clean_feedback
+
+        usable = clean_feedback(raw) is not None
+        self._record(step=obs.step, ok=usable, raw=raw, note="" if usable else "empty or garbage feedback")
+        return raw
+
+
+@REASONING_VERIFIERS.register("vlm")
+@dataclass
+class VLMReasoningVerifierConfig(ReasoningVerifierConfig):
+    """Zero-shot VLM reasoning verifier (Qwen2.5-VL-7B in the paper).
+
+    Attributes:
+        backend: the engine, `{type: transformers|vllm|openai, ...}`.
+        prompt: `auto` picks the spatial prompt for MolmoAct traces, the textual one otherwise.
+        history: at most this many executed pairs (the strategy's window K also applies).
+        history_images: include the historical observations as images.
+        visual_prompt: draw the trace's boxes/points on the observation.
+        camera: which `Observation.images` entry to show (empty: the primary camera).
+        examples: few-shot examples of the spatial prompt (omitted when empty).
+        max_reasoning_chars: traces are cut to this length.
+        on_error: `raise` engine errors (server down...) or score the batch 0 and record it.
+    """
+
+    backend: VLMBackendConfig = field(default_factory=TransformersBackendConfig)
+    prompt: Literal["auto", "textual", "spatial"] = "auto"
+    history: int = knob(4, ge=0, doc="max executed pairs shown to the verifier")
+    history_images: bool = True
+    visual_prompt: bool = True
+    camera: str = ""
+    examples: list[SpatialExample] = field(default_factory=list)
+    max_reasoning_chars: int = knob(4000, ge=1)
+    on_error: Literal["raise", "fail"] = "raise"
+
+    def build(self, **context: Any) -> VLMReasoningVerifier:
+        return VLMReasoningVerifier(self, self.backend.build())
+
+
+@ADVISORS.register("vlm")
+@dataclass
+class VLMAdvisorConfig(AdvisorConfig):
+    """VLM feedback advisor (the reasoning verifier's model in the paper).
+
+    Attributes:
+        backend: the engine, `{type: transformers|vllm|openai, ...}`.
+        max_new_tokens: generation budget (the engine keeps 2-3 sentences).
+        temperature: 0 for greedy decoding.
+        seed: base seed of sampled feedback (incremented per call).
+        visual_prompt: draw the rejected trace's boxes/points on the observation.
+        max_reasoning_chars: traces are cut to this length.
+        on_error: `raise` engine errors or return "" (no feedback) and record it.
+    """
+
+    backend: VLMBackendConfig = field(default_factory=TransformersBackendConfig)
+    max_new_tokens: int = knob(96, ge=1)
+    temperature: float = knob(0.0, ge=0)
+    seed: int = 0
+    visual_prompt: bool = True
+    max_reasoning_chars: int = knob(4000, ge=1)
+    on_error: Literal["raise", "fail"] = "raise"
+
+    def build(self, **context: Any) -> VLMFeedbackAdvisor:
+        return VLMFeedbackAdvisor(self, self.backend.build())
