@@ -19,6 +19,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench runner": ("etts.eval.bench_runner:main", "episodes/s of the local vs ray runner (JSON last line)"),
     "bench engine": ("etts.engine.bench:main", "engine overhead per decision on tabletop (JSON)"),
     "bench env": ("etts.envs.bench:main", "env steps/s (JSON last line)"),
+    "expert": ("etts.envs.libero.cli:expert_main", "scripted LIBERO expert success counts (JSON)"),
+    "data demos": ("etts.envs.libero.cli:demos_main", "write LIBERO expert demos (HDF5 + reasoning labels)"),
     "serve": ("etts.serve.cli:main", "serve a config's TTSPolicy over openpi's websocket protocol"),
     "bench serve": ("etts.serve.bench:main", "served vs in-process latency per call (JSON last line)"),
     "reasoning parse": ("etts.reasoning.cli:parse_main", "parse raw VLA reasoning output to JSON fields"),

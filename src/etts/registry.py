@@ -80,6 +80,7 @@ ENVS: Registry = Registry("env")
 BUILTIN_MODULES = (
     "etts.engine.strategies",
     "etts.envs.tabletop",
+    "etts.envs.libero",
     "etts.policies.tabletop",
     "etts.policies.ecot",
     "etts.policies.molmoact",

@@ -47,7 +47,7 @@ def parse_messages(raw: Any) -> Conversation:
             if kind == "text" and isinstance(part.get("text"), str):
                 parts.append(part["text"])
             elif kind == "image_url":
-                url = part.get("image_url")
+                url: Any = part.get("image_url")
                 url = url.get("url") if isinstance(url, dict) else url
                 try:
                     parts.append(data_url_to_image(url))
@@ -188,7 +188,7 @@ def main(argv: list[str]) -> int:
 
     backend = TransformersBackend.from_pretrained(args.model, device=args.device)
     httpd = serve(backend, args.name or args.model, args.host, args.port)
-    host, port = httpd.server_address[:2]
+    host, port = str(httpd.server_address[0]), int(httpd.server_address[1])
     print(f"etts serve-vlm: listening on http://{host}:{port}/v1 (model {args.name or args.model})", flush=True)
     try:
         while True:

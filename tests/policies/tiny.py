@@ -3,16 +3,18 @@
 The reasoning VLAs' own classes are remote code (OpenVLA/E-CoT's `OpenVLAForActionPrediction`,
 MolmoAct's `MolmoActForActionReasoning`) that cannot be downloaded here. The nearest real thing is
 LLaVA (`LlavaForConditionalGeneration`: a CLIP vision tower, a projector and a Llama or Qwen2
-decoder — the Prismatic/OpenVLA and Molmo layout), with a hand-built character tokenizer whose
+decoder — the Prismatic/OpenVLA and Molmo layout), with a hand-built Unigram tokenizer whose
 last 256 base-vocabulary entries are action tokens (OpenVLA's convention), saved in the standard
 folder layout and loaded back through `AutoModelForImageTextToText` / `AutoProcessor` exactly as a
-real checkpoint is. `overfit` teaches one (prompt, image) -> answer mapping in a few hundred steps,
+real checkpoint is. `overfit` teaches it (prompt, image) -> answer pairs in a few dozen steps,
 so generation emits well-formed reasoning and the whole parse/decode path can be checked end to end.
 """
 
 from __future__ import annotations
 
+import re
 import string
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -25,20 +27,25 @@ ACTION_CHARS = [chr(0x100 + i) for i in range(N_BINS)]
 IMAGE_SIZE = 32
 
 
-def char_tokenizer(extra_tokens: list[str] | None = None) -> Any:
-    """A character-level fast tokenizer; the last 256 base-vocab ids are action tokens."""
+def char_tokenizer(corpus: Sequence[str] = (), extra_tokens: list[str] | None = None) -> Any:
+    """A Unigram tokenizer: every printable character, the words of `corpus` (so sequences stay
+    short), and — as the last 256 base-vocabulary ids — the action tokens. `extra_tokens` are added
+    as non-special tokens (like MolmoAct's depth tokens: kept by `decode(skip_special_tokens=True)`).
+    """
     from tokenizers import Tokenizer, decoders, models
     from transformers import PreTrainedTokenizerFast
 
-    vocab = {t: i for i, t in enumerate(SPECIALS + CHARS + ACTION_CHARS)}
-    tok = Tokenizer(models.BPE(vocab=vocab, merges=[], unk_token="<unk>"))
+    words = sorted({w for text in corpus for w in re.findall(r"\s?[A-Za-z']+|\s?\d+|\s?[!-/:-@\[-`{-~]", text)})
+    pieces = [(t, 0.0) for t in SPECIALS] + [(c, -10.0) for c in CHARS]
+    pieces += [(w, -1.0) for w in words if len(w) > 1] + [(c, -10.0) for c in ACTION_CHARS]
+    tok = Tokenizer(models.Unigram(pieces, unk_id=0, byte_fallback=False))
     tok.decoder = decoders.Fuse()
     ht = PreTrainedTokenizerFast(
         tokenizer_object=tok, unk_token="<unk>", bos_token="<s>", eos_token="</s>", pad_token="<pad>"
     )
     ht.add_special_tokens({"additional_special_tokens": ["<image>"]})
     if extra_tokens:
-        ht.add_tokens(extra_tokens)  # non-special, like MolmoAct's depth tokens: kept by decode
+        ht.add_tokens(extra_tokens)
     return ht
 
 
@@ -51,8 +58,14 @@ CHAT_TEMPLATE = (
 def tiny_llava(tokenizer: Any, decoder: str = "llama", hidden: int = 64, seed: int = 0) -> tuple[Any, Any]:
     """(model, processor): a 2-layer LLaVA with a Llama or Qwen2 decoder and its processor."""
     import torch
-    from transformers import CLIPVisionConfig, LlamaConfig, LlavaConfig, LlavaForConditionalGeneration, Qwen2Config
-    from transformers import LlavaProcessor
+    from transformers import (
+        CLIPVisionConfig,
+        LlamaConfig,
+        LlavaConfig,
+        LlavaForConditionalGeneration,
+        LlavaProcessor,
+        Qwen2Config,
+    )
     from transformers.models.clip.image_processing_pil_clip import CLIPImageProcessorPil
 
     vc = CLIPVisionConfig(
@@ -83,26 +96,33 @@ def tiny_llava(tokenizer: Any, decoder: str = "llama", hidden: int = 64, seed: i
     return model, proc
 
 
-def overfit(model: Any, processor: Any, prompt: str, answer: str, image: np.ndarray, steps: int = 300) -> float:
-    """Trains `model` to continue `prompt` (with `image`) with `answer` + EOS; returns the final loss."""
+def overfit(model: Any, processor: Any, pairs: list[tuple[str, str]], image: np.ndarray, steps: int = 400) -> float:
+    """Trains `model` to answer each (prompt, answer) pair (with `image`) then stop; returns the loss."""
     import torch
     from PIL import Image
 
     tok = processor.tokenizer
-    enc = processor(text=prompt, images=Image.fromarray(image), return_tensors="pt")
-    target = torch.tensor([tok(answer, add_special_tokens=False).input_ids + [tok.eos_token_id]])
-    ids = torch.cat([enc["input_ids"], target], dim=1)
-    labels = ids.clone()
-    labels[:, : enc["input_ids"].shape[1]] = -100
-    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    rows, labels = [], []
+    for prompt, answer in pairs:
+        p = processor(text=prompt, images=Image.fromarray(image), return_tensors="pt")["input_ids"][0].tolist()
+        a = [*tok(answer, add_special_tokens=False).input_ids, tok.eos_token_id]
+        rows.append(p + a)
+        labels.append([-100] * len(p) + a)
+    width = max(map(len, rows))
+    ids = torch.tensor([r + [tok.pad_token_id] * (width - len(r)) for r in rows])
+    lab = torch.tensor([r + [-100] * (width - len(r)) for r in labels])
+    mask = torch.tensor([[1] * len(r) + [0] * (width - len(r)) for r in rows])
+    pixels = processor(text="<image>", images=Image.fromarray(image), return_tensors="pt")["pixel_values"]
+    pixels = pixels.repeat(len(rows), 1, 1, 1)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-2)
     model.train()
     loss = torch.tensor(0.0)
     for _ in range(steps):
         opt.zero_grad()
-        loss = model(input_ids=ids, pixel_values=enc["pixel_values"], labels=labels).loss
+        loss = model(input_ids=ids, attention_mask=mask, pixel_values=pixels, labels=lab).loss
         loss.backward()
         opt.step()
-        if loss.item() < 1e-3:
+        if loss.item() < 0.02:  # enough for greedy decoding to reproduce every answer
             break
     model.eval()
     return float(loss.item())

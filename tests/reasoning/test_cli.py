@@ -6,9 +6,8 @@ import json
 import subprocess
 import sys
 
-from examples import ECOT_FIELDS, ECOT_TRACE, MOLMOACT_PAPER, MOLMOACT_TRACE
-
 from etts.cli import main
+from tests.reasoning.examples import ECOT_FIELDS, ECOT_TRACE, MOLMOACT_PAPER, MOLMOACT_TRACE
 
 
 def run(argv, capsys):

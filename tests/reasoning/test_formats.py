@@ -3,7 +3,13 @@
 from __future__ import annotations
 
 import pytest
-from examples import (
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from etts.reasoning import format_names, get_format
+from etts.reasoning.er1 import ER1Format
+from etts.types import Prompt
+from tests.reasoning.examples import (
     ECOT_FIELDS,
     ECOT_TRACE,
     ER1_PAPER,
@@ -14,12 +20,6 @@ from examples import (
     PAPER_FEEDBACK,
     PI05_PAPER,
 )
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
-from etts.reasoning import format_names, get_format
-from etts.reasoning.er1 import ER1Format
-from etts.types import Prompt
 
 ECOT, MOLMO, ER1, TEXT = (get_format(n) for n in ("ecot", "molmoact", "er1", "text"))
 

@@ -204,5 +204,5 @@ class VLMBackend(ABC):
     ) -> list[str]:
         """Generated text per conversation (greedy when `temperature` is 0)."""
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional hook, a no-op by default
         """Releases engine resources (connections, GPU memory)."""

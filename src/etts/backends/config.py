@@ -50,14 +50,14 @@ class TransformersBackendConfig(VLMBackendConfig):
     Attributes:
         model: a model folder or hub name (`Qwen/Qwen2.5-VL-7B-Instruct`), or `tiny:<hidden>` for
             a random-initialised tiny Qwen2.5-VL built offline.
-        device: `cpu`, `cuda`, `cuda:1`...
+        device: `auto` (CUDA when available), `cpu`, `cuda`, `cuda:1`...
         dtype: weights dtype; `auto` is bfloat16 on CUDA and float32 on CPU.
         prefix_cache: encode a batch's shared prefix (prompt, images, history) once.
         max_batch: sequences per forward pass.
     """
 
     model: str = "Qwen/Qwen2.5-VL-7B-Instruct"
-    device: str = "cpu"
+    device: str = "auto"
     dtype: Literal["auto", "float32", "bfloat16", "float16"] = "auto"
     prefix_cache: bool = True
     max_batch: int = knob(32, ge=1, doc="sequences per forward pass")

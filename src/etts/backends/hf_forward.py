@@ -66,6 +66,7 @@ class QwenEncoder:
         self.image_token = getattr(processor, "image_token", "<|image_pad|>")
         self.image_token_id = image_token_id
         self._cache: OrderedDict[bytes, tuple[torch.Tensor, torch.Tensor]] = OrderedDict()
+        self._text_cache: OrderedDict[str, list[int]] = OrderedDict()
         self._cache_size = cache_size
 
     def _pixels(self, image: np.ndarray, key: bytes) -> tuple[torch.Tensor, torch.Tensor]:
@@ -79,28 +80,43 @@ class QwenEncoder:
             self._cache.popitem(last=False)
         return item
 
-    def encode(self, text: str, images: list[np.ndarray]) -> Encoded:
+    def _tokens(self, piece: str) -> list[int]:
+        # Pieces are delimited by the image special token, so tokenising them one by one gives
+        # the same ids as the whole text; shared pieces (system prompt, history) hit the cache.
+        ids = self._text_cache.get(piece)
+        if ids is None:
+            ids = list(self.tokenizer(piece, add_special_tokens=False)["input_ids"])
+            self._text_cache[piece] = ids
+            if len(self._text_cache) > 4 * self._cache_size:
+                self._text_cache.popitem(last=False)
+        return ids
+
+    def encode(self, text: str, images: list[np.ndarray], keys: list[bytes] | None = None) -> Encoded:
+        """Token ids (image placeholders expanded) and per-image pixels of one rendered prompt."""
         pieces = text.split(self.image_token)
         if len(pieces) - 1 != len(images):
             raise ValueError(f"prompt has {len(pieces) - 1} image slots but {len(images)} images")
-        keys = [image_key(im) for im in images]
+        keys = keys if keys is not None else [image_key(im) for im in images]
         pix = [self._pixels(im, k) for im, k in zip(images, keys, strict=True)]
-        out = pieces[0]
+        ids = list(self._tokens(pieces[0]))
+        spans = []
         for (_, grid), piece in zip(pix, pieces[1:], strict=True):
-            out += self.image_token * (int(grid.prod()) // self.merge**2) + piece
-        ids = self.tokenizer(out, add_special_tokens=False)["input_ids"]
-        return Encoded(ids, pix, keys, _runs(ids, self.image_token_id))
+            n = int(grid.prod()) // self.merge**2
+            spans.append((len(ids), len(ids) + n))
+            ids += [self.image_token_id] * n
+            ids += self._tokens(piece)
+        return Encoded(ids, pix, keys, spans)
 
-
-def _runs(ids: list[int], token: int) -> list[tuple[int, int]]:
-    spans, start = [], None
-    for i, t in enumerate([*ids, -1]):
-        if t == token and start is None:
-            start = i
-        elif t != token and start is not None:
-            spans.append((start, i))
-            start = None
-    return spans
+    def encode_batch(self, items: list[tuple[str, list[np.ndarray]]]) -> list[Encoded]:
+        """`encode` for several prompts; an image object shared between them is hashed once."""
+        memo: dict[int, bytes] = {}
+        out = []
+        for text, images in items:
+            for im in images:
+                if id(im) not in memo:
+                    memo[id(im)] = image_key(im)
+            out.append(self.encode(text, images, [memo[id(im)] for im in images]))
+        return out
 
 
 def _inner(model: Any) -> Any:
@@ -148,7 +164,32 @@ def last_hidden_plain(model: Any, encs: list[Encoded], pad_id: int) -> torch.Ten
     return _last_hidden_plain(model, encs, pad_id)
 
 
-def _last_hidden_plain(model: Any, encs: list[Encoded], pad_id: int) -> torch.Tensor:
+def image_features(model: Any, pixels: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
+    """Vision-tower output of one image, (tokens, hidden)."""
+    out = _inner(model).get_image_features(pixels.to(model.device, _model_dtype(model)), grid[None].to(model.device))
+    feats = out if isinstance(out, torch.Tensor) else getattr(out, "pooler_output", out)
+    return feats if isinstance(feats, torch.Tensor) else torch.cat(list(feats))
+
+
+def _embed_with_cached_vision(model: Any, ids: torch.Tensor, encs: list[Encoded], cache: dict) -> torch.Tensor:
+    inner = _inner(model)
+    embeds = inner.get_input_embeddings()(ids)
+    feats = []
+    for e in encs:
+        for (pix, grid), key in zip(e.images, e.keys, strict=True):
+            if key not in cache:
+                with torch.no_grad():
+                    cache[key] = image_features(model, pix, grid)
+            feats.append(cache[key])
+    if feats:
+        mask = (ids == inner.config.image_token_id).unsqueeze(-1).expand_as(embeds)
+        embeds = embeds.masked_scatter(mask, torch.cat(feats).to(embeds.dtype))
+    return embeds
+
+
+def _last_hidden_plain(model: Any, encs: list[Encoded], pad_id: int, vision_cache: dict | None = None) -> torch.Tensor:
+    """Plain left-padded forward; `vision_cache` (key -> features) reuses a frozen vision tower's
+    outputs across calls (training with a frozen tower)."""
     device, dtype = model.device, _model_dtype(model)
     width = max(len(e.ids) for e in encs)
     ids = torch.full((len(encs), width), pad_id, dtype=torch.long)
@@ -161,6 +202,14 @@ def _last_hidden_plain(model: Any, encs: list[Encoded], pad_id: int) -> torch.Te
         pos[:, b, width - n :] = _positions(model, e, torch.device("cpu"))[:, 0]
     images = [im for e in encs for im in e.images]
     inner = _inner(model)
+    if vision_cache is not None:
+        out = inner(
+            inputs_embeds=_embed_with_cached_vision(model, ids.to(device), encs, vision_cache),
+            attention_mask=mask.to(device),
+            position_ids=pos.to(device),
+            use_cache=False,
+        )
+        return out.last_hidden_state[:, -1]
     out = inner(
         input_ids=ids.to(device),
         attention_mask=mask.to(device),
@@ -199,12 +248,21 @@ def last_hidden_prefix(model: Any, encs: list[Encoded], prefix_len: int, pad_id:
     kw = _cache_kw(inner)
     p = prefix_len
     n_pre = sum(1 for s, _ in encs[0].spans if s < p)
-    full_pos = [_positions(model, e, torch.device("cpu")) for e in encs]
+    pre_pos = _positions(model, Encoded(encs[0].ids[:p], encs[0].images[:n_pre], [], []), torch.device("cpu"))
+    start = int(pre_pos.max()) + 1 if p else 0
+    # Text after the prefix continues at max(prefix positions) + 1 on all three M-RoPE axes;
+    # only suffixes with images of their own need the model's rope index.
+    full_pos = [
+        _positions(model, e, torch.device("cpu"))
+        if len(e.images) > n_pre
+        else torch.cat([pre_pos, (start + torch.arange(len(e.ids) - p)).view(1, 1, -1).expand(3, 1, -1)], dim=2)
+        for e in encs
+    ]
     pre_ids = torch.tensor([encs[0].ids[:p]])
     out = inner(
         input_ids=pre_ids.to(device),
         attention_mask=torch.ones_like(pre_ids).to(device),
-        position_ids=full_pos[0][:, :, :p].to(device),
+        position_ids=pre_pos.to(device),
         mm_token_type_ids=(pre_ids == inner.config.image_token_id).int().to(device),
         use_cache=True,
         **_vision_kwargs(encs[0].images[:n_pre], device, dtype),

@@ -24,7 +24,13 @@ from etts.backends.base import (
     check_conversation,
     yes_no_from_masses,
 )
-from etts.backends.hf_forward import Encoded, QwenEncoder, last_hidden_plain, last_hidden_prefix, shared_prefix_length
+from etts.backends.hf_forward import (
+    Encoded,
+    QwenEncoder,
+    last_hidden_plain,
+    last_hidden_prefix,
+    shared_prefix_length,
+)
 
 _DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
 
@@ -57,7 +63,13 @@ def to_hf_messages(conv: Conversation) -> tuple[list[dict[str, Any]], list[np.nd
 
 
 def load_model(spec: str, device: str = "cpu", dtype: str = "auto") -> tuple[Any, Any]:
-    """Loads (model, processor) from a folder or hub name, or builds `tiny:<hidden>` offline."""
+    """Loads (model, processor) from a folder or hub name, or builds `tiny:<hidden>` offline.
+
+    `device="auto"` is CUDA when available, else CPU.
+    """
+    if device == "auto":
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    model: Any
     if spec.startswith("tiny:"):
         from etts.models.tiny import build_tiny_vlm
 
@@ -120,7 +132,7 @@ class TransformersBackend(VLMBackend):
     def encode(self, convs: Sequence[Conversation]) -> list[Encoded]:
         if self.encoder is None:
             raise BackendError("token-level encoding needs a Qwen2-VL-family model and processor")
-        return [self.encoder.encode(*self.render(c)) for c in convs]
+        return self.encoder.encode_batch([self.render(c) for c in convs])
 
     def _generic_inputs(self, convs: Sequence[Conversation]) -> Any:
         texts, images = zip(*(self.render(c) for c in convs), strict=True)

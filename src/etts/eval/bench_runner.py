@@ -20,11 +20,12 @@ from typing import Any
 
 
 def _results(store: Any) -> dict[tuple[Any, ...], tuple[Any, ...]]:
-    eps = {(e["arm"], e["task"], e["episode"]): (e["success"], e["steps"], e["status"]) for e in store.episodes()}
+    eps: dict[tuple[Any, ...], tuple[Any, ...]] = {(e["arm"], e["task"], e["episode"]): (e["success"], e["steps"], e["status"]) for e in store.episodes()}
     for d in store.decision_rows(decisions_only=False):
         k = (d["arm"], d["task"], d["episode"])
-        cands = tuple((c["reasoning"], tuple(c["action"]), c["score"]) for c in d["candidates"])
-        eps[(*k, d["step"])] = (d["mode"], d["executed"], cands)
+        cands = tuple((c["reasoning_id"], tuple(c["action"]), c["score"]) for c in d["candidates"])
+        texts = tuple(r["text"] for r in d["reasonings"])
+        eps[(*k, d["step"])] = (d["mode"], d["executed"], cands, texts)
     return eps
 
 
@@ -32,43 +33,43 @@ def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="etts bench runner", description=__doc__.split("\n\n")[0])
     p.add_argument("--runner", choices=["ray"], default="ray", help="runner compared against local")
     p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--episodes", type=int, default=8, help="episodes per task (4 tasks)")
+    p.add_argument("--episodes", type=int, default=12, help="episodes per task (4 tasks)")
     p.add_argument("--image-size", type=int, default=384, help="tabletop image side (episode cost)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     args = p.parse_args(argv)
-    from etts.eval.ray_runner import init_ray, run_ray
+    from etts.eval.ray_runner import init_ray, run_ray, usable_cpus
     from etts.eval.runner import run_local
     from etts.eval.spec import load_plan
     from etts.eval.store import ResultsStore
 
     overrides = [f"env.image_size={args.image_size}", *args.overrides]
     plan = load_plan("tabletop", overrides, episodes=args.episodes)
-    with tempfile.TemporaryDirectory() as tmp:
-        with ResultsStore(Path(tmp) / "local.sqlite") as a, ResultsStore(Path(tmp) / "ray.sqlite") as b:
+    with tempfile.TemporaryDirectory() as tmp, \
+            ResultsStore(Path(tmp) / "local.sqlite") as a, ResultsStore(Path(tmp) / "ray.sqlite") as b:
+        t0 = time.perf_counter()
+        run_local(plan, a, progress=False)
+        t_local = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        started = init_ray(args.workers)
+        t_init = time.perf_counter() - t0
+        try:
             t0 = time.perf_counter()
-            run_local(plan, a, progress=False)
-            t_local = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            started = init_ray(args.workers)
-            t_init = time.perf_counter() - t0
-            try:
-                t0 = time.perf_counter()
-                run_ray(plan, b, workers=args.workers, progress=False)
-                t_ray = time.perf_counter() - t0
-            finally:
-                if started:
-                    import ray
+            run_ray(plan, b, workers=args.workers, progress=False)
+            t_ray = time.perf_counter() - t0
+        finally:
+            if started:
+                import ray
 
-                    ray.shutdown()
-            n = len(a.episodes())
-            identical = _results(a) == _results(b) and n == len(b.episodes())
+                ray.shutdown()
+        n = len(a.episodes())
+        identical = _results(a) == _results(b) and n == len(b.episodes())
     out = {
         "benchmark": "runner", "env": "tabletop", "arm": "etts", "image_size": args.image_size,
-        "episodes": n, "workers": args.workers, "cpus": os.cpu_count(),
+        "episodes": n, "workers": args.workers, "cpus": usable_cpus(),
         "local_s": round(t_local, 3), "ray_s": round(t_ray, 3), "ray_init_s": round(t_init, 3),
         "local_episodes_per_s": round(n / t_local, 3), "ray_episodes_per_s": round(n / t_ray, 3),
         "speedup": round(t_local / t_ray, 3), "speedup_with_init": round(t_local / (t_ray + t_init), 3),
-        "identical_results": identical,
+        "identical_results": identical, "load_average_1min_at_end": round(os.getloadavg()[0], 2),
         "note": "ray_s includes actor start-up and env/model builds, not ray.init (ray_init_s)",
     }
     print(json.dumps(out))

@@ -18,12 +18,7 @@ import numpy as np
 
 from etts.types import HistoryEntry, JointPair, Observation, Reasoning
 
-_WORDS = (
-    "TASK: put the bowl on the plate. PLAN: 1. locate the bowl 2. grasp the bowl 3. move to the plate "
-    "4. release. VISIBLE OBJECTS: bowl [60, 80, 120, 140], plate [150, 90, 210, 150]. SUBTASK: grasp "
-    "the bowl. SUBTASK REASONING: the gripper is above the bowl and open. MOVE: move down. MOVE "
-    "REASONING: the bowl is below the gripper. GRIPPER POSITION: [90, 100]."
-).split()
+_WORDS = ["TASK:", "put", "the", "bowl", "on", "the", "plate.", "PLAN:", "1.", "locate", "the", "bowl", "2.", "grasp", "the", "bowl", "3.", "move", "to", "the", "plate", "4.", "release.", "VISIBLE", "OBJECTS:", "bowl", "[60,", "80,", "120,", "140],", "plate", "[150,", "90,", "210,", "150].", "SUBTASK:", "grasp", "the", "bowl.", "SUBTASK", "REASONING:", "the", "gripper", "is", "above", "the", "bowl", "and", "open.", "MOVE:", "move", "down.", "MOVE", "REASONING:", "the", "bowl", "is", "below", "the", "gripper.", "GRIPPER", "POSITION:", "[90,", "100]."]
 
 
 def make_step(n: int, history: int, rng: np.random.Generator, size: int = 224) -> tuple:

@@ -43,6 +43,7 @@ def run_main(argv: list[str]) -> int:
     p.add_argument("--runner", choices=["local", "ray"], default="local")
     p.add_argument("--workers", type=int, default=None, help="parallel workers (ray runner; default: CPUs)")
     p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
+    p.add_argument("--gpus-per-worker", type=float, default=0.0, help="GPU share reserved per Ray worker")
     p.add_argument("--resume", action="store_true", help="skip episodes already in the store")
     p.add_argument("--retry-errors", action="store_true", help="with --resume, rerun episodes that failed")
     p.add_argument("--videos", type=int, default=None, metavar="K",
@@ -69,7 +70,8 @@ def run_main(argv: list[str]) -> int:
             if args.runner == "ray":
                 from etts.eval.ray_runner import run_ray
 
-                run_ray(plan, store, workers=args.workers, address=args.address, **kw)
+                run_ray(plan, store, workers=args.workers, address=args.address,
+                        gpus_per_worker=args.gpus_per_worker, **kw)
             else:
                 from etts.eval.runner import run_local
 

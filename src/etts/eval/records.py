@@ -1,4 +1,10 @@
-"""JSON-ready forms of the engine's records (for the results store and reports)."""
+"""JSON-ready forms of the engine's records (for the results store and reports).
+
+A step record lists each distinct reasoning trace once (`reasonings`: text, format, completeness,
+S_c and, where the env can tell, its ground-truth `label`) and every candidate with a
+`reasoning_id` into that list: with N actions per trace this keeps stores ~N times smaller than
+repeating the text per candidate.
+"""
 
 from __future__ import annotations
 
@@ -8,29 +14,35 @@ from typing import Any
 import numpy as np
 
 from etts.eval.labels import reasoning_label
-from etts.types import Candidate, Observation, StepRecord
+from etts.types import Candidate, Observation, Reasoning, StepRecord
 
 
 def _num(x: float | None) -> float | None:
+    """A JSON-safe score: 7 significant digits (plenty for analysis, half the bytes), NaN -> None."""
     if x is None:
         return None
     x = float(x)
-    return None if math.isnan(x) else (x if math.isfinite(x) else (1e308 if x > 0 else -1e308))
+    if math.isnan(x):
+        return None
+    return float(f"{x:.7g}") if math.isfinite(x) else (1e308 if x > 0 else -1e308)
 
 
-def candidate_dict(c: Candidate, label: bool | None = None) -> dict[str, Any]:
-    """One scored candidate; `label` is the reasoning's ground-truth correctness when known."""
-    out = {
+def candidate_dict(c: Candidate, reasoning_id: int) -> dict[str, Any]:
+    """One scored candidate; its trace is `record["reasonings"][reasoning_id]`."""
+    return {
         "batch": c.pair.batch,
         "index": c.pair.index,
-        "reasoning": c.pair.reasoning.text,
-        "reasoning_complete": c.pair.reasoning.complete,
+        "reasoning_id": reasoning_id,
         "action": np.asarray(c.pair.action, dtype=float).round(6).tolist(),
         "s_c": _num(c.s_c),
         "s_a": _num(c.s_a),
         "s_a_hat": _num(c.s_a_hat),
         "score": _num(c.score),
     }
+
+
+def reasoning_dict(r: Reasoning, s_c: float | None, label: bool | None) -> dict[str, Any]:
+    out: dict[str, Any] = {"text": r.text, "format": r.format, "complete": r.complete, "s_c": _num(s_c)}
     if label is not None:
         out["label"] = bool(label)
     return out
@@ -39,24 +51,37 @@ def candidate_dict(c: Candidate, label: bool | None = None) -> dict[str, Any]:
 def record_dict(rec: StepRecord, obs: Observation | None = None) -> dict[str, Any]:
     """Everything in a StepRecord, as plain JSON data.
 
-    With `obs` (the observation the decision was taken on), decision-step candidates carry the
-    ground-truth `label` of their reasoning where a labeler exists (`etts.eval.labels`).
+    With `obs` (the observation the decision was taken on), the traces of decision steps carry
+    their ground-truth `label` where a labeler exists (`etts.eval.labels`).
     """
     d = rec.decision
-    labels: dict[int, bool | None] = {}
-    if obs is not None and rec.is_decision_step:
-        for c in d.candidates:
-            key = id(c.pair.reasoning)
-            if key not in labels:
-                labels[key] = reasoning_label(obs, c.pair.reasoning)
+    ids: dict[int, int] = {}
+    reasonings: list[dict[str, Any]] = []
+    candidates = []
+    for c in d.candidates:
+        key = id(c.pair.reasoning)
+        if key not in ids:
+            ids[key] = len(reasonings)
+            label = reasoning_label(obs, c.pair.reasoning) if obs is not None and rec.is_decision_step else None
+            reasonings.append(reasoning_dict(c.pair.reasoning, c.s_c, label))
+        candidates.append(candidate_dict(c, ids[key]))
     return {
         "step": rec.step,
         "is_decision_step": rec.is_decision_step,
         "mode": d.mode,
         "executed": d.executed,
         "batches": d.batches,
-        "candidates": [candidate_dict(c, labels.get(id(c.pair.reasoning))) for c in d.candidates],
+        "reasonings": reasonings,
+        "candidates": candidates,
         "feedback": [{"batch": f.batch, "text": f.text, "raw": f.raw} for f in d.feedback],
         "calls": dict(rec.calls),
         "timings": {k: round(v, 7) for k, v in rec.timings.items()},
     }
+
+
+def candidate_reasoning(record: dict[str, Any], index: int) -> str:
+    """The reasoning text of candidate `index` (also for records that stored it per candidate)."""
+    c = record["candidates"][index]
+    if "reasoning_id" in c:
+        return str(record["reasonings"][c["reasoning_id"]]["text"])
+    return str(c.get("reasoning", ""))

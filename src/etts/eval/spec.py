@@ -39,8 +39,8 @@ from etts.config import (
     to_dict,
 )
 from etts.engine.strategies import EttsConfig, StrategyConfig
-from etts.eval.sweep import expand_sweep
 from etts.envs.base import EnvConfig
+from etts.eval.sweep import expand_sweep
 from etts.policies.base import PolicyConfig
 from etts.verifiers.base import ActionVerifierConfig, AdvisorConfig, ReasoningVerifierConfig
 from etts.verifiers.none import NoActionVerifier, NoAdvisor, NoReasoningVerifier

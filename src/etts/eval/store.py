@@ -184,22 +184,13 @@ class ResultsStore:
         return [dict(zip(cols, r, strict=True)) for r in self.conn.execute(q)]
 
     def candidate_labels(self) -> list[dict[str, Any]]:
-        """One row per distinct scored reasoning with a ground-truth label: (arm, s_c, label)."""
+        """One row per scored reasoning trace with a ground-truth label: (arm, s_c, label)."""
         q = """
-            SELECT d.arm, d.task, d.episode, d.step, json_extract(c.value, '$.batch'),
-                   json_extract(c.value, '$.reasoning'), json_extract(c.value, '$.s_c'),
-                   json_extract(c.value, '$.label')
-            FROM decisions d, json_each(d.record, '$.candidates') c
-            WHERE d.is_decision = 1 AND json_extract(c.value, '$.label') IS NOT NULL
-              AND json_extract(c.value, '$.s_c') IS NOT NULL"""
-        seen: set[tuple[Any, ...]] = set()
-        out = []
-        for arm, task, ep, step, batch, text, s_c, label in self.conn.execute(q):
-            key = (arm, task, ep, step, batch, text)
-            if key not in seen:
-                seen.add(key)
-                out.append({"arm": arm, "s_c": float(s_c), "label": bool(label)})
-        return out
+            SELECT d.arm, json_extract(r.value, '$.s_c'), json_extract(r.value, '$.label')
+            FROM decisions d, json_each(d.record, '$.reasonings') r
+            WHERE d.is_decision = 1 AND json_extract(r.value, '$.label') IS NOT NULL
+              AND json_extract(r.value, '$.s_c') IS NOT NULL"""
+        return [{"arm": a, "s_c": float(s_c), "label": bool(y)} for a, s_c, y in self.conn.execute(q)]
 
     def episode_records(self, key: EpisodeKey) -> list[dict[str, Any]]:
         """Every step record of one episode, in step order."""

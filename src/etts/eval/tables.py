@@ -88,7 +88,7 @@ def efficiency_table(summaries: Sequence[ArmSummary]) -> Table:
     base = next((s.baseline for s in summaries if s.baseline), None)
     headers = ["Arm", "SR (%)", "95% CI", "episodes", "mean steps", "decision ms mean", "p50", "p95",
                "step ms", "R samples/dec", "A samples/dec", "model calls/dec",
-               f"rel. SR vs {base}" if base else "rel. SR", "rel. latency" if base else "rel. latency", "errors"]
+               f"rel. SR vs {base}" if base else "rel. SR", "rel. latency", "errors"]
     rows = []
     for s in summaries:
         star = "*" if s.latency_scope != "decision" else ""

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from etts.eval.records import candidate_reasoning
 from etts.eval.store import EpisodeKey
 
 
@@ -67,7 +68,7 @@ def read_mp4(path: str | Path) -> list[np.ndarray]:
     """Decodes every frame of an MP4 file."""
     import imageio.v2 as imageio
 
-    reader = imageio.get_reader(path, format="FFMPEG")
+    reader: Any = imageio.get_reader(path, format="FFMPEG")
     try:
         return [np.asarray(f) for f in reader]
     finally:
@@ -139,7 +140,7 @@ def annotate_frames(
             last_decision = rec
         h, w = frame.shape[:2]
         scale = max(1, width // w)
-        scene = Image.fromarray(np.asarray(frame, dtype=np.uint8)).resize((w * scale, h * scale), Image.NEAREST)
+        scene = Image.fromarray(np.asarray(frame, dtype=np.uint8)).resize((w * scale, h * scale), Image.Resampling.NEAREST)
         panel_h = line_h * PANEL_LINES + STRIP_H + 12
         canvas = Image.new("RGB", (max(scene.width, width), scene.height + panel_h), BG)
         canvas.paste(scene, ((canvas.width - scene.width) // 2, 0))
@@ -171,7 +172,7 @@ def _header(i: int, rec: dict[str, Any] | None) -> str:
 def _reasoning(rec: dict[str, Any] | None) -> str:
     if rec is None or not rec["candidates"]:
         return ""
-    return str(rec["candidates"][rec["executed"]].get("reasoning", ""))
+    return candidate_reasoning(rec, rec["executed"])
 
 
 def annotate_video(

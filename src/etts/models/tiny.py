@@ -145,7 +145,7 @@ def tiny_config(tokenizer: PreTrainedTokenizerFast, hidden: int = 64, layers: in
     # M-RoPE splits head_dim/2 frequencies into (temporal, height, width) sections.
     half = head_dim // 2
     section = [half - 2 * (half // 3), half // 3, half // 3]
-    ids = {t: tokenizer.convert_tokens_to_ids(t) for t in QWEN_SPECIAL_TOKENS}
+    ids = {t: int(tokenizer.convert_tokens_to_ids(t)) for t in QWEN_SPECIAL_TOKENS}  # type: ignore[arg-type]
     text = {
         "hidden_size": hidden,
         "intermediate_size": 2 * hidden,
@@ -180,9 +180,6 @@ def tiny_config(tokenizer: PreTrainedTokenizerFast, hidden: int = 64, layers: in
         video_token_id=ids["<|video_pad|>"],
         vision_start_token_id=ids["<|vision_start|>"],
         vision_end_token_id=ids["<|vision_end|>"],
-        bos_token_id=ids["<|endoftext|>"],
-        eos_token_id=ids["<|im_end|>"],
-        pad_token_id=ids["<|endoftext|>"],
         tie_word_embeddings=True,
     )
 
@@ -204,17 +201,26 @@ def build_tiny_vlm(
     with gen:
         torch.manual_seed(seed)
         model = Qwen2_5_VLForConditionalGeneration(config)
-    model.generation_config.pad_token_id = config.pad_token_id
-    model.generation_config.eos_token_id = config.eos_token_id
+    text_cfg: Any = config.text_config
+    model.generation_config.pad_token_id = text_cfg.pad_token_id
+    model.generation_config.eos_token_id = text_cfg.eos_token_id
     return model.eval(), processor
 
 
 def save_tiny(model: Any, processor: Any, path: str | Path) -> Path:
     """Saves any model and processor in the standard HF folder layout; returns the folder."""
+    from transformers.utils import logging as hf_logging
+
     out = Path(path)
     out.mkdir(parents=True, exist_ok=True)
-    model.save_pretrained(out)
-    processor.save_pretrained(out)
+    bars = hf_logging.is_progress_bar_enabled()
+    hf_logging.disable_progress_bar()
+    try:
+        model.save_pretrained(out)
+        processor.save_pretrained(out)
+    finally:
+        if bars:
+            hf_logging.enable_progress_bar()
     if isinstance(processor, TinyQwenVLProcessor):  # marks the folder for `load_processor`
         meta = {"factory": "etts.models.tiny", "processor_class": type(processor).__name__}
         (out / "etts_tiny.json").write_text(json.dumps(meta, indent=2))

@@ -115,8 +115,17 @@ def load_model(checkpoint: str, *, dtype: str, device: str, trust_remote_code: b
         cls = tf.AutoModelForImageTextToText if cfg.model_type in mapping else tf.AutoModelForCausalLM
     model = cls.from_pretrained(checkpoint, **kwargs)
     model.to(resolve_device(device)).eval()
-    processor = tf.AutoProcessor.from_pretrained(checkpoint, trust_remote_code=trust_remote_code)
-    return model, processor
+    return model, load_processor(checkpoint, trust_remote_code)
+
+
+def load_processor(checkpoint: str, trust_remote_code: bool) -> Any:
+    """`AutoProcessor`, or the tiny-model factory's loader for folders it wrote."""
+    _, tf = require_hf()
+    from etts.models import tiny
+
+    if tiny.is_tiny_folder(checkpoint):  # its Qwen2.5-VL processor has no video slot
+        return tiny.load_processor(checkpoint)
+    return tf.AutoProcessor.from_pretrained(checkpoint, trust_remote_code=trust_remote_code)
 
 
 def resolve_device(device: str) -> str:
@@ -195,12 +204,16 @@ def sample(
         kwargs["pad_token_id"] = min(eos_ids)
     prompt_len = int(inputs["input_ids"].shape[1])
     outs: list[list[int]] = []
+    if temperature <= 0:  # greedy decoding is deterministic: decode once
+        batched, reps, n = True, n, 1
+    else:
+        reps = 1
     with torch.inference_mode():
         for k in [n] if batched else [1] * n:
             ids = model.generate(**inputs, num_return_sequences=k, **kwargs)
             for row in ids[:, prompt_len:].tolist():
                 outs.append(_strip(row, eos_ids))
-    return outs
+    return [o for o in outs for _ in range(reps)]
 
 
 def _strip(row: list[int], eos_ids: set[int]) -> list[int]:

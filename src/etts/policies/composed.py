@@ -149,7 +149,8 @@ class ComposedConfig(PolicyConfig):
     actor_prompt: Literal["subtask", "instruction"] = "subtask"
 
     def build(self, **context: Any) -> ComposedPolicy:
-        return ComposedPolicy(self.planner.build(**context), self.actor.build(**context), self.actor_prompt)
+        actor = self.actor.build(**{**context, "role": "actor"})  # adapters with a planner return the bare actor
+        return ComposedPolicy(self.planner.build(**context), actor, self.actor_prompt)
 
 
 class ComposedPolicy:

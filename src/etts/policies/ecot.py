@@ -119,7 +119,7 @@ class ECoTPolicy:
         )
         traces = []
         for ids in outs:
-            cut = _hf.cut_after(self.tokenizer, ids, ACTION_TAG)
+            cut = self._action_start(ids)
             body = self.tokenizer.decode(ids[:cut] if cut else ids, skip_special_tokens=True)
             trace = ("TASK: " + body.lstrip()).split(ACTION_TAG)[0].rstrip()
             if cut:
@@ -127,19 +127,35 @@ class ECoTPolicy:
             traces.append(ECOT.parse(trace))
         return traces
 
+    def _action_start(self, ids: list[int]) -> int | None:
+        """Index of the first action token: after ``ACTION:`` and any whitespace tokens."""
+        cut = _hf.cut_after(self.tokenizer, ids, ACTION_TAG)
+        if cut is None:
+            return None
+        lo, hi = _hf.action_token_range(self.vocab_size, self.config.n_action_bins)
+        while cut < len(ids) and not lo <= ids[cut] < hi:
+            if self.tokenizer.decode(ids[cut : cut + 1], skip_special_tokens=True).strip():
+                break
+            cut += 1
+        return cut
+
     def _remember(self, key: tuple[str, str], ids: list[int]) -> None:
         self._prefixes[key] = ids
         while len(self._prefixes) > 256:
             self._prefixes.popitem(last=False)
 
     def action_prefix(self, prompt_text: str, reasoning: Reasoning) -> list[int]:
-        """Token ids after the prompt that precede the action tokens: the trace, then ``ACTION:``."""
+        """Token ids after the prompt that precede the action tokens: the trace, then ``ACTION: ``.
+
+        For a trace this policy sampled, these are its own generated tokens; otherwise the text is
+        tokenized (as in training, where the action tokens follow ``"ACTION: "``).
+        """
         cached = self._prefixes.get((prompt_text, reasoning.text))
         if cached is not None:
             return cached
         body = reasoning.text.split(ACTION_TAG)[0].strip()
         body = body[len("TASK:") :] if body.startswith("TASK:") else " " + body
-        return list(self.tokenizer(f"{body} {ACTION_TAG}", add_special_tokens=False).input_ids)
+        return list(self.tokenizer(f"{body} {ACTION_TAG} ", add_special_tokens=False).input_ids)
 
     def sample_actions(
         self, obs: Observation, prompt: Prompt, reasoning: Reasoning, n: int, rng: np.random.Generator

@@ -59,7 +59,10 @@ class OpenPIConfig(PolicyConfig):
     extra: dict[str, Any] = field(default_factory=dict)
     planner: PlannerConfig = field(default_factory=FixedPlannerConfig)
 
-    def build(self, **context: Any) -> ComposedPolicy:
+    def build(self, **context: Any) -> ComposedPolicy | OpenPIActor:
+        """The actor behind its planner; the bare actor when built as a `composed` policy's actor."""
+        if context.get("role") == "actor":
+            return OpenPIActor(self)
         return ComposedPolicy(self.planner.build(**context), OpenPIActor(self), actor_prompt="subtask")
 
 
@@ -96,10 +99,11 @@ class OpenPIActor:
         names = list(obs.images)
         req: dict[str, Any] = dict(self.config.extra)
         for key, cam in self.config.images.items():
-            name = names[int(cam)] if cam.isdigit() and cam not in obs.images else cam
-            if name not in obs.images:
+            if cam.isdigit() and cam not in obs.images:
+                cam = names[int(cam)] if int(cam) < len(names) else ""
+            if cam not in obs.images:
                 continue  # e.g. no wrist camera in this env
-            img = np.asarray(obs.images[name])
+            img = np.asarray(obs.images[cam])
             if self.config.image_size:
                 img = image_tools.resize_with_pad(img, self.config.image_size, self.config.image_size)
             req[key] = image_tools.convert_to_uint8(img)

@@ -48,7 +48,7 @@ _TAG_RE = re.compile(
     + "|".join(re.escape(t) for t in sorted([t for t, _ in TAGS] + [ACTION_TAG], key=len, reverse=True))
     + ")"
 )
-_ALL_TAGS = tuple(t for t, _ in TAGS) + (ACTION_TAG,)
+_ALL_TAGS = (*tuple(t for t, _ in TAGS), ACTION_TAG)
 _PARTIAL_TAG_RE = re.compile(r"(?:^|\s)([A-Z][A-Z ]*:?)$")
 _BOX_RE = re.compile(r"([^\[\]]*?)\s*\[\s*(-?\d+)\s*,\s*(-?\d+)\s*,\s*(-?\d+)\s*,\s*(-?\d+)\s*\]")
 

@@ -137,7 +137,7 @@ def train_reward_model(
             opt.zero_grad()
             loss.backward()
             opt.step()
-            res.losses.append(float(loss))
+            res.losses.append(float(loss.detach()))
             step += 1
             if cfg.max_steps and step >= cfg.max_steps:
                 break
@@ -171,9 +171,10 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--high", type=float, nargs="+", help="action upper bounds (demo files; default: data max)")
     ap.add_argument("--candidates", type=int, default=8, help="candidates per demo step when synthesising")
     defaults = TrainConfig()
+    choices = {"finetune": ["head", "lora", "full"], "lora_impl": ["auto", "peft", "inhouse"]}
     for name, value in asdict(defaults).items():
         flag = "--" + name.replace("_", "-")
-        ap.add_argument(flag, type=type(value), default=value)
+        ap.add_argument(flag, type=type(value), default=value, choices=choices.get(name))
     args = ap.parse_args(argv)
     cfg = TrainConfig(**{k: getattr(args, k) for k in asdict(defaults)})
     data = load_preferences(args.data, np.random.default_rng(cfg.seed), args.low, args.high, args.candidates)

@@ -60,17 +60,21 @@ class LoRAHandle:
 
 def fold_adapters(model: nn.Module) -> nn.Module:
     """Replaces every adapted linear (in-house or peft) by its merged base layer, in place."""
+    tuner_types: tuple[type, ...] = ()
     try:
         from peft.tuners.tuners_utils import BaseTunerLayer
+
+        tuner_types = (BaseTunerLayer,)
     except ImportError:
-        BaseTunerLayer = ()  # type: ignore[assignment,misc]
+        pass
     for module in list(model.modules()):
         for name, child in list(module.named_children()):
             if isinstance(child, LoRALinear):
                 setattr(module, name, child.merged())
-            elif BaseTunerLayer and isinstance(child, BaseTunerLayer):
-                child.merge()
-                setattr(module, name, child.get_base_layer())
+            elif tuner_types and isinstance(child, tuner_types):
+                tuner: Any = child
+                tuner.merge()
+                setattr(module, name, tuner.get_base_layer())
     return model
 
 
@@ -97,7 +101,8 @@ def apply_lora(
                 raise ImportError("LoRA with impl=peft needs `pip install peft`") from None
         else:
             pattern = rf".*{scope}.*\.({'|'.join(targets)})$"
-            cfg = LoraConfig(r=rank, lora_alpha=alpha, target_modules=pattern, lora_dropout=0.0, bias="none")
+            cfg = LoraConfig(r=rank, lora_alpha=alpha,  # type: ignore[arg-type]
+                              target_modules=pattern, lora_dropout=0.0, bias="none")
             return LoRAHandle(model, "peft", get_peft_model(model, cfg))
     count = 0
     for name, module in list(model.named_modules()):

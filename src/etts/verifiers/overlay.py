@@ -50,7 +50,7 @@ def parse_boxes(fields: Mapping[str, Any]) -> list[tuple[str, list[float]]]:
 
 def parse_points(fields: Mapping[str, Any]) -> list[list[float]]:
     """Valid `[x, y]` entries of `fields["points"]`, in order."""
-    points = fields.get("points")
+    points: Any = fields.get("points")
     if isinstance(points, str | bytes) or not hasattr(points, "__iter__"):
         return []
     return [p for p in (_numbers(q, 2) for q in points) if p is not None]

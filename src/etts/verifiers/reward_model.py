@@ -85,7 +85,7 @@ class RewardModelConfig(ActionVerifierConfig):
 
     Attributes:
         path: the checkpoint folder.
-        device: `cpu`, `cuda`...
+        device: `auto` (CUDA when available), `cpu`, `cuda`...
         dtype: weights dtype; `auto` is bfloat16 on CUDA, float32 on CPU.
         use_reasoning: also show the reasoning trace (the paper's V_a(o, I, a) does not).
         prefix_cache: encode the shared observation/instruction prefix once per call.
@@ -93,7 +93,7 @@ class RewardModelConfig(ActionVerifierConfig):
     """
 
     path: str = "runs/action_verifier"
-    device: str = "cpu"
+    device: str = "auto"
     dtype: Literal["auto", "float32", "bfloat16", "float16"] = "auto"
     use_reasoning: bool = False
     prefix_cache: bool = True

@@ -49,6 +49,7 @@ class RewardNet(nn.Module):
         nn.init.normal_(self.head.weight, std=0.02)
         nn.init.zeros_(self.head.bias)
         self.head.to(model.device)
+        self._vision_cache: dict[bytes, torch.Tensor] = {}  # frozen-tower features while training
 
     @classmethod
     def create(cls, backbone: str, low: Any, high: Any, device: str = "cpu", dtype: str = "auto") -> RewardNet:
@@ -70,7 +71,10 @@ class RewardNet(nn.Module):
     def rewards(self, encs: list[Encoded], grad: bool = False) -> torch.Tensor:
         """Raw rewards (B,); `grad=True` runs a plain batch with autograd (training)."""
         if grad:
-            hidden = _last_hidden_plain(self.backbone, encs, self.backend.pad_id)
+            visual = getattr(getattr(self.backbone, "model", self.backbone), "visual", None)
+            frozen = visual is not None and not any(p.requires_grad for p in visual.parameters())
+            cache = self._vision_cache if frozen else None
+            hidden = _last_hidden_plain(self.backbone, encs, self.backend.pad_id, cache)
         else:
             with torch.no_grad():
                 hidden = self.backend.last_hidden(encs)
@@ -108,5 +112,5 @@ class RewardNet(nn.Module):
         model, processor = load_model(str(root / "backbone"), device, dtype)
         bins = ActionBins(tuple(meta["low"]), tuple(meta["high"]), int(meta["bins"]))
         net = cls(model, processor, bins, offset=int(meta["offset"]))
-        net.head.load_state_dict(torch.load(root / "reward_head.pt", map_location=device, weights_only=True))
+        net.head.load_state_dict(torch.load(root / "reward_head.pt", map_location=model.device, weights_only=True))
         return net.eval()

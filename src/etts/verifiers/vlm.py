@@ -22,6 +22,7 @@ import numpy as np
 from etts.backends.base import BackendError, Message, VLMBackend
 from etts.backends.config import TransformersBackendConfig, VLMBackendConfig
 from etts.config import knob
+from etts.engine.selection import clean_feedback
 from etts.registry import ADVISORS, REASONING_VERIFIERS
 from etts.types import HistoryEntry, JointPair, Observation, Reasoning
 from etts.verifiers import prompts as P
@@ -225,8 +226,6 @@ class VLMFeedbackAdvisor(_Recorder):
                 raise
             self._record(step=obs.step, ok=False, raw="", note=f"{type(e).__name__}: {e}")
             return ""
-        from etts.engine.selection import clean_feedback
-
         usable = clean_feedback(raw) is not None
         self._record(step=obs.step, ok=usable, raw=raw, note="" if usable else "empty or garbage feedback")
         return raw

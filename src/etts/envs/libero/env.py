@@ -25,10 +25,20 @@ from etts.types import Observation, StepResult, TaskSpec
 NOOP = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
 
 
+_SUITES: dict[str, Any] = {}
+
+
 def _benchmarks() -> dict[str, Any]:
     from libero.libero import benchmark
 
     return benchmark.get_benchmark_dict()
+
+
+def get_suite(name: str) -> Any:
+    """The (cached) LIBERO benchmark instance of suite `name`."""
+    if name not in _SUITES:
+        _SUITES[name] = _benchmarks()[name]()
+    return _SUITES[name]
 
 
 def parse_task(name: str) -> tuple[str, int]:
@@ -37,7 +47,7 @@ def parse_task(name: str) -> tuple[str, int]:
     suite, _, idx = name.partition("/")
     if suite not in suites:
         raise ValueError(f"unknown LIBERO suite {suite!r} in task {name!r}; valid suites: {', '.join(suites)}")
-    n = suites[suite]().n_tasks
+    n = get_suite(suite).n_tasks
     if not idx.isdigit() or int(idx) >= n:
         raise ValueError(f"unknown task {name!r}; valid tasks: {', '.join(f'{suite}/{i}' for i in range(n))}")
     return suite, int(idx)
@@ -71,7 +81,6 @@ class LiberoEnv:
             skybox=config.skybox,
             mesh_detail=config.mesh_detail,
         )
-        self._suite_cache: dict[str, Any] = {}
         self._task: str | None = None
         self._env: Any = None
         self._renderer: SceneRenderer | None = None
@@ -155,9 +164,7 @@ class LiberoEnv:
         return self._renderer
 
     def _suite(self, name: str) -> Any:
-        if name not in self._suite_cache:
-            self._suite_cache[name] = _benchmarks()[name]()
-        return self._suite_cache[name]
+        return get_suite(name)
 
     def _load(self, task: str, suite_name: str, idx: int) -> None:
         from libero.libero import get_libero_path
@@ -193,7 +200,8 @@ class LiberoEnv:
         gripper = np.array(env.sim.data.qpos[robot._ref_gripper_joint_pos_indexes])
         state = np.concatenate([eef_pos, quat_to_axis_angle(eef_quat), gripper]).astype(np.float32)
         privileged: dict[str, Any] = scene.state()
-        privileged.update(eef_pos=eef_pos, eef_quat=eef_quat, gripper_qpos=gripper)
+        eef_mat = np.array(env.sim.data.site_xmat[robot.eef_site_id]).reshape(3, 3)  # what OSC rotates
+        privileged.update(eef_pos=eef_pos, eef_quat=eef_quat, eef_mat=eef_mat, gripper_qpos=gripper)
         privileged["sim_state"] = env.sim.get_state().flatten()
         if self.config.segmentation:
             privileged["segmentation"] = scene.segmentation(renderer.segment(renderer.camera_id(CAMERAS["agentview"])))

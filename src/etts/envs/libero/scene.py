@@ -61,10 +61,14 @@ class Scene:
         for n in self.names:
             b = self.body_ids[n]
             c = self.corners(n)
+            mat = np.array(data.xmat[b]).reshape(3, 3)
+            local = (c - data.xpos[b]) @ mat
             objects[n] = {
                 "pos": np.array(data.xpos[b]),
                 "quat": np.array(data.xquat[b]),  # w, x, y, z
-                "corners": c,
+                "mat": mat,
+                "local_aabb": np.stack([local.min(0), local.max(0)]),  # in the body frame
+                "corners": c,  # 8 per geom, index = 4*sx + 2*sy + sz over signs (-, +)
                 "aabb": np.stack([c.min(0), c.max(0)]),
                 "fixture": n in self.fixtures,
             }
@@ -105,3 +109,20 @@ def _subtree_bodies(model: mujoco.MjModel) -> dict[int, set[int]]:
     for b in range(model.nbody - 1, 0, -1):  # children have larger ids than parents
         out[int(model.body_parentid[b])] |= out[b]
     return out
+
+
+ALIASES = {
+    "akita_black_bowl": "black bowl",
+    "glazed_rim_porcelain_ramekin": "ramekin",
+    "cookies": "cookie box",
+    "flat_stove": "stove",
+    "wooden_cabinet": "wooden cabinet",
+    "white_cabinet": "white cabinet",
+    "new_salad_dressing": "salad dressing",
+}
+
+
+def display_name(name: str) -> str:
+    """`akita_black_bowl_1` -> `black bowl`; region sites keep their object's name."""
+    base = name.rsplit("_", 1)[0] if name.rsplit("_", 1)[-1].isdigit() else name
+    return ALIASES.get(base, base.replace("_", " "))

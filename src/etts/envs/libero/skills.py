@@ -1,0 +1,279 @@
+"""Skills of the scripted LIBERO expert: small state machines over privileged state.
+
+A skill turns the scene into a `Command` (end-effector waypoint, gripper, finger axis) at every
+step. `plan_for` maps the BDDL goal predicates to skills.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from etts.envs.libero.scene import display_name
+
+OPEN, CLOSE = -1.0, 1.0
+
+
+@dataclass
+class Command:
+    """One control target. `axis`: horizontal finger-closing direction (None: keep orientation)."""
+
+    pos: np.ndarray
+    gripper: float
+    phase: str
+    axis: np.ndarray | None = None
+    mat: np.ndarray | None = None
+    speed: float = 1.0
+
+
+class Skill:
+    """Base: `step(priv) -> Command`; `done` once finished; `name` is the plan entry."""
+
+    name = ""
+    done = False
+    last_gripper = OPEN
+
+    def step(self, priv: dict[str, Any]) -> Command:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def subtask(self) -> str:
+        return self.name
+
+
+def _extent(o: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    return o["aabb"][0], o["aabb"][1]
+
+
+def _short_axis(corners: np.ndarray) -> np.ndarray | None:
+    """Horizontal direction of the object's smallest footprint extent (None when about round)."""
+    xy = corners[:, :2] - corners[:, :2].mean(0)
+    w, v = np.linalg.eigh(xy.T @ xy / len(xy))
+    return v[:, 0] if w[0] < 0.6 * w[1] else None
+
+
+def _boxes(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Oriented boxes from 8-corner groups: centres (G, 3), unit axes (G, 3, 3), half sizes (G, 3)."""
+    c = corners.reshape(-1, 8, 3)
+    center = c.mean(1)
+    half_vecs = np.stack([(c[:, 4] - c[:, 0]), (c[:, 2] - c[:, 0]), (c[:, 1] - c[:, 0])], axis=1) / 2.0
+    half = np.linalg.norm(half_vecs, axis=2)
+    axes = half_vecs / np.maximum(half[..., None], 1e-9)
+    return center, axes, half
+
+
+def _box_distance(boxes: list[tuple[np.ndarray, np.ndarray, np.ndarray]], p: np.ndarray) -> float:
+    """Distance from point `p` to the nearest of the boxes (0 inside)."""
+    best = np.inf
+    for center, axes, half in boxes:
+        local = np.einsum("gij,gj->gi", axes, p - center)
+        out = np.maximum(np.abs(local) - half, 0.0)
+        best = min(best, float(np.linalg.norm(out, axis=1).min()))
+    return best
+
+
+@dataclass
+class Place:
+    """Where a picked object goes: xy of its centre, and the height of its bottom at release."""
+
+    target: str
+    xy: np.ndarray
+    bottom_z: float
+    top_z: float
+
+
+class PickPlace(Skill):
+    """Pick `obj` (top grasp, or rim grasp for bowls) and release it over `place`.
+
+    Phases: approach, descend, grasp, lift, transport, lower, release, retreat. A grasp that did not
+    lift the object, or a drop in transit, restarts from `approach` (up to `retries` times).
+    """
+
+    def __init__(self, obj: str, place_fn: Any, name: str, target: str, retries: int = 3) -> None:
+        self.obj, self.place_fn, self.name, self.retries = obj, place_fn, name, retries
+        self.target = target
+        self._to("approach")
+        self.grasp: np.ndarray | None = None
+        self.axis: np.ndarray | None = None
+        self.offset = np.zeros(3)  # eef - object centre while held
+        self.carry_z = 0.0
+        self.obj_z0 = 0.0
+        self.done = False
+        self.last_gripper = OPEN
+
+    def subtask(self) -> str:
+        what = display_name(self.obj)
+        if self.phase in ("approach", "descend", "grasp", "lift"):
+            return f"pick up the {what}"
+        if self.phase == "transport":
+            return f"move the {what} to the {self.target}"
+        return f"place the {what} {self.name.split(' and place it ', 1)[-1]}"
+
+    def _plan_grasp(self, priv: dict[str, Any]) -> None:
+        o = priv["objects"][self.obj]
+        lo, hi = _extent(o)
+        center = (lo + hi) / 2.0
+        height = hi[2] - lo[2]
+        if "bowl" in self.obj:
+            self.grasp, self.axis = self._rim_grasp(priv, o)
+        else:
+            self.grasp = np.array([center[0], center[1], lo[2] + np.clip(0.6 * height, 0.012, max(0.012, height - 0.025))])
+            self.axis = _short_axis(o["corners"])
+        self.obj_z0 = float(o["pos"][2])
+
+    def _rim_grasp(self, priv: dict[str, Any], o: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        """A point on the bowl's wall below the rim, on the side with the most clearance.
+
+        Candidate rim points are taken in the bowl's body frame (bowls may sit tilted); each is
+        scored by the distance of the outer finger to other objects' boxes, then by height.
+        """
+        (llo, lhi), rot, pos = o["local_aabb"], o["mat"], o["pos"]
+        c = (llo + lhi) / 2.0
+        radius = 0.5 * min(lhi[0] - llo[0], lhi[1] - llo[1])
+        boxes = [_boxes(v["corners"]) for k, v in priv["objects"].items() if k != self.obj]
+        best: tuple[float, np.ndarray, np.ndarray] | None = None
+        for ang in np.linspace(0, 2 * np.pi, 24, endpoint=False):
+            d = np.array([np.cos(ang), np.sin(ang), 0.0])
+            p = pos + rot @ np.array([c[0] + (radius - 0.012) * d[0], c[1] + (radius - 0.012) * d[1], lhi[2] - 0.02])
+            radial = rot @ d
+            radial[2] = 0.0
+            radial /= np.linalg.norm(radial) + 1e-12
+            fingers = [p + radial * 0.03 + np.array([0, 0, dz]) for dz in (0.0, 0.03, 0.06)]
+            fingers += [p - radial * 0.03 + np.array([0, 0, dz]) for dz in (0.03, 0.06)]
+            clear = min((_box_distance(boxes, f) for f in fingers), default=1.0)
+            score = min(clear, 0.03) + 0.2 * p[2] - 0.002 * radial[0]
+            if best is None or score > best[0]:
+                best = (score, p, radial[:2])
+        assert best is not None
+        return best[1], best[2]
+
+    def _to(self, phase: str) -> None:
+        self.phase, self.t, self.trail, self.prev_q = phase, 0, [], None
+
+    def _stalled(self, eef: np.ndarray, window: int = 6, eps: float = 0.002) -> bool:
+        """True when the end effector moved less than `eps` over the last `window` steps of this phase."""
+        self.trail.append(eef.copy())
+        return self.t > window and float(np.linalg.norm(self.trail[-1] - self.trail[-window])) < eps
+
+    def _gripper_settled(self, priv: dict[str, Any]) -> bool:
+        q = np.asarray(priv["gripper_qpos"], dtype=np.float64)
+        settled = self.prev_q is not None and float(np.abs(q - self.prev_q).max()) < 2e-4
+        self.prev_q = q
+        return (self.t >= 5 and settled) or self.t >= 20
+
+    def step(self, priv: dict[str, Any]) -> Command:
+        self.t += 1
+        eef = priv["eef_pos"]
+        o = priv["objects"][self.obj]
+        if self.grasp is None:
+            self._plan_grasp(priv)
+        assert self.grasp is not None
+        g = self.grasp
+        if self.phase == "approach":
+            above = g + np.array([0.0, 0.0, 0.10])
+            if np.linalg.norm((above - eef)[:2]) < 0.012 and abs(above[2] - eef[2]) < 0.03 or self.t > 80:
+                self._to("descend")
+            return Command(above, OPEN, "approach", self.axis)
+        if self.phase == "descend":
+            if np.linalg.norm(g - eef) < 0.008 or self.t > 40 or self._stalled(eef):
+                self._to("grasp")
+            return Command(g, OPEN, "descend", self.axis, speed=0.6)
+        if self.phase == "grasp":
+            if self._gripper_settled(priv):
+                self.offset = eef - o["pos"]
+                place = self.place_fn(priv)
+                obj_bottom = o["aabb"][0][2]
+                self.carry_z = max(g[2] + 0.12, place.top_z + 0.04 + (eef[2] - obj_bottom))
+                self._to("lift")
+            self.last_gripper = CLOSE
+            return Command(g, CLOSE, "grasp", self.axis)
+        return self._carry(priv, eef, o)
+
+    def _carry(self, priv: dict[str, Any], eef: np.ndarray, o: dict[str, Any]) -> Command:
+        held = np.linalg.norm(eef - o["pos"] - self.offset) < 0.04
+        if self.phase in ("lift", "transport", "lower") and not held and (self.phase != "lift" or self.t > 15):
+            return self._retry(eef)
+        place = self.place_fn(priv)
+        if self.phase == "lift":
+            target = np.array([eef[0], eef[1], self.carry_z])
+            if self.carry_z - eef[2] < 0.03:
+                self._to("transport")
+            return Command(target, CLOSE, "lift", self.axis)
+        obj_goal_xy = place.xy
+        eef_goal_xy = obj_goal_xy + (eef - o["pos"])[:2]
+        if self.phase == "transport":
+            target = np.array([*eef_goal_xy, self.carry_z])
+            if np.linalg.norm((target - eef)[:2]) < 0.01 or self.t > 120:
+                self._to("lower")
+            return Command(target, CLOSE, "transport", self.axis)
+        if self.phase == "lower":
+            release_z = place.bottom_z + (eef[2] - o["aabb"][0][2]) + 0.01
+            target = np.array([*eef_goal_xy, release_z])
+            if eef[2] - release_z < 0.01 or self.t > 40 or self._stalled(eef):
+                self._to("release")
+            return Command(target, CLOSE, "lower", self.axis, speed=0.6)
+        if self.phase == "release":
+            if self.t >= 8:
+                self._to("retreat")
+            self.last_gripper = OPEN
+            return Command(eef.copy(), OPEN, "release", self.axis)
+        target = np.array([eef[0], eef[1], self.carry_z])
+        if self.carry_z - eef[2] < 0.03 or self.t > 30:
+            self.done = True
+        return Command(target, OPEN, "retreat", self.axis)
+
+    def _retry(self, eef: np.ndarray) -> Command:
+        self.retries -= 1
+        self.grasp = None
+        self._to("approach" if self.retries >= 0 else "retreat")
+        self.last_gripper = OPEN
+        return Command(eef + np.array([0.0, 0.0, 0.05]), OPEN, "approach")
+
+
+def _place_in_region(site: str, container: str | None):
+    """Place over region `site` (inside `container`'s rim if given)."""
+
+    def fn(priv: dict[str, Any]) -> Place:
+        s = priv["sites"][site]
+        top = priv["objects"][container]["aabb"][1][2] if container else s["pos"][2] + s["size"][2]
+        bottom = top + 0.01 if container else s["pos"][2] + 0.01
+        return Place(target=container or site, xy=s["pos"][:2].copy(), bottom_z=bottom, top_z=top)
+
+    return fn
+
+
+def _place_on_object(target: str):
+    def fn(priv: dict[str, Any]) -> Place:
+        lo, hi = priv["objects"][target]["aabb"]
+        return Place(target=target, xy=(lo[:2] + hi[:2]) / 2.0, bottom_z=hi[2] + 0.005, top_z=hi[2])
+
+    return fn
+
+
+def plan_for(priv: dict[str, Any]) -> list[Skill]:
+    """Skills for the task's goal predicates; raises NotImplementedError for unsupported goals."""
+    skills: list[Skill] = []
+    objects, sites = priv["objects"], priv["sites"]
+    for pred in priv["goal"]:
+        op, *args = [a.lower() for a in pred]
+        if op in ("in", "on") and len(args) == 2 and args[0] in objects:
+            obj, target = args
+            what = display_name(obj)
+            if target in objects:
+                place = _place_on_object(target)
+                where = display_name(target)
+                name = f"pick up the {what} and place it on the {where}"
+            elif target in sites:
+                container = next((k for k in objects if target.startswith(k + "_")), None)
+                movable_container = container is not None and not objects[container]["fixture"]
+                place = _place_in_region(target, container if movable_container else None)
+                prep = "in" if op == "in" else "on"
+                where = display_name(container or target)
+                name = f"pick up the {what} and place it {prep} the {where}"
+            else:
+                raise NotImplementedError(f"no skill for goal {pred}")
+            skills.append(PickPlace(obj, place, name, where))
+        else:
+            raise NotImplementedError(f"no skill for goal {pred}")
+    return skills

@@ -1,0 +1,122 @@
+"""`etts report`: Markdown + self-contained HTML with valid tables, PNGs and MP4s."""
+
+from __future__ import annotations
+
+import base64
+import io
+import re
+from html.parser import HTMLParser
+
+import pytest
+from PIL import Image
+
+from etts.cli import main
+from etts.eval.report import write_report
+from etts.eval.videos import read_mp4
+
+VOID = {"meta", "img", "br", "hr", "link", "input", "source"}
+
+
+class _Checker(HTMLParser):
+    """Fails on unbalanced tags; collects data URIs of images and videos."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.stack: list[str] = []
+        self.images: list[bytes] = []
+        self.videos: list[bytes] = []
+        self.bold: list[str] = []
+        self._in_b = False
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "img":
+            self.images.append(base64.b64decode(a["src"].removeprefix("data:image/png;base64,")))
+            assert a["src"].startswith("data:image/png;base64,")
+        if tag == "video":
+            assert a["src"].startswith("data:video/mp4;base64,")
+            self.videos.append(base64.b64decode(a["src"].split(",", 1)[1]))
+        if tag == "b":
+            self._in_b = True
+        if tag not in VOID:
+            self.stack.append(tag)
+
+    def handle_endtag(self, tag):
+        assert self.stack and self.stack[-1] == tag, f"unbalanced </{tag}> after {self.stack[-3:]}"
+        self.stack.pop()
+        if tag == "b":
+            self._in_b = False
+
+    def handle_data(self, data):
+        if self._in_b:
+            self.bold.append(data)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    rc = main(["run", "default", "--out", str(out), "--episodes", "2", "--videos", "1", "--no-progress",
+               "--set", "tasks=[tabletop/0, tabletop/1]"])
+    assert rc == 0
+    return out
+
+
+def test_run_writes_the_report(run_dir):
+    assert (run_dir / "report.md").is_file() and (run_dir / "report.html").is_file()
+
+
+def test_html_is_self_contained_and_parses(run_dir, tmp_path):
+    page = (run_dir / "report.html").read_text()
+    assert not re.search(r'src="(?!data:)', page)  # nothing fetched from outside the page
+    c = _Checker()
+    c.feed(page)
+    c.close()
+    assert c.stack == []
+    assert len(c.images) == 2  # SR vs latency, reliability (no sweep here)
+    for png in c.images:
+        Image.open(io.BytesIO(png)).verify()
+    assert len(c.videos) == 10  # one annotated rollout per arm
+    (tmp_path / "v.mp4").write_bytes(c.videos[0])
+    frames = read_mp4(tmp_path / "v.mp4")
+    assert len(frames) > 5 and frames[0].shape[0] > 64  # scene upscaled plus the annotation panel
+    assert c.bold  # best-of-column cells
+
+
+def test_markdown_has_paper_tables_and_files(run_dir):
+    md = (run_dir / "report.md").read_text()
+    for heading in ("## Success rate by task", "## Ablations", "## Efficiency", "## Verifier diagnostics", "## Rollouts"):
+        assert heading in md
+    main_table = md.split("## Success rate by task")[1].split("##")[0]
+    assert "| Method | tabletop/0 | tabletop/1 | Average |" in main_table
+    assert "| etts |" in main_table and "| wo_feedback |" not in main_table
+    assert "| wo_feedback |" in md.split("## Ablations")[1].split("## Efficiency")[0]
+    assert "**" in main_table
+    for rel in re.findall(r"\]\(([^)]+\.(?:png|mp4))\)", md):
+        assert (run_dir / rel).is_file(), rel
+    for png in (run_dir / "report_files").glob("*.png"):
+        with Image.open(png) as im:
+            im.verify()
+    assert "AUROC" in md and "reasoning label" in md
+
+
+def test_sweep_report_has_a_plot_per_axis(tmp_path):
+    out = tmp_path / "sweep"
+    rc = main(["run", "sweeps/epsilon", "--out", str(out), "--episodes", "1", "--no-progress",
+               "--set", "tasks=[tabletop/0]"])
+    assert rc == 0
+    md = (out / "report.md").read_text()
+    assert "## Parameter sweeps" in md and "etts[epsilon=0.7]" in md
+    with Image.open(out / "report_files" / "sweep_etts_epsilon.png") as im:
+        assert im.size[0] > 300
+
+
+def test_report_command_on_a_missing_dir(tmp_path, capsys):
+    assert main(["report", str(tmp_path / "nope")]) == 2
+    assert "results.sqlite" in capsys.readouterr().err
+
+
+def test_report_command_rewrites(run_dir, capsys):
+    assert main(["report", str(run_dir)]) == 0
+    assert "report.html" in capsys.readouterr().out
+    md, page = write_report(run_dir, max_videos=0)
+    assert "## Rollouts" not in md.read_text()

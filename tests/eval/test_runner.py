@@ -1,0 +1,174 @@
+"""The local runner: error episodes, resume after kill -9, videos, models shared between arms."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pytest
+
+from etts.cli import main
+from etts.eval.runner import EpisodeWorker, run_local
+from etts.eval.spec import load_plan
+from etts.eval.store import ResultsStore
+from etts.eval.videos import read_mp4
+from etts.policies.tabletop import TabletopScriptedConfig, TabletopScriptedPolicy
+from etts.registry import POLICIES
+from etts.types import Observation, Prompt, Reasoning
+
+BUILDS: list[str] = []
+
+
+@POLICIES.register("test_flaky")
+@dataclass
+class FlakyConfig(TabletopScriptedConfig):
+    """The scripted tabletop policy, crashing from step `at_step` on tasks whose instruction has `fail_on`."""
+
+    fail_on: str = "\x00never"
+    at_step: int = 3
+
+    def build(self, **context: Any) -> FlakyPolicy:
+        BUILDS.append(self.fail_on)
+        return FlakyPolicy(self)
+
+
+class FlakyPolicy(TabletopScriptedPolicy):
+    config: FlakyConfig
+
+    def sample_reasoning(self, obs: Observation, prompt: Prompt, n: int, rng: np.random.Generator) -> list[Reasoning]:
+        if self.config.fail_on in obs.instruction and obs.step >= self.config.at_step:
+            raise RuntimeError("simulated model crash")
+        return super().sample_reasoning(obs, prompt, n, rng)
+
+
+def _plan(tmp_path, *sets, episodes=2):
+    return load_plan("tabletop", ["policy.type=test_flaky", *sets], episodes=episodes, out=str(tmp_path))
+
+
+def test_error_episodes_are_recorded_with_traceback_and_the_run_goes_on(tmp_path):
+    env_tasks = EpisodeWorker(_plan(tmp_path).arms).tasks("etts")
+    bad = env_tasks[1][1]
+    plan = _plan(tmp_path, f"policy.fail_on='{bad.instruction}'")
+    with ResultsStore(tmp_path / "results.sqlite") as store:
+        run_local(plan, store, progress=False)
+        eps = store.episodes()
+        errors = [e for e in eps if e["status"] == "error"]
+        assert len(eps) == 8 and {e["task"] for e in errors} == {bad.name} and len(errors) == 2
+        assert all("RuntimeError: simulated model crash" in e["error"] and "Traceback" in e["error"] for e in errors)
+        assert all(e["error"] is None and e["steps"] > 3 for e in eps if e["status"] == "ok")
+        # resume keeps failures; --retry-errors reruns exactly those
+        assert run_local(plan, store, resume=True, progress=False) == []
+        fixed = _plan(tmp_path)
+        rerun = run_local(fixed, store, resume=True, retry_errors=True, progress=False)
+        assert sorted((r.key.task, r.key.episode) for r in rerun) == [(bad.name, 0), (bad.name, 1)]
+        assert all(e["status"] == "ok" for e in store.episodes()) and len(store.episodes()) == 8
+
+
+def test_models_are_built_once_per_worker_and_shared_by_arms(tmp_path):
+    BUILDS.clear()
+    cfg = tmp_path / "two.yaml"
+    cfg.write_text("include: tabletop.yaml\npolicy: {type: test_flaky}\ntasks: [tabletop/0]\n"
+                   "arms:\n  - {name: a, set: {strategy.epsilon: 0.0}}\n  - {name: b, set: {strategy.epsilon: 0.3}}\n")
+    plan = load_plan(cfg, episodes=3)
+    with ResultsStore(tmp_path / "r.sqlite") as store:
+        run_local(plan, store, progress=False)
+        assert len(store.episodes()) == 6
+    assert len(BUILDS) == 1
+
+
+def _count(db) -> int:
+    try:
+        con = sqlite3.connect(db, timeout=5)
+        try:
+            return int(con.execute("SELECT COUNT(*) FROM episodes").fetchone()[0])
+        finally:
+            con.close()
+    except sqlite3.OperationalError:
+        return 0
+
+
+def _kill_when(proc: subprocess.Popen, db, at_least: int, timeout: float = 90.0) -> int:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        n = _count(db)
+        if n >= at_least:
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+            return n
+        time.sleep(0.02)
+    raise AssertionError(f"run ended or stalled before {at_least} episodes (rc={proc.poll()})")
+
+
+def test_resume_after_kill_9_runs_every_episode_exactly_once(tmp_path):
+    out = tmp_path / "killed"
+    args = ["run", "tabletop", "--out", str(out), "--episodes", "6", "--no-progress", "--no-report"]
+    db = out / "results.sqlite"
+    for at_least in (3, 10):  # killed twice, at different points
+        extra = ["--resume"] if db.exists() else []
+        proc = subprocess.Popen([sys.executable, "-m", "etts.cli", *args, *extra],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        _kill_when(proc, db, at_least)
+    assert 0 < _count(db) < 24
+    assert main([*args, "--resume"]) == 0
+    ref = tmp_path / "ref"
+    assert main(["run", "tabletop", "--out", str(ref), "--episodes", "6", "--no-progress", "--no-report"]) == 0
+    con, con_ref = sqlite3.connect(db), sqlite3.connect(ref / "results.sqlite")
+    q = "SELECT arm, task, episode, seed, success, steps, status FROM episodes ORDER BY arm, task, episode"
+    rows = con.execute(q).fetchall()
+    assert len(rows) == 24 and len({r[:4] for r in rows}) == 24
+    assert rows == con_ref.execute(q).fetchall()  # same results as an uninterrupted run
+    # no partial episodes: every episode has exactly one step row per control step
+    per_ep = dict(((a, t, e), n) for a, t, e, n in con.execute(
+        "SELECT arm, task, episode, COUNT(*) FROM decisions GROUP BY arm, task, episode"))
+    assert all(per_ep[(a, t, e)] == steps for a, t, e, _s, _ok, steps, _st in rows)
+    assert con.execute("SELECT COUNT(*) FROM decisions").fetchone()[0] == sum(r[5] for r in rows)
+
+
+def test_videos_of_the_first_k_episodes(tmp_path):
+    plan = load_plan("tabletop", ["tasks=[tabletop/0, tabletop/2]", "videos=1"], episodes=2, out=str(tmp_path))
+    with ResultsStore(tmp_path / "results.sqlite") as store:
+        run_local(plan, store, progress=False)
+        eps = store.episodes()
+    with_video = [e for e in eps if e["video"]]
+    assert sorted((e["task"], e["episode"]) for e in with_video) == [("tabletop/0", 0), ("tabletop/2", 0)]
+    for e in with_video:
+        frames = read_mp4(tmp_path / e["video"])
+        assert len(frames) == e["steps"] + 1 and frames[0].shape == (64, 64, 3)
+        assert np.ptp(np.asarray(frames[0], dtype=int)) > 50  # a real picture, not a blank frame
+    assert not list(tmp_path.rglob("*.part"))
+    con = sqlite3.connect(tmp_path / "results.sqlite")
+    assert "mp4" not in str(con.execute("SELECT typeof(record) FROM decisions LIMIT 1").fetchone())
+
+
+def test_store_from_the_first_schema_is_migrated(tmp_path):
+    db = tmp_path / "results.sqlite"
+    con = sqlite3.connect(db)
+    con.executescript(
+        "CREATE TABLE episodes (arm TEXT NOT NULL, task TEXT NOT NULL, episode INTEGER NOT NULL, seed INTEGER NOT NULL,"
+        " success INTEGER, steps INTEGER, status TEXT NOT NULL, wall_s REAL, decisions INTEGER, calls TEXT, error TEXT,"
+        " instruction TEXT, finished_at TEXT DEFAULT CURRENT_TIMESTAMP, PRIMARY KEY (arm, task, episode, seed));"
+        "CREATE TABLE arms (name TEXT PRIMARY KEY, config TEXT NOT NULL);"
+        "INSERT INTO episodes (arm, task, episode, seed, success, steps, status) VALUES ('etts','tabletop/0',0,42,1,5,'ok');"
+    )
+    con.commit()
+    con.close()
+    plan = load_plan("tabletop", ["tasks=[tabletop/0]"], episodes=2)
+    with ResultsStore(db) as store:
+        done = run_local(plan, store, resume=True, progress=False)
+        assert [(r.key.episode) for r in done] == [1]
+        assert {e["episode"]: e["video"] for e in store.episodes()} == {0: None, 1: None}
+        assert store.arms()[0]["meta"]["family"] == "etts"
+
+
+@pytest.mark.parametrize("flag", ["--resume", "--retry-errors"])
+def test_cli_flags_exist(flag, capsys):
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    assert flag in capsys.readouterr().out

@@ -1,0 +1,97 @@
+"""`sweep:` expansion into arms, and the bundled sweep presets."""
+
+from __future__ import annotations
+
+import pytest
+
+from etts.config import BUNDLED_DIR, ConfigError
+from etts.eval.spec import load_plan
+from etts.eval.sweep import budget_split, expand_sweep
+
+
+def test_scalar_axes_form_a_grid_in_key_order():
+    pts = expand_sweep({"strategy.epsilon": [0.1, 0.2], "strategy.history": [1, 3, 5]})
+    assert [p.label for p in pts][:4] == ["epsilon=0.1,history=1", "epsilon=0.1,history=3",
+                                          "epsilon=0.1,history=5", "epsilon=0.2,history=1"]
+    assert len(pts) == 6
+    assert pts[-1].overrides == {"strategy.epsilon": 0.2, "strategy.history": 5}
+    assert pts[-1].values == {"epsilon": 0.2, "history": 5}
+
+
+def test_mapping_axis_sets_keys_together():
+    pts = expand_sweep({"ratio": [{"strategy.reasoning_samples": 10, "strategy.action_samples": 50},
+                                  {"strategy.reasoning_samples": 30, "strategy.action_samples": 30}]})
+    assert [p.label for p in pts] == ["ratio=10/50", "ratio=30/30"]
+    assert pts[0].overrides == {"strategy.reasoning_samples": 10, "strategy.action_samples": 50}
+    assert expand_sweep({})[0].label == ""
+
+
+@pytest.mark.parametrize(
+    ("sweep", "message"),
+    [
+        ({"strategy.epsilon": []}, "non-empty list"),
+        ({"strategy.epsilon": 0.1}, "non-empty list"),
+        ({"epsilon": [0.1]}, "dotted config key"),
+        ({"r": [{"strategy.history": 1}, 3]}, "every value is a mapping"),
+        ({"strategy.history": [1], "verifier.history": [2]}, "short name"),
+    ],
+)
+def test_bad_sweeps_are_refused(sweep, message):
+    with pytest.raises(ConfigError, match=message):
+        expand_sweep(sweep)
+
+
+def test_budget_split_keeps_the_budget():
+    out = budget_split(60, [(1, 5), (1, 2), (1, 1), (2, 1), (5, 1)])
+    assert [(o["strategy.reasoning_samples"], o["strategy.action_samples"]) for o in out] == [
+        (10, 50), (20, 40), (30, 30), (40, 20), (50, 10)]
+
+
+def test_load_plan_expands_arm_sweeps_and_validates_each_point(tmp_path):
+    cfg = tmp_path / "s.yaml"
+    cfg.write_text(
+        "include: tabletop.yaml\nbaseline: base\n"
+        "arms:\n  - {name: base, include: [strategies/base.yaml]}\n"
+        "  - {name: etts, include: [strategies/etts.yaml], sweep: {strategy.epsilon: [0.0, 0.3]}}\n"
+    )
+    plan = load_plan(cfg)
+    assert list(plan.arms) == ["base", "etts[epsilon=0]", "etts[epsilon=0.3]"]
+    assert plan.arms["etts[epsilon=0.3]"].strategy.epsilon == 0.3
+    assert plan.arms["etts[epsilon=0]"].strategy.interval == 2  # all_arms still applies
+    assert plan.meta["etts[epsilon=0.3]"].group == "sweep" and plan.meta["etts[epsilon=0.3]"].family == "etts"
+    assert plan.meta["etts[epsilon=0.3]"].sweep == {"epsilon": 0.3}
+    assert plan.baseline == "base"
+    cfg.write_text(cfg.read_text().replace("[0.0, 0.3]", "[0.2, 1.5]"))
+    with pytest.raises(ConfigError, match=r"arm 'etts'.*strategy.epsilon must be in \[0, 1\], got 1.5"):
+        load_plan(cfg)
+
+
+def test_top_level_sweep_expands_the_single_arm():
+    plan = load_plan("tabletop", ["sweep={strategy.history: [1, 10]}"])
+    assert list(plan.arms) == ["etts[history=1]", "etts[history=10]"]
+    assert plan.arms["etts[history=10]"].strategy.history == 10
+
+
+def test_unknown_baseline_is_an_error():
+    with pytest.raises(ConfigError, match="baseline: no arm named 'nope'"):
+        load_plan("default", ["baseline=nope"])
+
+
+def test_default_groups_and_reference():
+    plan = load_plan("default")
+    assert plan.meta["wo_feedback"].group == "ablation" and plan.meta["robomonkey"].group == "method"
+    assert plan.baseline == "base" and plan.reference == "etts"
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in (BUNDLED_DIR / "sweeps").glob("*.yaml")))
+def test_bundled_sweep_presets_load(name):
+    plan = load_plan(f"sweeps/{name}")
+    swept = [a for a, m in plan.meta.items() if m.group == "sweep"]
+    assert "base" in plan.arms and len(swept) >= 5
+    assert len({plan.meta[a].family for a in swept}) == 1
+
+
+def test_ratio_preset_is_a_fixed_budget_of_60():
+    plan = load_plan("sweeps/ratio")
+    budgets = {c.strategy.reasoning_samples + c.strategy.action_samples for a, c in plan.arms.items() if a != "base"}
+    assert budgets == {60}

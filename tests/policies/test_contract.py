@@ -1,0 +1,84 @@
+"""The `ReasoningPolicy` contract, over every registered policy, each against the nearest real thing.
+
+A new adapter must add a builder to `BUILDERS` (the completeness test fails otherwise): a
+config that builds it offline plus an observation it can act on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+
+from etts.policies.composed import ComposedConfig, HFPlannerConfig
+from etts.policies.ecot import ECoTConfig
+from etts.policies.er1 import ER1Config
+from etts.policies.molmoact import MolmoActConfig
+from etts.policies.openpi import OpenPIConfig
+from etts.protocols import ReasoningPolicy
+from etts.reasoning import format_names
+from etts.registry import POLICIES
+from etts.types import Observation, Prompt, Reasoning
+from tests.policies.common import observation, pinhole
+from tests.policies.openpi_server import LoopbackServer, NoisyChunkPolicy
+
+# openpi-client 0.1.2 opens its connection without a context manager; websockets 17 warns about it.
+pytestmark = pytest.mark.filterwarnings("ignore:connect\\(\\) must be used:DeprecationWarning")
+
+HF = {"dtype": "float32", "device": "cpu", "trust_remote_code": False}
+
+
+def _hf_obs(ctx: dict[str, Any]) -> Observation:
+    cam = pinhole(256, 256, depth=np.full((256, 256), 0.9))
+    return observation(ctx["image"], cameras={"agentview": cam})
+
+
+def _tabletop(ctx: dict[str, Any]) -> tuple[Any, Observation]:
+    from etts.envs.tabletop import TabletopEnv
+
+    return POLICIES.get("tabletop_scripted")(), TabletopEnv().reset("tabletop/0", 0, 0)
+
+
+BUILDERS: dict[str, Callable[[dict[str, Any]], tuple[Any, Observation]]] = {
+    "ecot": lambda c: (ECoTConfig(checkpoint=c["ckpt"], image_placeholder="<image>", max_reasoning_tokens=24, **HF),
+                       _hf_obs(c)),
+    "molmoact": lambda c: (MolmoActConfig(checkpoint=c["ckpt"], image_in_chat=True, nest_images=False,
+                                          max_reasoning_tokens=24, max_action_tokens=24, **HF), _hf_obs(c)),
+    "er1": lambda c: (ER1Config(checkpoint=c["ckpt"], max_new_tokens=24, **HF), _hf_obs(c)),
+    "openpi": lambda c: (OpenPIConfig(port=c["port"]), _hf_obs(c)),
+    "composed": lambda c: (ComposedConfig(planner=HFPlannerConfig(checkpoint=c["ckpt"], max_new_tokens=8,
+                                                                 dtype="float32", device="cpu"),
+                                          actor=OpenPIConfig(port=c["port"])), _hf_obs(c)),
+    "tabletop_scripted": _tabletop,
+}
+
+
+def test_every_registered_policy_has_a_contract_builder():
+    # `test_*` names are test doubles that other test modules register (e.g. a crashing policy).
+    shipped = {n for n in POLICIES.names() if not n.startswith("test_")}
+    assert shipped <= set(BUILDERS), shipped - set(BUILDERS)
+
+
+@pytest.fixture(scope="module")
+def server():
+    with LoopbackServer(NoisyChunkPolicy(horizon=3)) as s:
+        yield s
+
+
+@pytest.mark.parametrize("name", sorted(BUILDERS))
+def test_contract(name, checkpoint, image, server):
+    cfg, obs = BUILDERS[name]({"ckpt": str(checkpoint), "image": image, "port": server.port})
+    assert cfg.type == name
+    policy = cfg.build()
+    assert isinstance(policy, ReasoningPolicy)
+    assert policy.reasoning_format in [*format_names(), "tabletop"]
+    policy.reset()
+    for prompt in (Prompt(obs.instruction), Prompt(obs.instruction, "Align the gripper first.", "previous")):
+        traces = policy.sample_reasoning(obs, prompt, 2, np.random.default_rng(0))
+        assert len(traces) == 2 and all(isinstance(t, Reasoning) for t in traces)
+        assert all(t.format == policy.reasoning_format and t.complete == (not t.missing) for t in traces)
+        acts = policy.sample_actions(obs, prompt, traces[0], 3, np.random.default_rng(0))
+        assert acts.shape[0] == 3 and acts.shape[-1] == policy.action_dim and acts.ndim in (2, 3)
+        assert np.all(np.isfinite(acts))

@@ -1,0 +1,89 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from etts.config import parse_component
+from etts.train.action_verifier import TrainConfig, main, pair_accuracy, train_reward_model
+from etts.train.lora import LoRALinear, apply_lora, fold_adapters
+from etts.train.pairs import synthesize_preferences
+from etts.verifiers.base import ActionVerifierConfig
+from etts.verifiers.reward_net import RewardNet
+
+LOW, HIGH = -np.ones(3), np.ones(3)
+
+
+def _pool(samples=6, seed=0):
+    rng = np.random.default_rng(seed)
+    imgs = rng.integers(0, 256, (samples, 56, 56, 3), dtype=np.uint8)
+    instr = np.array(["pick up the bowl", "open the drawer"] * (samples // 2))
+    experts = np.tile([0.5, -0.5, 0.2], (samples, 1))
+    return synthesize_preferences(imgs, instr, experts, rng, LOW, HIGH, n_candidates=5, max_pairs=6)
+
+
+def test_loss_falls_and_pair_accuracy_rises_on_a_fixed_pool():
+    data = _pool()
+    cfg = TrainConfig(backbone="tiny:32", epochs=3, lr=5e-3, finetune="lora", lora_impl="inhouse",
+                      batch_pairs=8, val_fraction=0.0, seed=0)
+    net, res = train_reward_model(data, cfg)
+    steps = len(res.losses) // cfg.epochs
+    first, last = np.mean(res.losses[:steps]), np.mean(res.losses[-steps:])
+    assert last < first - 0.03, (first, last)
+    assert res.train_acc[-1] > res.train_acc[0] + 0.1, res.train_acc
+    assert not any(isinstance(m, LoRALinear) for m in net.backbone.modules())  # merged at the end
+
+
+def test_lora_adapters_start_as_identity_and_fold_exactly():
+    import copy
+
+    from tests.backends.helpers import tiny
+
+    model, proc = tiny()
+    model = copy.deepcopy(model)
+    net = RewardNet(model, proc, __import__("etts.verifiers.reward_model", fromlist=["ActionBins"]).ActionBins(
+        tuple(LOW), tuple(HIGH)))
+    img = np.zeros((56, 56, 3), np.uint8)
+    acts = np.random.default_rng(0).uniform(-1, 1, (3, 3))
+    before = net.score(img, "open the drawer", acts)
+    handle = apply_lora(net.backbone, rank=4, impl="inhouse")
+    np.testing.assert_allclose(net.score(img, "open the drawer", acts), before, atol=1e-6)  # B = 0
+    with torch.no_grad():
+        for p in handle.parameters():
+            p.add_(0.05)
+    adapted = net.score(img, "open the drawer", acts)
+    assert not np.allclose(adapted, before)
+    fold_adapters(net.backbone)
+    np.testing.assert_allclose(net.score(img, "open the drawer", acts), adapted, atol=1e-5)
+    assert all(p.requires_grad is False for p in net.backbone.parameters())
+
+
+def test_peft_lora_path_trains_and_checkpoints(tmp_path):
+    pytest.importorskip("peft")  # the in-house path above covers installs without peft
+    data = _pool(samples=4, seed=1)
+    cfg = TrainConfig(backbone="tiny:32", epochs=1, lr=5e-3, finetune="lora", lora_impl="peft", batch_pairs=8, val_fraction=0.5)
+    net, res = train_reward_model(data, cfg, out=tmp_path / "rm")
+    assert len(res.losses) > 0 and len(res.val_acc) == 2
+    assert (tmp_path / "rm" / "ckpt-1" / "reward_model.json").is_file()
+    loaded = RewardNet.load(tmp_path / "rm")
+    s = int(data.pairs[0, 0])
+    np.testing.assert_allclose(
+        loaded.score(data.images[s], str(data.instructions[s]), data.candidates[s]),
+        net.score(data.images[s], str(data.instructions[s]), data.candidates[s]), atol=1e-5)
+    ckpt = RewardNet.load(tmp_path / "rm" / "ckpt-1")  # per-epoch checkpoints are plain folders too
+    assert np.isfinite(pair_accuracy(ckpt, data, np.arange(len(data.pairs))))
+
+
+def test_cli_trains_from_a_demo_file(tmp_path, capsys):
+    rng = np.random.default_rng(0)
+    demo = tmp_path / "demo.npz"
+    np.savez(demo, images=rng.integers(0, 256, (4, 56, 56, 3), dtype=np.uint8),
+             instructions=np.array(["pick up the bowl"] * 4), actions=rng.uniform(-1, 1, (4, 3)))
+    out = tmp_path / "av"
+    assert main(["--data", str(demo), "--out", str(out), "--backbone", "tiny:32", "--epochs", "1",
+                 "--finetune", "head", "--candidates", "4", "--low", "-1", "-1", "-1", "--high", "1", "1", "1"]) == 0
+    last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert last["out"] == str(out) and len(last["train_acc"]) == 2
+    assert json.loads((out / "train_metrics.json").read_text())["config"]["finetune"] == "head"
+    v = parse_component(ActionVerifierConfig, {"type": "reward_model", "path": str(out)}, "av").build()
+    assert v.net.bins.low == (-1.0, -1.0, -1.0)

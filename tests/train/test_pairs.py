@@ -1,0 +1,79 @@
+import numpy as np
+import pytest
+
+from etts.train.pairs import (
+    PreferenceData,
+    candidates_around,
+    load_preferences,
+    make_pairs,
+    normalized_rmse,
+    synthesize_preferences,
+)
+
+LOW, HIGH = np.array([-1.0, 0.0]), np.array([1.0, 4.0])
+
+
+def test_normalized_rmse():
+    e = normalized_rmse(np.array([[0.0, 2.0], [1.0, 2.0], [1.0, 4.0]]), np.array([0.0, 2.0]), LOW, HIGH)
+    np.testing.assert_allclose(e, [0.0, np.sqrt(0.25 / 2), np.sqrt((0.25 + 0.25) / 2)])
+
+
+def test_candidates_respect_bounds_and_seed():
+    a = candidates_around(np.array([0.9, 3.9]), 50, np.random.default_rng(0), LOW, HIGH)
+    assert a.shape == (50, 2) and np.all(a >= LOW) and np.all(a <= HIGH)
+    np.testing.assert_array_equal(a, candidates_around(np.array([0.9, 3.9]), 50, np.random.default_rng(0), LOW, HIGH))
+
+
+def test_pairs_prefer_lower_error_with_a_gap():
+    errors = np.array([0.5, 0.1, 0.3, 0.305])
+    pairs = make_pairs(errors, np.random.default_rng(0), min_gap=0.01, max_pairs=100)
+    assert len(pairs) == 5  # 6 pairs minus the one closer than the gap
+    assert np.all(errors[pairs[:, 0]] < errors[pairs[:, 1]])
+    assert len(make_pairs(errors, np.random.default_rng(0), max_pairs=2)) == 2
+
+
+def _data(seed=0, s=6):
+    rng = np.random.default_rng(seed)
+    imgs = rng.integers(0, 256, (s, 16, 16, 3), dtype=np.uint8)
+    return synthesize_preferences(imgs, np.array(["a", "b"] * (s // 2)), rng.uniform(LOW, HIGH, (s, 2)), rng, LOW, HIGH, 5)
+
+
+def test_synthesis_is_seeded_and_consistent():
+    d = _data()
+    assert d.candidates.shape == (6, 5, 2) and d.errors.shape == (6, 5) and d.pairs.shape[1] == 3
+    s, w, lo = d.pairs.T
+    assert np.all(d.errors[s, w] < d.errors[s, lo])
+    np.testing.assert_array_equal(d.pairs, _data().pairs)
+
+
+def test_custom_sampler_is_used():
+    calls = []
+
+    def sampler(i, n, rng):
+        calls.append(i)
+        return np.tile([0.0, 2.0], (n, 1)) + rng.normal(size=(n, 2)) * 0.1
+
+    rng = np.random.default_rng(0)
+    d = synthesize_preferences(np.zeros((2, 4, 4, 3), np.uint8), np.array(["a", "b"]), np.zeros((2, 2)), rng, LOW, HIGH, 4, sampler)
+    assert calls == [0, 1] and np.allclose(d.candidates[..., 1], 2.0, atol=0.5)
+
+
+def test_save_load_and_demo_files(tmp_path):
+    d = _data()
+    back = PreferenceData.load(d.save(tmp_path / "prefs.npz"))
+    np.testing.assert_array_equal(back.pairs, d.pairs)
+    assert list(back.instructions) == list(d.instructions)
+    demo = tmp_path / "demo.npz"
+    np.savez(demo, images=d.images, instructions=d.instructions, actions=d.experts)
+    syn = load_preferences(demo, np.random.default_rng(0), LOW, HIGH, n_candidates=4)
+    assert syn.candidates.shape == (6, 4, 2) and len(syn.pairs) > 0
+    np.savez(tmp_path / "bad.npz", images=d.images)
+    with pytest.raises(ValueError, match="missing"):
+        load_preferences(tmp_path / "bad.npz", np.random.default_rng(0))
+
+
+def test_split_holds_out_whole_observations():
+    d = _data(s=10)
+    tr, va = d.split(0.3, np.random.default_rng(0))
+    assert len(tr) + len(va) == len(d.pairs) and len(va) > 0
+    assert not set(d.pairs[tr, 0]) & set(d.pairs[va, 0])
