@@ -111,7 +111,7 @@ def test_other_vlm_families_use_the_plain_path():
     model, proc = tiny_llava(tok, hidden=32)
     tok.padding_side = "left"
     be = TransformersBackend(model, proc)
-    assert be.encoder is None  # LLaVA: no M-RoPE encoder, plain batches only
+    assert not be.qwen  # LLaVA: no M-RoPE encoder, plain batches only
     convs = [[user("Is it done? ", scene_image(0), f"Trace {'x' * k}")] for k in range(3)]
     one = np.array([be.p_yes([c])[0] for c in convs])
     batch = be.p_yes(convs)

@@ -6,7 +6,9 @@ from etts.eval.bench_verifier import bench_hidden, main
 
 
 def test_bench_reports_three_paths():
-    out = bench_hidden(hidden=32, candidates=3, history=0, repeats=1, seed=0)
+    from tests.backends.helpers import tiny
+
+    out = bench_hidden(hidden=32, candidates=3, history=0, repeats=1, seed=0, built=tiny())
     assert set(out) == {"single", "batched", "prefix"} and all(v > 0 for v in out.values())
 
 

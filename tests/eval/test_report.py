@@ -120,3 +120,13 @@ def test_report_command_rewrites(run_dir, capsys):
     assert "report.html" in capsys.readouterr().out
     md, page = write_report(run_dir, max_videos=0)
     assert "## Rollouts" not in md.read_text()
+
+
+def test_report_of_a_run_where_every_episode_failed(tmp_path):
+    out = tmp_path / "bad"
+    rc = main(["run", "tabletop", "--out", str(out), "--episodes", "1", "--no-progress", "--videos", "1",
+               "--set", "policy.action_noise=.nan"])  # non-finite actions: the env refuses them
+    assert rc == 0
+    md = (out / "report.md").read_text()
+    assert "## Errors (4 episodes)" in md and "ValueError" in md
+    _Checker().feed((out / "report.html").read_text())

@@ -172,3 +172,26 @@ def test_cli_flags_exist(flag, capsys):
     with pytest.raises(SystemExit):
         main(["run", "--help"])
     assert flag in capsys.readouterr().out
+
+
+def test_jobs_run_episode_major_and_skip_done(tmp_path):
+    from etts.eval.runner import plan_jobs
+    from etts.eval.store import EpisodeKey
+
+    plan = load_plan("default", ["tasks=[tabletop/0, tabletop/1]"], episodes=2)
+    worker = EpisodeWorker(plan.arms)
+    done = {EpisodeKey("base", "tabletop/0", 0, 42)}
+    jobs = plan_jobs(plan, worker.tasks, done)
+    assert len(jobs) == 10 * 2 * 2 - 1
+    assert [j.episode for j in jobs[:19]] == [0] * 19 and jobs[0].arm == "best_of_n"
+    assert [(j.arm, j.spec.name) for j in jobs[9:11]] == [("base", "tabletop/1"), ("best_of_n", "tabletop/1")]
+
+
+def test_progress_line_shows_running_success_per_arm():
+    from etts.eval.progress import Progress
+    from etts.eval.store import EpisodeKey, EpisodeResult
+
+    p = Progress(3, ["base", "etts"], enabled=False)
+    for arm, ok in (("etts", True), ("base", False), ("etts", False)):
+        p.update(EpisodeResult(EpisodeKey(arm, "t", 0, 1), ok, 5, "ok", 0.1, {}))
+    assert p.status() == "SR  base 0/1  etts 1/2"

@@ -97,3 +97,21 @@ def test_reasoning_is_shown_only_when_asked(net, tmp_path):
     with_r = net.score(image(0), "open the drawer", a, reasoning="TASK: open the drawer")
     without = net.score(image(0), "open the drawer", a)
     assert not np.allclose(with_r, without)
+
+
+def test_llava_backbone_scores_trains_and_round_trips(tmp_path):
+    from tests.policies.tiny import char_tokenizer, scene_image, tiny_llava
+
+    model, proc = tiny_llava(char_tokenizer(), hidden=32)
+    proc.tokenizer.padding_side = "left"
+    llava = RewardNet(model, proc, ActionBins(LOW, HIGH))
+    assert not llava.backend.qwen and llava.offset == len(proc.tokenizer) - 1 - 256  # below <image>
+    actions = np.random.default_rng(5).uniform(LOW, HIGH, size=(4, 3))
+    s = llava.score(scene_image(0), "open the drawer", actions)
+    one = [llava.score(scene_image(0), "open the drawer", a[None])[0] for a in actions]
+    np.testing.assert_allclose(s, one, atol=1e-5, rtol=0)
+    r = llava.rewards(llava.encode(scene_image(0), "open the drawer", actions), grad=True)
+    r.sum().backward()
+    assert llava.head.weight.grad is not None
+    back = RewardNet.load(llava.save(tmp_path / "llava_rm"))
+    np.testing.assert_allclose(back.score(scene_image(0), "open the drawer", actions), s, atol=1e-5)

@@ -297,3 +297,45 @@ def last_hidden_prefix(model: Any, encs: list[Encoded], prefix_len: int, pad_id:
         last = torch.tensor([len(encs[i].ids) - p - 1 for i in part], device=device)
         rows.append(res.last_hidden_state[torch.arange(len(part), device=device), last])
     return torch.cat(rows)
+
+
+class GenericEncoder:
+    """Tokenises with the model's own processor (any VLM family; plain batches only)."""
+
+    def __init__(self, processor: Any) -> None:
+        self.processor = processor
+
+    def encode_batch(self, items: list[tuple[str, list[np.ndarray]]]) -> list[Encoded]:
+        from PIL import Image
+
+        out = []
+        for text, images in items:
+            pil = [Image.fromarray(im) for im in images]
+            enc = self.processor(text=[text], images=pil or None, return_tensors="pt")
+            pixels = enc.get("pixel_values")
+            per_image = [(pixels[i : i + 1], torch.zeros(0)) for i in range(len(images))] if pixels is not None else []
+            out.append(Encoded(enc["input_ids"][0].tolist(), per_image, [image_key(im) for im in images], []))
+        return out
+
+
+def last_hidden_generic(model: Any, encs: list[Encoded], pad_id: int) -> torch.Tensor:
+    """Left-padded forward of a non-M-RoPE VLM; positions follow the attention mask."""
+    device, dtype = model.device, _model_dtype(model)
+    width = max(len(e.ids) for e in encs)
+    ids = torch.full((len(encs), width), pad_id, dtype=torch.long)
+    mask = torch.zeros((len(encs), width), dtype=torch.long)
+    for b, e in enumerate(encs):
+        ids[b, width - len(e.ids) :] = torch.tensor(e.ids)
+        mask[b, width - len(e.ids) :] = 1
+    kwargs: dict[str, Any] = {}
+    pixels = [p for e in encs for p, _ in e.images]
+    if pixels:
+        kwargs["pixel_values"] = torch.cat(pixels).to(device, dtype)
+    out = _inner(model)(
+        input_ids=ids.to(device),
+        attention_mask=mask.to(device),
+        position_ids=(mask.cumsum(-1) - 1).clamp(min=0).to(device),
+        use_cache=False,
+        **kwargs,
+    )
+    return out.last_hidden_state[:, -1]

@@ -8,6 +8,7 @@ candidate (`prefix_cache=True`, Qwen2-VL-family models; see `hf_forward`).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -26,8 +27,10 @@ from etts.backends.base import (
 )
 from etts.backends.hf_forward import (
     Encoded,
+    GenericEncoder,
     QwenEncoder,
-    last_hidden_plain,
+    _last_hidden_plain,
+    last_hidden_generic,
     last_hidden_prefix,
     shared_prefix_length,
 )
@@ -107,14 +110,25 @@ class TransformersBackend(VLMBackend):
         self.prefix_cache = prefix_cache
         self.max_batch = max_batch
         self.min_prefix = min_prefix
-        self.yes_ids = answer_token_ids(self.tokenizer, YES_TOKENS)
-        self.no_ids = answer_token_ids(self.tokenizer, NO_TOKENS)
         pad = self.tokenizer.pad_token_id
         self.pad_id = int(pad if pad is not None else self.tokenizer.eos_token_id or 0)
         inner = getattr(model, "model", model)
         qwen = hasattr(inner, "get_rope_index") and hasattr(getattr(processor, "image_processor", None), "merge_size")
-        self.encoder = QwenEncoder(processor, int(model.config.image_token_id)) if qwen else None
+        self.qwen = qwen
+        self.encoder: QwenEncoder | GenericEncoder = (
+            QwenEncoder(processor, int(model.config.image_token_id)) if qwen else GenericEncoder(processor)
+        )
         self.stats = {"prefix_batches": 0, "plain_batches": 0}
+
+    @functools.cached_property
+    def yes_ids(self) -> list[int]:
+        """Token ids of "yes"/"Yes" (looked up when first needed: reward models never need them)."""
+        return answer_token_ids(self.tokenizer, YES_TOKENS)
+
+    @functools.cached_property
+    def no_ids(self) -> list[int]:
+        """Token ids of "no"/"No"."""
+        return answer_token_ids(self.tokenizer, NO_TOKENS)
 
     @classmethod
     def from_pretrained(cls, spec: str, device: str = "cpu", dtype: str = "auto", **kwargs: Any) -> TransformersBackend:
@@ -130,8 +144,7 @@ class TransformersBackend(VLMBackend):
         return text, images
 
     def encode(self, convs: Sequence[Conversation]) -> list[Encoded]:
-        if self.encoder is None:
-            raise BackendError("token-level encoding needs a Qwen2-VL-family model and processor")
+        """Token ids and image inputs of each conversation (assistant prompt appended)."""
         return self.encoder.encode_batch([self.render(c) for c in convs])
 
     def _generic_inputs(self, convs: Sequence[Conversation]) -> Any:
@@ -144,27 +157,33 @@ class TransformersBackend(VLMBackend):
 
     # ------------------------------------------------------------------------------- scoring
 
-    @torch.no_grad()
-    def last_hidden(self, encs: list[Encoded], use_prefix: bool | None = None) -> torch.Tensor:
-        """Final hidden state at each sequence's last token, (B, H); prefix path when possible."""
-        use_prefix = self.prefix_cache if use_prefix is None else use_prefix
-        p = shared_prefix_length(encs) if use_prefix and len(encs) > 1 else 0
-        if p >= self.min_prefix:
-            self.stats["prefix_batches"] += 1
-            return last_hidden_prefix(self.model, encs, p, self.pad_id, chunk=self.max_batch)
-        self.stats["plain_batches"] += 1
-        rows = [
-            last_hidden_plain(self.model, encs[i : i + self.max_batch], self.pad_id)
-            for i in range(0, len(encs), self.max_batch)
-        ]
-        return torch.cat(rows)
+    def last_hidden(
+        self, encs: list[Encoded], use_prefix: bool | None = None, grad: bool = False, vision_cache: dict | None = None
+    ) -> torch.Tensor:
+        """Final hidden state at each sequence's last token, (B, H).
+
+        Without `grad`: the shared-prefix path when possible (Qwen2-VL family), else plain batches
+        of `max_batch`. With `grad`: one plain batch with autograd (training); `vision_cache`
+        reuses a frozen vision tower's features.
+        """
+        if grad:
+            if self.qwen:
+                return _last_hidden_plain(self.model, encs, self.pad_id, vision_cache)
+            return last_hidden_generic(self.model, encs, self.pad_id)
+        with torch.no_grad():
+            use_prefix = self.prefix_cache if use_prefix is None else use_prefix
+            p = shared_prefix_length(encs) if self.qwen and use_prefix and len(encs) > 1 else 0
+            if p >= self.min_prefix:
+                self.stats["prefix_batches"] += 1
+                return last_hidden_prefix(self.model, encs, p, self.pad_id, chunk=self.max_batch)
+            self.stats["plain_batches"] += 1
+            forward = _last_hidden_plain if self.qwen else last_hidden_generic
+            step = self.max_batch
+            return torch.cat([forward(self.model, encs[i : i + step], self.pad_id) for i in range(0, len(encs), step)])
 
     @torch.no_grad()
     def next_token_logits(self, convs: Sequence[Conversation], use_prefix: bool | None = None) -> torch.Tensor:
         """Next-token logits after the assistant prompt, (B, V), float32."""
-        if self.encoder is None:
-            out = self.model(**self._generic_inputs(convs))
-            return out.logits[:, -1].float()
         hidden = self.last_hidden(self.encode(convs), use_prefix)
         return self.model.get_output_embeddings()(hidden).float()
 
@@ -179,7 +198,7 @@ class TransformersBackend(VLMBackend):
     # ---------------------------------------------------------------------------- generation
 
     def _gen_inputs(self, convs: Sequence[Conversation]) -> dict[str, Any]:
-        if self.encoder is None:
+        if not self.qwen:
             return dict(self._generic_inputs(convs))
         encs = self.encode(convs)
         width = max(len(e.ids) for e in encs)

@@ -29,12 +29,19 @@ def _results(store: Any) -> dict[tuple[Any, ...], tuple[Any, ...]]:
     return eps
 
 
+def _timed(fn: Any, *args: Any, **kw: Any) -> float:
+    t0 = time.perf_counter()
+    fn(*args, **kw)
+    return time.perf_counter() - t0
+
+
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="etts bench runner", description=__doc__.split("\n\n")[0])
     p.add_argument("--runner", choices=["ray"], default="ray", help="runner compared against local")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--episodes", type=int, default=12, help="episodes per task (4 tasks)")
     p.add_argument("--image-size", type=int, default=384, help="tabletop image side (episode cost)")
+    p.add_argument("--repeat", type=int, default=1, help="alternate local and ray runs; report the fastest of each")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     args = p.parse_args(argv)
     from etts.eval.ray_runner import init_ray, run_ray, usable_cpus
@@ -42,30 +49,30 @@ def main(argv: list[str]) -> int:
     from etts.eval.spec import load_plan
     from etts.eval.store import ResultsStore
 
-    overrides = [f"env.image_size={args.image_size}", *args.overrides]
-    plan = load_plan("tabletop", overrides, episodes=args.episodes)
-    with tempfile.TemporaryDirectory() as tmp, \
-            ResultsStore(Path(tmp) / "local.sqlite") as a, ResultsStore(Path(tmp) / "ray.sqlite") as b:
-        t0 = time.perf_counter()
-        run_local(plan, a, progress=False)
-        t_local = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        started = init_ray(args.workers)
-        t_init = time.perf_counter() - t0
-        try:
-            t0 = time.perf_counter()
-            run_ray(plan, b, workers=args.workers, progress=False)
-            t_ray = time.perf_counter() - t0
-        finally:
-            if started:
-                import ray
+    plan = load_plan("tabletop", [f"env.image_size={args.image_size}", *args.overrides], episodes=args.episodes)
+    t0 = time.perf_counter()
+    started = init_ray(args.workers)
+    t_init = time.perf_counter() - t0
+    local: list[float] = []
+    remote: list[float] = []
+    identical, n = True, 0
+    try:
+        for _ in range(args.repeat):
+            with tempfile.TemporaryDirectory() as tmp, \
+                    ResultsStore(Path(tmp) / "l.sqlite") as a, ResultsStore(Path(tmp) / "r.sqlite") as b:
+                local.append(_timed(run_local, plan, a, progress=False))
+                remote.append(_timed(run_ray, plan, b, workers=args.workers, progress=False))
+                n = len(a.episodes())
+                identical = identical and _results(a) == _results(b) and n == len(b.episodes())
+    finally:
+        if started:
+            import ray
 
-                ray.shutdown()
-        n = len(a.episodes())
-        identical = _results(a) == _results(b) and n == len(b.episodes())
+            ray.shutdown()
+    t_local, t_ray = min(local), min(remote)
     out = {
         "benchmark": "runner", "env": "tabletop", "arm": "etts", "image_size": args.image_size,
-        "episodes": n, "workers": args.workers, "cpus": usable_cpus(),
+        "episodes": n, "workers": args.workers, "cpus": usable_cpus(), "repeat": args.repeat,
         "local_s": round(t_local, 3), "ray_s": round(t_ray, 3), "ray_init_s": round(t_init, 3),
         "local_episodes_per_s": round(n / t_local, 3), "ray_episodes_per_s": round(n / t_ray, 3),
         "speedup": round(t_local / t_ray, 3), "speedup_with_init": round(t_local / (t_ray + t_init), 3),

@@ -5,6 +5,7 @@ prompt, current observation plus K historical observations, N E-CoT-like candida
 scored three ways on the transformers engine: one candidate per call (`single`), one plain
 left-padded batch (`batched`) and one batch with the shared-prefix KV cache (`prefix`). The last
 line printed is JSON: `{"64": {"single": ..., "batched": ..., "prefix": ...}, "256": {...}}`.
+Each number is the best of `--repeats` runs, all three paths with the same torch thread count.
 """
 
 from __future__ import annotations
@@ -49,13 +50,15 @@ def _best_time(fn: Callable[[], object], repeats: int) -> float:
     return best
 
 
-def bench_hidden(hidden: int, candidates: int, history: int, repeats: int, seed: int) -> dict[str, float]:
-    """Candidates/s of the three paths for one tiny model width."""
+def bench_hidden(
+    hidden: int, candidates: int, history: int, repeats: int, seed: int, built: tuple | None = None
+) -> dict[str, float]:
+    """Candidates/s of the three paths for one tiny model width (`built`: a prebuilt (model, processor))."""
     from etts.backends.transformers import TransformersBackend
     from etts.models.tiny import build_tiny_vlm
     from etts.verifiers.vlm import VLMReasoningVerifier, VLMReasoningVerifierConfig
 
-    model, processor = build_tiny_vlm(hidden=hidden, seed=seed)
+    model, processor = built or build_tiny_vlm(hidden=hidden, seed=seed)
     backend = TransformersBackend(model, processor)
     verifier = VLMReasoningVerifier(VLMReasoningVerifierConfig(history=history), backend)
     obs, instr, traces, hist = make_step(candidates, history, np.random.default_rng(seed))
@@ -81,7 +84,10 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--hidden", type=int, nargs="+", default=[64, 256])
     ap.add_argument("--history", type=int, default=2, help="historical observations in the prompt")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    ap.add_argument(
+        "--threads", type=int, default=1,
+        help="torch threads (default 1: stable numbers on a shared machine; 0: torch's default)",
+    )
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     import torch

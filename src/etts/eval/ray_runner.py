@@ -54,7 +54,10 @@ def init_ray(workers: int | None = None, address: str | None = None) -> bool:
         ray.init(address=address, log_to_driver=False, configure_logging=False)
     else:
         cpus = max(workers or 0, usable_cpus())
-        ray.init(num_cpus=cpus, include_dashboard=False, log_to_driver=False, configure_logging=False)
+        # Ray nices its workers to 15 by default; episodes are the work here, and niced workers
+        # starve (and lose to the local runner) as soon as anything else shares the CPUs.
+        ray.init(num_cpus=cpus, include_dashboard=False, log_to_driver=False, configure_logging=False,
+                 _system_config={"worker_niceness": 0})
     return True
 
 

@@ -27,13 +27,23 @@ def _num(x: float | None) -> float | None:
     return float(f"{x:.7g}") if math.isfinite(x) else (1e308 if x > 0 else -1e308)
 
 
+def _action(a: Any) -> Any:
+    """Rounded to 6 decimals; non-finite entries (a broken policy) become null, never NaN in JSON."""
+    x = np.asarray(a, dtype=float).round(6)
+    if np.all(np.isfinite(x)):
+        return x.tolist()
+    if x.ndim == 0:
+        return None
+    return [_action(v) for v in x]
+
+
 def candidate_dict(c: Candidate, reasoning_id: int) -> dict[str, Any]:
     """One scored candidate; its trace is `record["reasonings"][reasoning_id]`."""
     return {
         "batch": c.pair.batch,
         "index": c.pair.index,
         "reasoning_id": reasoning_id,
-        "action": np.asarray(c.pair.action, dtype=float).round(6).tolist(),
+        "action": _action(c.pair.action),
         "s_c": _num(c.s_c),
         "s_a": _num(c.s_a),
         "s_a_hat": _num(c.s_a_hat),

@@ -98,45 +98,67 @@ def _video_blocks(store: ResultsStore, run_dir: Path, max_videos: int) -> list[B
     return blocks
 
 
+MAX_ERRORS = 20
+
+
+def _last_line(tb: str | None) -> str:
+    lines = [ln.strip() for ln in (tb or "").strip().splitlines() if ln.strip()]
+    return lines[-1][:200] if lines else ""
+
+
+def _task_blocks(summaries: list[ArmSummary], tasks: list[str], instructions: dict[str, str],
+                 reference: str | None) -> list[Block]:
+    methods = [s for s in summaries if s.group != "ablation"]
+    ablations = [s for s in summaries if s.group == "ablation"]
+    b = [Block("h2", "Success rate by task"),
+         Block("table", table=tables.task_table(methods or summaries, tasks)),
+         Block("table", table=tables.Table(["Task", "Instruction"], [[t, instructions.get(t, "")] for t in tasks]))]
+    ref = next((s for s in summaries if s.arm == reference), None)
+    if ablations:
+        arms = ([ref] if ref is not None else []) + ablations
+        b += [Block("h2", "Ablations"), Block("table", table=tables.task_table(arms, tasks, reference=ref))]
+    return b
+
+
+def _diagnostic_blocks(store: ResultsStore) -> list[Block]:
+    diags = verifier_diagnostics(store)
+    b = [Block("h2", "Verifier diagnostics")]
+    if not diags:
+        return [*b, Block("p", "No verified decision steps with verifier scores.")]
+    pooled = [d for d in diags if d.arm == "all"]
+    return [*b, Block("table", table=tables.diagnostics_table(diags)),
+            Block("img", "reliability", data=plots.reliability_plot(pooled), path="report_files/reliability.png")]
+
+
+def _error_blocks(episodes: list[dict[str, Any]]) -> list[Block]:
+    errors = [e for e in episodes if e["status"] != "ok"]
+    if not errors:
+        return []
+    rows = [[e["arm"], e["task"], str(e["episode"]), _last_line(e["error"])] for e in errors[:MAX_ERRORS]]
+    note = f"First {MAX_ERRORS} shown; full tracebacks in `episodes.error`." if len(errors) > MAX_ERRORS else ""
+    return [Block("h2", f"Errors ({len(errors)} episodes)"),
+            Block("table", table=tables.Table(["Arm", "Task", "Episode", "Error"], rows, note=note))]
+
+
 def build_blocks(store: ResultsStore, run_dir: Path, max_videos: int = 12) -> list[Block]:
     """The page's content, in order."""
     plan = store.get_meta("plan", {}) or {}
     summaries = summarize_store(store)
-    tasks = sorted({t for s in summaries for t in s.per_task}, key=_natural)
-    instructions = {e["task"]: e["instruction"] for e in store.episodes()}
-    reference = plan.get("reference")
-    methods = [s for s in summaries if s.group != "ablation"]
-    ablations = [s for s in summaries if s.group == "ablation"]
+    episodes = store.episodes()
+    tasks = sorted({e["task"] for e in episodes}, key=_natural)
     b: list[Block] = [Block("h1", f"Run {plan.get('name', run_dir.name)}")]
-    n_eps = sum(s.episodes + s.errors for s in summaries)
-    b.append(Block("p", f"{len(summaries)} arms, {len(tasks)} tasks, {n_eps} episodes "
+    b.append(Block("p", f"{len(summaries)} arms, {len(tasks)} tasks, {len(episodes)} episodes "
                         f"({sum(s.errors for s in summaries)} errors). Baseline: {plan.get('baseline', '–')}."))
-    if head := _headline(summaries, reference):
+    if head := _headline(summaries, plan.get("reference")):
         b.append(Block("p", head))
-    b.append(Block("h2", "Success rate by task"))
-    b.append(Block("table", table=tables.task_table(methods or summaries, tasks)))
-    b.append(Block("table", table=tables.Table(["Task", "Instruction"], [[t, instructions.get(t, "")] for t in tasks])))
-    ref = next((s for s in summaries if s.arm == reference), None)
-    if ablations:
-        b.append(Block("h2", "Ablations"))
-        rows = ([ref] if ref is not None else []) + ablations
-        b.append(Block("table", table=tables.task_table(rows, tasks, reference=ref)))
-    b.append(Block("h2", "Efficiency"))
-    b.append(Block("table", table=tables.efficiency_table(summaries)))
-    b.append(Block("img", "SR vs latency", data=plots.sr_vs_latency(summaries), path="report_files/sr_vs_latency.png"))
-    b.append(Block("h3", "Time per component"))
-    b.append(Block("table", table=tables.component_table(summaries)))
+    b += _task_blocks(summaries, tasks, {e["task"]: e["instruction"] for e in episodes}, plan.get("reference"))
+    b += [Block("h2", "Efficiency"), Block("table", table=tables.efficiency_table(summaries)),
+          Block("img", "SR vs latency", data=plots.sr_vs_latency(summaries), path="report_files/sr_vs_latency.png"),
+          Block("h3", "Time per component"), Block("table", table=tables.component_table(summaries))]
     if sweeps := _sweep_blocks(summaries):
-        b.append(Block("h2", "Parameter sweeps"))
-        b.extend(sweeps)
-    diags = verifier_diagnostics(store)
-    b.append(Block("h2", "Verifier diagnostics"))
-    if diags:
-        b.append(Block("table", table=tables.diagnostics_table(diags)))
-        pooled = [d for d in diags if d.arm == "all"]
-        b.append(Block("img", "reliability", data=plots.reliability_plot(pooled), path="report_files/reliability.png"))
-    else:
-        b.append(Block("p", "No verified decision steps with verifier scores."))
+        b += [Block("h2", "Parameter sweeps"), *sweeps]
+    b += _diagnostic_blocks(store)
+    b += _error_blocks(episodes)
     if videos := _video_blocks(store, run_dir, max_videos):
         b.append(Block("h2", "Rollouts"))
         b.append(Block("p", "Under each frame: the step's mode and executed reasoning, and the candidate scores "

@@ -94,7 +94,7 @@ def efficiency_table(summaries: Sequence[ArmSummary]) -> Table:
         star = "*" if s.latency_scope != "decision" else ""
         rows.append([
             s.arm, _pct(s.success_rate), f"[{100 * s.ci[0]:.1f}, {100 * s.ci[1]:.1f}]", str(s.episodes),
-            f"{s.mean_steps:.1f}", f"{1e3 * s.decision_latency_mean:.2f}{star}", f"{1e3 * s.decision_latency_p50:.2f}",
+            "–" if math.isnan(s.mean_steps) else f"{s.mean_steps:.1f}", f"{1e3 * s.decision_latency_mean:.2f}{star}", f"{1e3 * s.decision_latency_p50:.2f}",
             f"{1e3 * s.decision_latency_p95:.2f}", f"{1e3 * s.step_latency_mean:.2f}",
             f"{s.reasoning_samples_per_decision:.1f}", f"{s.samples_per_decision:.1f}",
             f"{s.model_calls_per_decision:.1f}", _pct(s.rel_sr_gain, True), _pct(s.rel_latency_increase, True),

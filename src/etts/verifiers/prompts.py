@@ -99,45 +99,8 @@ FEEDBACK_REWARD_SECTION = """**Action Quality (Reward):** {action_score:.2f}
 (Score of the proposed action from the learned action verifier; higher is better)
 **Robot's Proposed Action:** {action}"""
 
-# ------------------------------------------------------ sampling with feedback (per policy format)
-# Used by the reasoning formats in `etts.reasoning` to render I' = Concat(I, F).
-
-ECOT_FEEDBACK_PROMPT = """What action should the robot take to {task}
-You are a robotic assistant. Execute the following task based on observations.
-
-**Previous Attempt:**
-Robot's Reasoning: {reasoning}
-Supervisor Feedback: {feedback}
-
-**Consider the feedback above when planning your next action.**
-ASSISTANT: TASK:"""
-
-MOLMOACT_FEEDBACK_PROMPT = """The task is {task}.
-What is the action that the robot should take?
-To figure out the action that the robot should take to {task}, please consider the following.
-
-**Here is the previous reasoning and feedback:**
-- Previous Reasoning (Trace thought): {reasoning}
-- Supervisor Feedback: {feedback}
-
-Please take into account the supervisor's feedback above to improve your next reasoning and action decision.
-
-Let's think through it step by step.
-First, what is the depth map for this image?
-Second, what is the trajectory of the end effector?
-Based on the depth map of the image and the trajectory of the end effector, what is the action that the robot should take?"""
-
-ER1_FEEDBACK_PROMPT = """Provide one or more points coordinate of objects region this sentence describes: {task}.
-The results are presented in a format <point>[[x1,y1], [x2,y2], ...]</point>.
-
-**Previous Attempt:**
-Robot's Reasoning: {reasoning}
-Supervisor Feedback: {feedback}
-
-You FIRST think about the reasoning process as an internal monologue and then provide the final answer.
-The reasoning process and answer are enclosed within <think> </think> and <answer> </answer> tags.
-The answer consists only of several coordinate points, with the overall format being:
-<think> reasoning process here </think><answer><point>[[x1, y1], [x2, y2], ...]</point></answer>"""
+# The policy-side templates ("Prompts for Sampling with Feedback") live with their reasoning
+# formats in `etts.reasoning` (one source of truth per prompt).
 
 
 def split_images(text: str) -> list[str | None]:

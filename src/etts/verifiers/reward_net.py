@@ -1,6 +1,6 @@
 """The reward network behind the `reward_model` action verifier (torch).
 
-`RewardNet` = a VLM backbone (any Qwen2-VL-family `AutoModelForImageTextToText`) + a linear
+`RewardNet` = a VLM backbone (any `AutoModelForImageTextToText`; Qwen2-VL family: prefix cache) + a linear
 head on the final hidden state of the last action token. Scoring N actions for one observation
 runs the shared prompt once (prefix KV cache) and only the N action-token suffixes.
 
@@ -19,9 +19,22 @@ import torch
 from torch import nn
 
 from etts.backends.base import Message, as_image
-from etts.backends.hf_forward import Encoded, _last_hidden_plain
+from etts.backends.hf_forward import Encoded
 from etts.backends.transformers import TransformersBackend, load_model
 from etts.verifiers.reward_model import ACTION_PROMPT, ACTION_PROMPT_WITH_REASONING, ActionBins
+
+
+def default_action_offset(vocab: int, processor: Any, bins: int) -> int:
+    """First id of the highest run of `bins` embedding rows holding no special or added token
+    (OpenVLA's "last 256 tokens", skipping e.g. an `<image>` token appended after them)."""
+    tok = getattr(processor, "tokenizer", processor)
+    reserved = set(getattr(tok, "all_special_ids", [])) | set(getattr(tok, "added_tokens_decoder", {}))
+    offset = vocab - bins
+    while offset >= 0 and any(offset <= r < offset + bins for r in reserved):
+        offset = min(r for r in reserved if offset <= r < offset + bins) - bins
+    if offset < 0:
+        raise ValueError(f"no run of {bins} ordinary token ids in a vocabulary of {vocab}")
+    return offset
 
 
 class RewardNet(nn.Module):
@@ -40,7 +53,7 @@ class RewardNet(nn.Module):
         self.processor = processor
         self.bins = bins
         vocab = model.get_input_embeddings().num_embeddings
-        self.offset = vocab - bins.bins if offset is None else offset
+        self.offset = default_action_offset(vocab, processor, bins.bins) if offset is None else offset
         if not 0 <= self.offset <= vocab - bins.bins:
             raise ValueError(f"action token offset {self.offset} + {bins.bins} bins exceeds the vocabulary ({vocab})")
         self.backend = TransformersBackend(model, processor, prefix_cache=True)
@@ -70,14 +83,12 @@ class RewardNet(nn.Module):
 
     def rewards(self, encs: list[Encoded], grad: bool = False) -> torch.Tensor:
         """Raw rewards (B,); `grad=True` runs a plain batch with autograd (training)."""
+        cache = None
         if grad:
             visual = getattr(getattr(self.backbone, "model", self.backbone), "visual", None)
             frozen = visual is not None and not any(p.requires_grad for p in visual.parameters())
             cache = self._vision_cache if frozen else None
-            hidden = _last_hidden_plain(self.backbone, encs, self.backend.pad_id, cache)
-        else:
-            with torch.no_grad():
-                hidden = self.backend.last_hidden(encs)
+        hidden = self.backend.last_hidden(encs, grad=grad, vision_cache=cache)
         return self.head(hidden.to(self.head.weight.dtype)).squeeze(-1)
 
     @torch.no_grad()

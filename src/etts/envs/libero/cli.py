@@ -35,6 +35,7 @@ def expert_main(argv: list[str]) -> int:
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--render", action="store_true", help="render cameras too (slower; the expert does not need them)")
+    p.add_argument("--order", choices=("task", "episode"), default="task", help="episode: init states 0-4 of every task first, then 5-9, ...")
     args = p.parse_args(argv)
 
     from etts.envs.libero import LiberoConfig
@@ -42,7 +43,11 @@ def expert_main(argv: list[str]) -> int:
 
     config = LiberoConfig(suite=args.suite, cameras=("agentview", "wrist") if args.render else ())
     tasks = _task_list(args.task)
-    items = [(f"{args.suite}/{t}", e, args.seed) for t in tasks for e in range(args.start, args.start + args.episodes)]
+    episodes = range(args.start, args.start + args.episodes)
+    items = [(f"{args.suite}/{t}", e, args.seed) for t in tasks for e in episodes]
+    if args.order == "episode":  # blocks of 5 init states per task: few task switches (each reloads the scene)
+        blocks = [episodes[i : i + 5] for i in range(0, len(episodes), 5)]
+        items = [(f"{args.suite}/{t}", e, args.seed) for b in blocks for t in tasks for e in b]
     per: dict[str, dict[str, Any]] = {f"{args.suite}/{t}": {"successes": 0, "episodes": 0, "failed": [], "steps": []} for t in tasks}
     t0 = time.perf_counter()
     with EnvVector(config, args.workers) as vec:

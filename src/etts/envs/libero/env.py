@@ -178,18 +178,20 @@ class LiberoEnv:
             bddl_file_name=bddl, has_offscreen_renderer=False, use_camera_obs=False, hard_reset=False
         )
         sim = self._env.sim
-        self._renderer = SceneRenderer(
-            sim.model._model, sim.data._data, self.config.image_size, self.config.image_size, self.options
-        )
+        if self.config.cameras or self.config.segmentation:
+            self._renderer = SceneRenderer(
+                sim.model._model, sim.data._data, self.config.image_size, self.config.image_size, self.options
+            )
         self.scene = Scene(self._env.env)
         self._instruction = spec.language
         self._task = task
 
     def _observe(self) -> Observation:
-        env, renderer, scene = self._env.env, self.renderer, self.scene
+        env, renderer, scene = self._env.env, self._renderer, self.scene
         assert scene is not None
         images, cameras = {}, {}
         for name in self.config.cameras:
+            assert renderer is not None
             cid = renderer.camera_id(CAMERAS[name])
             rgb, depth = renderer.render(cid, depth=self.config.depth)
             images[name] = rgb
@@ -202,8 +204,9 @@ class LiberoEnv:
         privileged: dict[str, Any] = scene.state()
         eef_mat = np.array(env.sim.data.site_xmat[robot.eef_site_id]).reshape(3, 3)  # what OSC rotates
         privileged.update(eef_pos=eef_pos, eef_quat=eef_quat, eef_mat=eef_mat, gripper_qpos=gripper)
+        privileged["joint_pos"] = np.array(env.sim.data.qpos[robot._ref_joint_pos_indexes])
         privileged["sim_state"] = env.sim.get_state().flatten()
-        if self.config.segmentation:
+        if self.config.segmentation and renderer is not None:
             privileged["segmentation"] = scene.segmentation(renderer.segment(renderer.camera_id(CAMERAS["agentview"])))
         return Observation(
             images=images,

@@ -95,7 +95,7 @@ class LiberoExpert:
         if not self.skills:
             self.skills = plan_for(priv)
             self.index = 0
-        plan = [s.name for s in self.skills]
+        plan = [sub for s in self.skills for sub in s.subtasks()]
         while self.index < len(self.skills) and self.skills[self.index].done:
             self.index += 1
         if self.index >= len(self.skills):

@@ -21,9 +21,9 @@ import numpy as np
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 
-import mujoco  # noqa: E402
+import mujoco
 
-from etts.types import CameraModel  # noqa: E402
+from etts.types import CameraModel
 
 EGL_HINT = (
     "LIBERO renders offscreen with EGL (MUJOCO_GL=egl). Install Mesa's EGL (CPU rendering with "

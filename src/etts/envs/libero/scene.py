@@ -6,6 +6,7 @@ policies never see it.
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
 import mujoco
@@ -38,6 +39,7 @@ class Scene:
             if not ids:
                 ids = [g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies]
             self.geoms[n] = np.array(ids, dtype=np.int64)
+        self.geom_box = _geom_boxes(model)
         self.geom_owner = np.full(model.ngeom, -1, np.int32)
         for i, n in enumerate(self.names):
             self.geom_owner[self.geoms[n]] = i
@@ -47,7 +49,7 @@ class Scene:
         """World coordinates (8*G, 3) of the oriented bounding-box corners of `name`'s geoms."""
         data = self.env.sim.data._data
         ids = self.geoms[name]
-        aabb = self.model.geom_aabb[ids]  # center (3), half-size (3) in the geom frame
+        aabb = self.geom_box[ids]  # center (3), half-size (3) in the geom frame
         signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
         local = aabb[:, None, :3] + signs[None] * aabb[:, None, 3:]
         rot = data.geom_xmat[ids].reshape(-1, 3, 3)
@@ -103,6 +105,21 @@ class Scene:
         return {"objects": owner.astype(np.int32), "names": list(self.names), "geoms": geom_ids}
 
 
+def _geom_boxes(model: mujoco.MjModel) -> np.ndarray:
+    """Per-geom (center, half-size) boxes in the geom frame, tight around mesh vertices.
+
+    MuJoCo's `geom_aabb` of a mesh can be much looser than its vertices (the akita bowl's rim is
+    5.6 cm from its axis, its `geom_aabb` says 7.8 cm), which would misplace grasps and 2-D boxes.
+    """
+    boxes = np.array(model.geom_aabb, dtype=np.float64)
+    for g in np.flatnonzero(model.geom_type == mujoco.mjtGeom.mjGEOM_MESH):
+        mid = model.geom_dataid[g]
+        v = model.mesh_vert[model.mesh_vertadr[mid] : model.mesh_vertadr[mid] + model.mesh_vertnum[mid]]
+        lo, hi = v.min(0), v.max(0)
+        boxes[g] = np.r_[(lo + hi) / 2.0, (hi - lo) / 2.0]
+    return boxes
+
+
 def _subtree_bodies(model: mujoco.MjModel) -> dict[int, set[int]]:
     """Body id -> the set of body ids in its subtree (itself included)."""
     out: dict[int, set[int]] = {b: {b} for b in range(model.nbody)}
@@ -123,6 +140,12 @@ ALIASES = {
 
 
 def display_name(name: str) -> str:
-    """`akita_black_bowl_1` -> `black bowl`; region sites keep their object's name."""
-    base = name.rsplit("_", 1)[0] if name.rsplit("_", 1)[-1].isdigit() else name
-    return ALIASES.get(base, base.replace("_", " "))
+    """`akita_black_bowl_1` -> `black bowl`; `flat_stove_1_cook_region` -> `cook region of the stove`."""
+    m = re.match(r"^(.*?)_(\d+)(?:_(.+))?$", name)
+    if not m:
+        return ALIASES.get(name, name.replace("_", " "))
+    base = ALIASES.get(m.group(1), m.group(1).replace("_", " "))
+    region = m.group(3)
+    if not region or region == "contain_region":
+        return base
+    return f"{region.replace('_', ' ')} of the {base}"

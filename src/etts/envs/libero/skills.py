@@ -41,6 +41,9 @@ class Skill:
     def subtask(self) -> str:
         return self.name
 
+    def subtasks(self) -> list[str]:
+        return [self.name]
+
 
 def _extent(o: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     return o["aabb"][0], o["aabb"][1]
@@ -102,13 +105,15 @@ class PickPlace(Skill):
         self.done = False
         self.last_gripper = OPEN
 
-    def subtask(self) -> str:
+    def subtasks(self) -> list[str]:
+        """The plan entries of this skill, in order."""
         what = display_name(self.obj)
-        if self.phase in ("approach", "descend", "grasp", "lift"):
-            return f"pick up the {what}"
-        if self.phase == "transport":
-            return f"move the {what} to the {self.target}"
-        return f"place the {what} {self.name.split(' and place it ', 1)[-1]}"
+        prep = "in" if " in the " in self.name else "on"
+        return [f"move to the {what}", f"pick up the {what}", f"move to the {self.target}", f"place the {what} {prep} the {self.target}"]
+
+    def subtask(self) -> str:
+        i = {"approach": 0, "descend": 1, "grasp": 1, "lift": 1, "transport": 2}.get(self.phase, 3)
+        return self.subtasks()[i]
 
     def _plan_grasp(self, priv: dict[str, Any]) -> None:
         o = priv["objects"][self.obj]
@@ -123,33 +128,40 @@ class PickPlace(Skill):
         self.obj_z0 = float(o["pos"][2])
 
     def _rim_grasp(self, priv: dict[str, Any], o: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-        """A point on the bowl's wall below the rim, on the side with the most clearance.
+        """A point on the bowl's wall just below the rim, on the side with the most clearance.
 
-        Candidate rim points are taken in the bowl's body frame (bowls may sit tilted); each is
-        scored by the distance of the outer finger to other objects' boxes, then by height.
+        The rim comes from the bowl's largest geom box (bowls may sit tilted): its axis nearest
+        the world vertical is the bowl's axis, the smaller other half-size its rim radius. Each
+        candidate is scored by the outer and inner fingers' distance to other objects' boxes.
         """
-        (llo, lhi), rot, pos = o["local_aabb"], o["mat"], o["pos"]
-        c = (llo + lhi) / 2.0
-        radius = 0.5 * min(lhi[0] - llo[0], lhi[1] - llo[1])
-        boxes = [_boxes(v["corners"]) for k, v in priv["objects"].items() if k != self.obj]
+        centers, axes, halves = _boxes(o["corners"])
+        k = int(np.argmax(np.prod(halves, axis=1)))
+        c, ax, h = centers[k], axes[k], halves[k]
+        up_i = int(np.argmax(np.abs(ax[:, 2])))
+        up = ax[up_i] * np.sign(ax[up_i, 2])
+        e1, e2 = (ax[i] for i in range(3) if i != up_i)
+        radius = min(h[i] for i in range(3) if i != up_i)
+        top = c + up * h[up_i]
+        boxes = [_boxes(v["corners"]) for n, v in priv["objects"].items() if n != self.obj]
         best: tuple[float, np.ndarray, np.ndarray] | None = None
         for ang in np.linspace(0, 2 * np.pi, 24, endpoint=False):
-            d = np.array([np.cos(ang), np.sin(ang), 0.0])
-            p = pos + rot @ np.array([c[0] + (radius - 0.012) * d[0], c[1] + (radius - 0.012) * d[1], lhi[2] - 0.02])
-            radial = rot @ d
-            radial[2] = 0.0
-            radial /= np.linalg.norm(radial) + 1e-12
-            fingers = [p + radial * 0.03 + np.array([0, 0, dz]) for dz in (0.0, 0.03, 0.06)]
-            fingers += [p - radial * 0.03 + np.array([0, 0, dz]) for dz in (0.03, 0.06)]
+            radial = np.cos(ang) * e1 + np.sin(ang) * e2
+            p = top + radial * (radius - 0.005) - up * 0.015
+            flat = np.array([radial[0], radial[1], 0.0])
+            flat /= np.linalg.norm(flat) + 1e-12
+            fingers = [p + flat * 0.03 + np.array([0, 0, dz]) for dz in (0.0, 0.03, 0.06)]
+            fingers += [p - flat * 0.03 + np.array([0, 0, dz]) for dz in (0.03, 0.06)]
             clear = min((_box_distance(boxes, f) for f in fingers), default=1.0)
-            score = min(clear, 0.03) + 0.2 * p[2] - 0.002 * radial[0]
+            score = min(clear, 0.03) + 0.2 * p[2] - 0.002 * flat[0]
             if best is None or score > best[0]:
-                best = (score, p, radial[:2])
+                best = (score, p, flat[:2])
         assert best is not None
         return best[1], best[2]
 
     def _to(self, phase: str) -> None:
-        self.phase, self.t, self.trail, self.prev_q = phase, 0, [], None
+        self.phase, self.t = phase, 0
+        self.trail: list[np.ndarray] = []
+        self.prev_q: np.ndarray | None = None
 
     def _stalled(self, eef: np.ndarray, window: int = 6, eps: float = 0.002) -> bool:
         """True when the end effector moved less than `eps` over the last `window` steps of this phase."""
@@ -172,7 +184,7 @@ class PickPlace(Skill):
         g = self.grasp
         if self.phase == "approach":
             above = g + np.array([0.0, 0.0, 0.10])
-            if np.linalg.norm((above - eef)[:2]) < 0.012 and abs(above[2] - eef[2]) < 0.03 or self.t > 80:
+            if (np.linalg.norm((above - eef)[:2]) < 0.012 and abs(above[2] - eef[2]) < 0.03) or self.t > 80:
                 self._to("descend")
             return Command(above, OPEN, "approach", self.axis)
         if self.phase == "descend":

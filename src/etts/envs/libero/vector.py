@@ -8,6 +8,7 @@ not oversubscribe them.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
 import traceback
@@ -146,10 +147,8 @@ class EnvVector:
 
     def close(self) -> None:
         for conn in self._conns:
-            try:
+            with contextlib.suppress(BrokenPipeError, OSError):
                 conn.send(("close", None))
-            except (BrokenPipeError, OSError):
-                pass
         for p in self._procs:
             p.join(timeout=10)
             if p.is_alive():

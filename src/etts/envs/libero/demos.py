@@ -1,0 +1,183 @@
+"""Expert demonstrations in LIBERO's robomimic-style HDF5 layout, with E-CoT reasoning labels.
+
+One file per task, named like LIBERO's (`<task_name>_demo.hdf5`)::
+
+    data/                       attrs: problem_info, env_args, bddl_file_name, total, etts_upright
+      demo_<i>/                 attrs: num_samples, attempt, seed, init="random"
+        actions    (T, 7)       float64, OSC_POSE deltas
+        states     (T, S)       flattened MuJoCo states
+        rewards, dones (T,)
+        robot_states (T, 9)     gripper qpos (2), eef pos (3), eef quat xyzw (4)
+        obs/agentview_rgb, obs/eye_in_hand_rgb (T, H, W, 3) uint8
+        obs/ee_pos (T, 3), obs/ee_ori (T, 3), obs/ee_states (T, 6), obs/gripper_states (T, 2),
+        obs/joint_states (T, 7)
+        reasoning  (T,)         JSON strings of the E-CoT fields (see labels.py)
+
+Our images are upright (`etts_upright=1`); official LIBERO files store OpenGL's bottom-up rows and
+`read_demos` flips them, so both load the same way. Demos start from random placements sampled from
+the task's BDDL regions (never the bundled evaluation init states). Writing is resumable: attempts
+already in the file are skipped.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from etts.envs.libero import LiberoConfig
+
+
+@dataclass
+class Demo:
+    """One demonstration read back from a file."""
+
+    name: str
+    actions: np.ndarray
+    obs: dict[str, np.ndarray]
+    states: np.ndarray | None
+    reasoning: list[dict[str, Any]] | None
+
+
+def _h5py() -> Any:
+    try:
+        import h5py
+    except ImportError as e:  # pragma: no cover - installed with the extra
+        raise ImportError("writing LIBERO demos needs h5py: pip install 'etts[libero]'") from e
+    return h5py
+
+
+def record_attempt(env: Any, task: str, attempt: int, seed: int) -> dict[str, Any]:
+    """Worker side: one expert episode from a random reset; arrays ready to write (or a failure)."""
+    from etts.envs.libero.expert import run_episode
+    from etts.envs.libero.labels import label_episode
+
+    r = run_episode(env, task, attempt, seed, record=True)
+    out: dict[str, Any] = {"task": task, "attempt": attempt, "seed": seed, "success": r["success"], "steps": r["steps"]}
+    if not r["success"]:
+        return out
+    obs, raw = r["observations"], env.raw
+    labels = label_episode(obs, r["actions"], r["infos"])
+    state = np.stack([o.state for o in obs])
+    out["arrays"] = {
+        "actions": r["actions"],
+        "states": np.stack([o.privileged["sim_state"] for o in obs]),
+        "rewards": np.r_[np.zeros(len(obs) - 1), 1.0],
+        "dones": np.r_[np.zeros(len(obs) - 1, np.uint8), 1].astype(np.uint8),
+        "robot_states": np.stack([np.r_[o.privileged["gripper_qpos"], o.privileged["eef_pos"], o.privileged["eef_quat"]] for o in obs]),
+        "obs/agentview_rgb": np.stack([o.images["agentview"] for o in obs]),
+        "obs/eye_in_hand_rgb": np.stack([o.images["wrist"] for o in obs]),
+        "obs/ee_pos": state[:, :3],
+        "obs/ee_ori": state[:, 3:6],
+        "obs/ee_states": state[:, :6],
+        "obs/gripper_states": state[:, 6:8],
+        "obs/joint_states": np.stack([o.privileged["joint_pos"] for o in obs]),
+    }
+    out["reasoning"] = [json.dumps(lab) for lab in labels]
+    out["problem_info"] = json.dumps({"problem_name": type(raw).__name__, "language_instruction": obs[0].instruction})
+    return out
+
+
+def _write(f: Any, result: dict[str, Any], image_size: int) -> str:
+    h5py = _h5py()
+    data = f.require_group("data")
+    i = int(data.attrs.get("total_demos", 0))
+    g = data.create_group(f"demo_{i}")
+    for key, arr in result["arrays"].items():
+        kw = {"compression": "gzip", "compression_opts": 4} if key.endswith("_rgb") else {}
+        g.create_dataset(key, data=arr, **kw)
+    g.create_dataset("reasoning", data=np.array(result["reasoning"], dtype=object), dtype=h5py.string_dtype())
+    g.attrs.update(num_samples=len(result["arrays"]["actions"]), attempt=result["attempt"], seed=result["seed"], init="random")
+    data.attrs["total_demos"] = i + 1
+    data.attrs["total"] = int(data.attrs.get("total", 0)) + len(result["arrays"]["actions"])
+    data.attrs["problem_info"] = result["problem_info"]
+    data.attrs["env_args"] = json.dumps({"env_name": "libero", "controller": "OSC_POSE", "image_size": image_size})
+    data.attrs["etts_upright"] = 1
+    f.flush()
+    return g.name
+
+
+def _done_attempts(path: str) -> tuple[int, set[int]]:
+    """(demos written, attempts already tried) of an existing file."""
+    if not os.path.exists(path):
+        return 0, set()
+    with _h5py().File(path, "r") as f:
+        data = f.get("data")
+        if data is None:
+            return 0, set()
+        tried = {int(v) for v in json.loads(data.attrs.get("attempts_tried", "[]"))}
+        return int(data.attrs.get("total_demos", 0)), tried
+
+
+def collect_demos(
+    suite: str,
+    tasks: list[int],
+    episodes: int,
+    out_dir: str,
+    workers: int = 2,
+    image_size: int = 128,
+    seed: int = 0,
+    max_attempts: float = 2.0,
+) -> dict[str, Any]:
+    """Writes `episodes` successful expert demos per task; resumes files already there."""
+    from tqdm import tqdm
+
+    from etts.envs.libero.env import get_suite
+    from etts.envs.libero.vector import EnvVector
+
+    h5py = _h5py()
+    os.makedirs(out_dir, exist_ok=True)
+    config = LiberoConfig(suite=suite, image_size=image_size, init="random")
+    summary: dict[str, Any] = {"suite": suite, "out": out_dir, "tasks": {}}
+    with EnvVector(config, workers) as vec:
+        for t in tasks:
+            name = f"{suite}/{t}"
+            path = os.path.join(out_dir, f"{get_suite(suite).get_task(t).name}_demo.hdf5")
+            have, tried = _done_attempts(path)
+            todo = [a for a in range(int(episodes * max_attempts)) if a not in tried]
+            bar = tqdm(total=episodes, initial=min(have, episodes), desc=name, unit="demo")
+            with h5py.File(path, "a") as f:
+                for chunk in _chunks(todo, max(1, episodes - have), workers):
+                    if have >= episodes:
+                        break
+                    for _, res in vec.map(record_attempt, [(name, a, seed) for a in chunk]):
+                        tried.add(res["attempt"])
+                        if res["success"] and have < episodes:
+                            _write(f, res, image_size)
+                            have += 1
+                            bar.update(1)
+                        f.require_group("data").attrs["attempts_tried"] = json.dumps(sorted(tried))
+                        f.flush()
+            bar.close()
+            summary["tasks"][name] = {"demos": have, "attempts": len(tried), "file": path}
+    return summary
+
+
+def _chunks(todo: list[int], need: int, workers: int) -> Iterator[list[int]]:
+    """Attempt batches sized to what is still needed (at least one per worker)."""
+    i = 0
+    while i < len(todo):
+        n = max(need, workers)
+        yield todo[i : i + n]
+        i += n
+
+
+def read_demos(path: str) -> Iterator[Demo]:
+    """Yields the demos of a LIBERO-layout HDF5 file (ours or official), images upright."""
+    h5py = _h5py()
+    with h5py.File(path, "r") as f:
+        data = f["data"]
+        flip = not bool(data.attrs.get("etts_upright", 0))
+        names = sorted(data.keys(), key=lambda k: int(k.split("_")[-1]))
+        for name in names:
+            g = data[name]
+            obs = {k: np.asarray(v) for k, v in g["obs"].items()}
+            if flip:
+                obs = {k: (v[:, ::-1] if k.endswith("_rgb") else v) for k, v in obs.items()}
+            reasoning = [json.loads(s) for s in g["reasoning"].asstr()[()]] if "reasoning" in g else None
+            states = np.asarray(g["states"]) if "states" in g else None
+            yield Demo(name=name, actions=np.asarray(g["actions"]), obs=obs, states=states, reasoning=reasoning)

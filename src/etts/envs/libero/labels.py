@@ -1,0 +1,127 @@
+"""Ground-truth E-CoT reasoning for expert LIBERO steps, from privileged state and the camera model.
+
+Fields follow `etts.reasoning.ecot` (task, plan, boxes, subtask_reasoning, subtask,
+move_reasoning, move, points): boxes and gripper points are pixel coordinates of the upright
+agentview image rescaled to `coord_size` (E-CoT's 256 by default); `points` is the current gripper
+position followed by the next `future` ones.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from etts.envs.libero.expert import ExpertInfo
+from etts.envs.libero.scene import display_name
+from etts.types import Observation
+
+AXES = (("forward", "backward"), ("left", "right"), ("up", "down"))  # robot frame: +x, +y, +z
+
+PHASE_REASONS = {
+    "approach": "The gripper is empty, so it first moves above the {obj}.",
+    "descend": "The gripper is above the {obj} and lowers around it.",
+    "grasp": "The {obj} is between the fingers, so the gripper closes.",
+    "lift": "The {obj} is grasped and is lifted off its support.",
+    "transport": "The {obj} is held and is carried towards the {target}.",
+    "lower": "The {obj} is above the {target} and is lowered.",
+    "release": "The {obj} is at the {target}, so the gripper opens.",
+    "retreat": "The {obj} has been placed; the gripper moves away.",
+    "stop": "The task is complete.",
+}
+
+
+def move_primitive(action: np.ndarray, prev_gripper: float | None) -> str:
+    """E-CoT-style move from a 7-D OSC delta action: `close gripper`, `move forward left`, `stop`..."""
+    g = float(action[6])
+    if prev_gripper is not None and np.sign(g) != np.sign(prev_gripper):
+        return "close gripper" if g > 0 else "open gripper"
+    d = np.asarray(action[:3], dtype=np.float64)
+    peak = float(np.abs(d).max())
+    if peak < 0.05:
+        return "rotate" if np.abs(action[3:6]).max() > 0.1 else "stop"
+    words = [AXES[i][0 if d[i] > 0 else 1] for i in range(3) if abs(d[i]) >= 0.4 * peak]
+    return "move " + " ".join(words)
+
+
+def visible_boxes(obs: Observation, camera: str = "agentview", coord_size: int = 256) -> dict[str, list[int]]:
+    """Name -> [x1, y1, x2, y2] of every object whose projected box meets the image.
+
+    With a segmentation in `obs.privileged`, objects with no segmented pixel (occluded) are left out.
+    """
+    cam = obs.cameras[camera]
+    h, w = obs.images[camera].shape[:2]
+    seg = obs.privileged.get("segmentation")
+    out: dict[str, list[int]] = {}
+    for name, o in obs.privileged["objects"].items():
+        corners = np.asarray(o["corners"])
+        depth = (np.c_[corners, np.ones(len(corners))] @ cam.extrinsics.T)[:, 2]
+        if (depth <= 0.01).any():
+            continue
+        uv = cam.project(corners)
+        x1, y1 = np.clip(uv.min(0), 0, [w, h])
+        x2, y2 = np.clip(uv.max(0), 0, [w, h])
+        if x2 - x1 < 1 or y2 - y1 < 1:
+            continue
+        if seg is not None and not (seg["objects"] == seg["names"].index(name)).any():
+            continue
+        label = display_name(name)
+        k = 2
+        while label in out:
+            label, k = f"{display_name(name)} {k}", k + 1
+        sx, sy = coord_size / w, coord_size / h
+        out[label] = [round(x1 * sx), round(y1 * sy), round(x2 * sx), round(y2 * sy)]
+    return out
+
+
+def gripper_points(
+    observations: Sequence[Observation], t: int, future: int = 4, camera: str = "agentview", coord_size: int = 256
+) -> list[list[int]]:
+    """Pixel positions of the end effector at steps t, t+1, ..., t+future (clamped at the end)."""
+    cam = observations[t].cameras[camera]
+    h, w = observations[t].images[camera].shape[:2]
+    idx = [min(t + k, len(observations) - 1) for k in range(future + 1)]
+    uv = cam.project(np.stack([observations[i].privileged["eef_pos"] for i in idx]))
+    return [[round(u * coord_size / w), round(v * coord_size / h)] for u, v in uv]
+
+
+def label_step(
+    observations: Sequence[Observation],
+    actions: np.ndarray,
+    infos: Sequence[ExpertInfo],
+    t: int,
+    future: int = 4,
+    coord_size: int = 256,
+) -> dict[str, Any]:
+    """The E-CoT fields of step `t` of a recorded expert episode."""
+    obs, info = observations[t], infos[t]
+    obj, target = _subjects(info.subtask, obs)
+    reason = PHASE_REASONS.get(info.phase, "").format(obj=obj, target=target)
+    move = move_primitive(actions[t], actions[t - 1][6] if t > 0 else None)
+    return {
+        "task": obs.instruction,
+        "plan": ", ".join(info.plan),
+        "boxes": visible_boxes(obs, coord_size=coord_size),
+        "subtask_reasoning": reason,
+        "subtask": info.subtask,
+        "move_reasoning": f"To {info.subtask}, the gripper should {move}." if move != "stop" else reason,
+        "move": move,
+        "points": gripper_points(observations, t, future, coord_size=coord_size),
+    }
+
+
+def label_episode(
+    observations: Sequence[Observation], actions: np.ndarray, infos: Sequence[ExpertInfo], **kw: Any
+) -> list[dict[str, Any]]:
+    """E-CoT fields for every step of a recorded episode."""
+    return [label_step(observations, actions, infos, t, **kw) for t in range(len(observations))]
+
+
+def _subjects(subtask: str, obs: Observation) -> tuple[str, str]:
+    """(object, target) display names from the goal predicate, for the reasoning templates."""
+    goal = obs.privileged.get("goal") or [[]]
+    args = goal[0][1:] if goal and len(goal[0]) >= 2 else []
+    obj = display_name(args[0]) if args else "object"
+    target = display_name(args[1]) if len(args) > 1 else "target"
+    return obj, target

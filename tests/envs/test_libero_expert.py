@@ -1,0 +1,105 @@
+"""Scripted LIBERO experts, E-CoT labels (checked against the renderer's segmentation) and demos."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from etts.envs.libero import LiberoConfig
+from etts.envs.libero.labels import move_primitive
+from etts.envs.libero.scene import display_name
+
+
+def test_move_primitives_follow_the_robot_frame():
+    assert move_primitive(np.array([0.0, 0.0, -0.8, 0, 0, 0, -1.0]), -1.0) == "move down"
+    assert move_primitive(np.array([0.6, 0.5, 0.0, 0, 0, 0, -1.0]), -1.0) == "move forward left"
+    assert move_primitive(np.array([0.0, -0.9, 0.1, 0, 0, 0, -1.0]), -1.0) == "move right"
+    assert move_primitive(np.array([0.0, 0.0, 0.0, 0, 0, 0, 1.0]), -1.0) == "close gripper"
+    assert move_primitive(np.array([0.0, 0.0, 0.0, 0, 0, 0, -1.0]), 1.0) == "open gripper"
+    assert move_primitive(np.zeros(7) - np.r_[np.zeros(6), 1.0], -1.0) == "stop"
+
+
+def test_display_names():
+    assert display_name("akita_black_bowl_1") == "black bowl"
+    assert display_name("basket_1_contain_region") == "basket"
+    assert display_name("flat_stove_1_cook_region") == "cook region of the stove"
+
+
+@pytest.fixture(scope="module")
+def recorded():
+    """One expert episode of libero_object/0 (init state 0) with segmentation, recorded."""
+    from etts.envs.libero.expert import run_episode
+
+    env = LiberoConfig(suite="libero_object", segmentation=True).build()
+    try:
+        yield run_episode(env, "libero_object/0", 0, 0, record=True)
+    finally:
+        env.close()
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_expert_solves_an_object_task(recorded):
+    assert recorded["success"] and recorded["steps"] < 280
+    phases = [i.phase for i in recorded["infos"]]
+    order = [p for k, p in enumerate(phases) if k == 0 or phases[k - 1] != p]
+    assert order[:8] == ["approach", "descend", "grasp", "lift", "transport", "lower", "release", "retreat"][: len(order[:8])]
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_labels_boxes_overlap_segmented_object_pixels(recorded):
+    from etts.envs.libero.labels import label_step
+
+    obs_list, actions, infos = recorded["observations"], recorded["actions"], recorded["infos"]
+    checked = 0
+    for t in (0, len(obs_list) // 2, len(obs_list) - 1):
+        lab = label_step(obs_list, actions, infos, t, coord_size=128)  # same scale as the 128-px image
+        seg = obs_list[t].privileged["segmentation"]
+        assert lab["task"] == "pick up the alphabet soup and place it in the basket"
+        assert lab["plan"].startswith("move to the alphabet soup, pick up the alphabet soup, move to the basket")
+        assert len(lab["points"]) == 5 and all(0 <= c <= 128 for p in lab["points"] for c in p)
+        for i, name in enumerate(seg["names"]):
+            mask = seg["objects"] == i
+            label = display_name(name)
+            if mask.sum() < 5:
+                continue
+            assert label in lab["boxes"], (t, label)
+            x1, y1, x2, y2 = lab["boxes"][label]
+            inside = mask[max(0, y1) : y2 + 1, max(0, x1) : x2 + 1].sum()
+            assert inside >= 0.8 * mask.sum(), (t, label, inside, mask.sum())
+            checked += 1
+    assert checked >= 10
+    moves = {label_step(obs_list, actions, infos, t)["move"] for t in range(len(obs_list))}
+    assert {"close gripper", "open gripper", "move down"} <= moves
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+@pytest.mark.parametrize("task,episode", [("libero_spatial/0", 0), ("libero_spatial/6", 1)])
+def test_expert_solves_spatial_tasks(task, episode):
+    from etts.envs.libero.expert import run_episode
+
+    env = LiberoConfig(suite="libero_spatial", cameras=()).build()
+    try:
+        assert run_episode(env, task, episode, 0)["success"]
+    finally:
+        env.close()
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_demos_write_resume_and_read_back(tmp_path):
+    from etts.envs.libero.demos import collect_demos, read_demos
+
+    kw = {"suite": "libero_object", "tasks": [1], "out_dir": str(tmp_path), "workers": 1, "image_size": 64}
+    first = collect_demos(episodes=1, **kw)
+    assert first["tasks"]["libero_object/1"]["demos"] == 1
+    again = collect_demos(episodes=1, **kw)  # resumed: nothing new to do
+    assert again["tasks"]["libero_object/1"] == first["tasks"]["libero_object/1"]
+    (demo,) = list(read_demos(first["tasks"]["libero_object/1"]["file"]))
+    n = len(demo.actions)
+    assert demo.actions.shape == (n, 7) and demo.obs["agentview_rgb"].shape == (n, 64, 64, 3)
+    assert demo.obs["ee_pos"].shape == (n, 3) and demo.states is not None and len(demo.states) == n
+    assert demo.reasoning is not None and len(demo.reasoning) == n
+    assert demo.reasoning[0]["task"] == "pick up the cream cheese and place it in the basket"
