@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench serve": ("etts.serve.bench:main", "served vs in-process latency per call (JSON last line)"),
     "reasoning parse": ("etts.reasoning.cli:parse_main", "parse raw VLA reasoning output to JSON fields"),
     "train action-verifier": ("etts.train.action_verifier:main", "train the reward-model action verifier (graded BT)"),
+    "train policy": ("etts.train.policy:main", "BC-train the embedded reasoning VLA on LIBERO demos (resumable)"),
     "bench verifier": ("etts.eval.bench_verifier:main", "VLM verifier candidates/s: single, batched, prefix (JSON)"),
     "serve-vlm": ("etts.serve_vlm:main", "OpenAI-compatible chat-completions server for a local VLM (loopback)"),
 }

@@ -87,6 +87,7 @@ BUILTIN_MODULES = (
     "etts.policies.er1",
     "etts.policies.composed",
     "etts.policies.openpi",
+    "etts.policies.embedded",
     "etts.verifiers.scripted",
     "etts.verifiers.none",
     "etts.verifiers.vlm",

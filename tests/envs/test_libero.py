@@ -130,3 +130,25 @@ def test_depth_matches_camera_distance(env):
     u, v = cam.project(o["pos"]).astype(int)
     z_center = (cam.extrinsics @ np.r_[o["pos"], 1.0])[2]
     assert abs(float(cam.depth[v, u]) - z_center) < 0.1
+
+
+def _task_and_z(env, task):
+    obs = env.reset(task, 1, 0)
+    return obs.instruction, float(obs.state[2])
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_vector_runs_workers_in_parallel_and_reports_worker_errors():
+    from etts.envs.libero.vector import EnvVector, WorkerError
+
+    with EnvVector(LiberoConfig(cameras=()), workers=2) as vec:
+        assert len(vec) == 2 and len(vec.tasks()) == 10
+        obs = vec.reset({0: ("libero_object/0", 0, 0), 1: ("libero_object/1", 0, 0)})
+        assert obs[0].instruction != obs[1].instruction
+        out = vec.step({0: np.r_[0.0, 0.0, 1.0, 0, 0, 0, -1.0], 1: np.r_[0.0, 0.0, -1.0, 0, 0, 0, -1.0]})
+        assert out[0].observation.state[2] > obs[0].state[2] and out[1].observation.state[2] < obs[1].state[2]
+        results = dict(vec.map(_task_and_z, [("libero_object/2",), ("libero_object/3",), ("libero_object/2",)]))
+        assert sorted(results) == [0, 1, 2] and results[0] == results[2]
+        with pytest.raises(WorkerError, match="valid tasks"):
+            vec.reset({0: ("libero_object/99", 0, 0)})

@@ -103,3 +103,9 @@ def test_demos_write_resume_and_read_back(tmp_path):
     assert demo.obs["ee_pos"].shape == (n, 3) and demo.states is not None and len(demo.states) == n
     assert demo.reasoning is not None and len(demo.reasoning) == n
     assert demo.reasoning[0]["task"] == "pick up the cream cheese and place it in the basket"
+    from etts.envs.libero.env import get_suite
+
+    bundled = get_suite("libero_object").get_task_init_states(1)
+    objects = slice(1 + 9, bundled.shape[1] // 2)  # qpos after time and the robot's 9 joints
+    gaps = np.abs(bundled[:, objects] - demo.states[0][objects]).max(axis=1)
+    assert gaps.min() > 1e-3  # a random reset, not one of the evaluation init states

@@ -7,6 +7,7 @@ config that builds it offline plus an observation it can act on.
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -35,6 +36,20 @@ def _hf_obs(ctx: dict[str, Any]) -> Observation:
     return observation(ctx["image"], cameras={"agentview": cam})
 
 
+def _embedded(ctx: dict[str, Any]) -> tuple[Any, Observation]:
+    from etts.models.checkpoint import random_model, save_model
+    from etts.models.vocab import Vocab
+    from etts.policies.embedded import EmbeddedECoTConfig
+    from tests.models import synthetic
+
+    path = Path(ctx["ckpt"]).parent / "embedded_ecot"
+    if not path.is_dir():
+        save_model(random_model(Vocab.from_labels(synthetic.steps().labels), **synthetic.SMALL), path)
+    img = ctx["image"]  # 256 px: the policy resizes to its own input size
+    obs = Observation(images={"agentview": img, "wrist": img}, state=np.zeros(8, np.float32), instruction="put the spoon on the towel")
+    return EmbeddedECoTConfig(checkpoint=str(path)), obs
+
+
 def _tabletop(ctx: dict[str, Any]) -> tuple[Any, Observation]:
     from etts.envs.tabletop import TabletopEnv
 
@@ -52,6 +67,7 @@ BUILDERS: dict[str, Callable[[dict[str, Any]], tuple[Any, Observation]]] = {
                                                                  dtype="float32", device="cpu"),
                                           actor=OpenPIConfig(port=c["port"])), _hf_obs(c)),
     "tabletop_scripted": _tabletop,
+    "embedded_ecot": _embedded,
 }
 
 

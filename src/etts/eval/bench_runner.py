@@ -5,7 +5,7 @@ each throughput, the speed-up and whether the episode results are identical. Ray
 (`ray.init`) is timed separately and excluded from `speedup`; actor start-up, env and model
 construction are included. Tabletop episodes take ~30 ms at the default 64-px images, far too
 short to amortise Ray's per-task cost, so the benchmark renders larger images by default
-(`--image-size 384`, ~0.3 s per episode; stated in the JSON).
+(`--image-size 512`, ~0.4 s per episode; stated in the JSON).
 """
 
 from __future__ import annotations
@@ -29,10 +29,37 @@ def _results(store: Any) -> dict[tuple[Any, ...], tuple[Any, ...]]:
     return eps
 
 
-def _timed(fn: Any, *args: Any, **kw: Any) -> float:
-    t0 = time.perf_counter()
-    fn(*args, **kw)
-    return time.perf_counter() - t0
+def _cpu_seconds() -> float:
+    """CPU time of this process and all its live descendants (Ray's raylet, GCS and workers)."""
+    import psutil
+
+    total = 0.0
+    me = psutil.Process()
+    for proc in [me, *me.children(recursive=True)]:
+        try:
+            t = proc.cpu_times()
+            total += t.user + t.system
+        except psutil.Error:
+            pass
+    return total
+
+
+class _Meter:
+    """Wall and CPU seconds of one run; CPU is sampled at the last result, while workers live."""
+
+    def __init__(self, total: int) -> None:
+        self.total, self.seen = total, 0
+        self.cpu0 = _cpu_seconds()
+        self.cpu1 = self.cpu0
+        self.t0 = time.perf_counter()
+
+    def on_result(self, _res: Any) -> None:
+        self.seen += 1
+        if self.seen == self.total:
+            self.cpu1 = _cpu_seconds()
+
+    def done(self) -> tuple[float, float]:
+        return time.perf_counter() - self.t0, self.cpu1 - self.cpu0
 
 
 def main(argv: list[str]) -> int:
@@ -40,7 +67,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--runner", choices=["ray"], default="ray", help="runner compared against local")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--episodes", type=int, default=12, help="episodes per task (4 tasks)")
-    p.add_argument("--image-size", type=int, default=384, help="tabletop image side (episode cost)")
+    p.add_argument("--image-size", type=int, default=512, help="tabletop image side (episode cost)")
     p.add_argument("--repeat", type=int, default=1, help="alternate local and ray runs; report the fastest of each")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     args = p.parse_args(argv)
@@ -53,23 +80,26 @@ def main(argv: list[str]) -> int:
     t0 = time.perf_counter()
     started = init_ray(args.workers)
     t_init = time.perf_counter() - t0
-    local: list[float] = []
-    remote: list[float] = []
-    identical, n = True, 0
+    local: list[tuple[float, float]] = []
+    remote: list[tuple[float, float]] = []
+    identical, n = True, len(plan.arms["etts"].env.build().tasks()) * args.episodes
     try:
         for _ in range(args.repeat):
             with tempfile.TemporaryDirectory() as tmp, \
                     ResultsStore(Path(tmp) / "l.sqlite") as a, ResultsStore(Path(tmp) / "r.sqlite") as b:
-                local.append(_timed(run_local, plan, a, progress=False))
-                remote.append(_timed(run_ray, plan, b, workers=args.workers, progress=False))
-                n = len(a.episodes())
-                identical = identical and _results(a) == _results(b) and n == len(b.episodes())
+                m = _Meter(n)
+                run_local(plan, a, progress=False, on_result=m.on_result)
+                local.append(m.done())
+                m = _Meter(n)
+                run_ray(plan, b, workers=args.workers, progress=False, on_result=m.on_result)
+                remote.append(m.done())
+                identical = identical and _results(a) == _results(b) and n == len(a.episodes()) == len(b.episodes())
     finally:
         if started:
             import ray
 
             ray.shutdown()
-    t_local, t_ray = min(local), min(remote)
+    (t_local, cpu_local), (t_ray, cpu_ray) = min(local), min(remote)
     out = {
         "benchmark": "runner", "env": "tabletop", "arm": "etts", "image_size": args.image_size,
         "episodes": n, "workers": args.workers, "cpus": usable_cpus(), "repeat": args.repeat,
@@ -77,7 +107,10 @@ def main(argv: list[str]) -> int:
         "local_episodes_per_s": round(n / t_local, 3), "ray_episodes_per_s": round(n / t_ray, 3),
         "speedup": round(t_local / t_ray, 3), "speedup_with_init": round(t_local / (t_ray + t_init), 3),
         "identical_results": identical, "load_average_1min_at_end": round(os.getloadavg()[0], 2),
-        "note": "ray_s includes actor start-up and env/model builds, not ray.init (ray_init_s)",
+        "local_cpu_s": round(cpu_local, 3), "ray_cpu_s": round(cpu_ray, 3),
+        "ray_cpu_overhead": round(cpu_ray / cpu_local - 1, 3) if cpu_local > 0 else None,
+        "note": "ray_s includes actor start-up and env/model builds, not ray.init (ray_init_s); "
+                "*_cpu_s: CPU seconds of every process involved (driver, raylet, GCS, workers)",
     }
     print(json.dumps(out))
     return 0 if identical else 1

@@ -171,6 +171,7 @@ class EpisodeWorker:
         except Exception:
             return EpisodeResult(job.key, False, 0, "error", 0.0, {}, job.spec.instruction, traceback.format_exc())
         res = run_episode(env, tts, job.key, job.spec, job.task_index, cfg.max_steps, frames)
+        res.encode_steps()
         if frames:
             from etts.eval.videos import encode_mp4
 

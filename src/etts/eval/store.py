@@ -43,6 +43,10 @@ class EpisodeKey:
     seed: int
 
 
+StepRow = tuple[int, int, str, int, float | None, str]
+"""(step, is_decision, mode, batches, total seconds, record JSON) — one `decisions` row."""
+
+
 @dataclass
 class EpisodeResult:
     """One finished (or failed) episode."""
@@ -58,6 +62,22 @@ class EpisodeResult:
     decisions: Sequence[dict[str, Any]] = ()
     video: bytes | None = None  # encoded MP4 from the worker; the driver writes it to `video_path`
     video_path: str | None = None  # relative to the run directory
+    step_rows: list[StepRow] | None = None  # `decisions` already encoded (see `encode_steps`)
+
+    def encode_steps(self) -> None:
+        """Encodes `decisions` to store rows and drops the dicts.
+
+        Workers call this so that the JSON encoding runs in parallel and the (serial) driver
+        only receives and inserts strings.
+        """
+        if self.step_rows is None:
+            self.step_rows = [
+                (d["step"], int(d["is_decision_step"]), d["mode"], d["batches"], d["timings"].get("total"),
+                 json.dumps(d))
+                for d in self.decisions
+            ]
+            self.decisions = ()
+
 
 
 class ResultsStore:
@@ -123,19 +143,17 @@ class ResultsStore:
                 "DELETE FROM decisions WHERE arm=? AND task=? AND episode=? AND seed=?",
                 (k.arm, k.task, k.episode, k.seed),
             )
+            res.encode_steps()
+            rows = res.step_rows or []
             self.conn.executemany(
                 "INSERT INTO decisions VALUES (?,?,?,?,?,?,?,?,?,?)",
-                [
-                    (k.arm, k.task, k.episode, k.seed, d["step"], int(d["is_decision_step"]), d["mode"],
-                     d["batches"], d["timings"].get("total"), json.dumps(d))
-                    for d in res.decisions
-                ],
+                [(k.arm, k.task, k.episode, k.seed, *row) for row in rows],
             )
             self.conn.execute(
                 "INSERT OR REPLACE INTO episodes (arm, task, episode, seed, success, steps, status, wall_s,"
                 " decisions, calls, error, instruction, video) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
                 (k.arm, k.task, k.episode, k.seed, int(res.success), res.steps, res.status, res.wall_s,
-                 sum(1 for d in res.decisions if d["is_decision_step"]), json.dumps(res.calls), res.error,
+                 sum(row[1] for row in rows), json.dumps(res.calls), res.error,
                  res.instruction, res.video_path),
             )
 

@@ -13,7 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from etts.envs.libero.skills import Command, Skill, plan_for
+from etts.envs.libero.plan import plan_for
+from etts.envs.libero.skills import Command, Skill
 from etts.types import Observation
 
 POS_SCALE = 0.05  # metres per unit of action (OSC_POSE output_max)

@@ -39,16 +39,25 @@ class Scene:
             if not ids:
                 ids = [g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies]
             self.geoms[n] = np.array(ids, dtype=np.int64)
+        # Collision geoms (group 0) model obstacles better than visual meshes (a drawer's visual
+        # mesh box would contain whatever sits in the drawer).
+        self.collision: dict[str, np.ndarray] = {}
+        for n in self.names:
+            bodies = subtree[self.body_ids[n]]
+            ids = [g for g in range(model.ngeom) if model.geom_bodyid[g] in bodies and model.geom_group[g] == 0]
+            self.collision[n] = np.array(ids or self.geoms[n], dtype=np.int64)
         self.geom_box = _geom_boxes(model)
         self.geom_owner = np.full(model.ngeom, -1, np.int32)
         for i, n in enumerate(self.names):
             self.geom_owner[self.geoms[n]] = i
         self.sites = list(env.object_sites_dict)
 
-    def corners(self, name: str) -> np.ndarray:
-        """World coordinates (8*G, 3) of the oriented bounding-box corners of `name`'s geoms."""
+    def corners(self, name: str, collision: bool = False) -> np.ndarray:
+        """World coordinates (8*G, 3) of the oriented box corners of `name`'s visual (or collision) geoms."""
+        return self._geom_corners(self.collision[name] if collision else self.geoms[name])
+
+    def _geom_corners(self, ids: np.ndarray) -> np.ndarray:
         data = self.env.sim.data._data
-        ids = self.geoms[name]
         aabb = self.geom_box[ids]  # center (3), half-size (3) in the geom frame
         signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
         local = aabb[:, None, :3] + signs[None] * aabb[:, None, 3:]
@@ -71,6 +80,7 @@ class Scene:
                 "mat": mat,
                 "local_aabb": np.stack([local.min(0), local.max(0)]),  # in the body frame
                 "corners": c,  # 8 per geom, index = 4*sx + 2*sy + sz over signs (-, +)
+                "collision_corners": self.corners(n, collision=True),
                 "aabb": np.stack([c.min(0), c.max(0)]),
                 "fixture": n in self.fixtures,
             }
@@ -83,13 +93,7 @@ class Scene:
                     "mat": np.array(data.site_xmat[sid]).reshape(3, 3),
                     "size": np.array(self.model.site_size[sid]),
                 }
-        joints = {}
-        for n in self.names:
-            obj = self.env.get_object(n)
-            for j in getattr(obj, "joints", None) or []:
-                jid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j)
-                if jid >= 0 and self.model.jnt_type[jid] in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
-                    joints[j] = float(data.qpos[self.model.jnt_qposadr[jid]])
+        joints = self.articulations()
         return {
             "objects": objects,
             "object_names": list(self.names),
@@ -98,6 +102,28 @@ class Scene:
             "goal": self.goal,
             "obj_of_interest": self.obj_of_interest,
         }
+
+    def articulations(self) -> dict[str, dict[str, Any]]:
+        """Hinge/slide joints of objects and fixtures: qpos, world axis and anchor, the moving body's boxes."""
+        data, model = self.env.sim.data._data, self.model
+        out: dict[str, dict[str, Any]] = {}
+        for n in self.names:
+            for j in getattr(self.env.get_object(n), "joints", None) or []:
+                jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)
+                if jid < 0 or int(model.jnt_type[jid]) not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+                    continue
+                body = int(model.jnt_bodyid[jid])
+                geoms = np.array([g for g in range(model.ngeom) if model.geom_bodyid[g] == body and model.geom_group[g] == 0], dtype=np.int64)
+                out[j] = {
+                    "object": n,
+                    "qpos": float(data.qpos[model.jnt_qposadr[jid]]),
+                    "range": np.array(model.jnt_range[jid]),
+                    "type": "hinge" if int(model.jnt_type[jid]) == int(mujoco.mjtJoint.mjJNT_HINGE) else "slide",
+                    "axis": np.array(data.xaxis[jid]),
+                    "anchor": np.array(data.xanchor[jid]),
+                    "corners": self._geom_corners(geoms) if len(geoms) else np.zeros((0, 3)),
+                }
+        return out
 
     def segmentation(self, geom_ids: np.ndarray) -> dict[str, Any]:
         """Maps a geom-id image to object indices into `names` (-1: robot, table, background)."""

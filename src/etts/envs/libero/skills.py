@@ -120,7 +120,7 @@ class PickPlace(Skill):
         lo, hi = _extent(o)
         center = (lo + hi) / 2.0
         height = hi[2] - lo[2]
-        if "bowl" in self.obj:
+        if "bowl" in self.obj or "plate" in self.obj:
             self.grasp, self.axis = self._rim_grasp(priv, o)
         else:
             self.grasp = np.array([center[0], center[1], lo[2] + np.clip(0.6 * height, 0.012, max(0.012, height - 0.025))])
@@ -142,11 +142,12 @@ class PickPlace(Skill):
         e1, e2 = (ax[i] for i in range(3) if i != up_i)
         radius = min(h[i] for i in range(3) if i != up_i)
         top = c + up * h[up_i]
-        boxes = [_boxes(v["corners"]) for n, v in priv["objects"].items() if n != self.obj]
+        below = min(0.015, h[up_i])  # how far below the rim the fingers close (plates are ~2 cm tall)
+        boxes = [_boxes(v["collision_corners"]) for n, v in priv["objects"].items() if n != self.obj]
         best: tuple[float, np.ndarray, np.ndarray] | None = None
         for ang in np.linspace(0, 2 * np.pi, 24, endpoint=False):
             radial = np.cos(ang) * e1 + np.sin(ang) * e2
-            p = top + radial * (radius - 0.005) - up * 0.015
+            p = top + radial * (radius - 0.005) - up * below
             flat = np.array([radial[0], radial[1], 0.0])
             flat /= np.linalg.norm(flat) + 1e-12
             fingers = [p + flat * 0.03 + np.array([0, 0, dz]) for dz in (0.0, 0.03, 0.06)]
@@ -261,31 +262,3 @@ def _place_on_object(target: str):
         return Place(target=target, xy=(lo[:2] + hi[:2]) / 2.0, bottom_z=hi[2] + 0.005, top_z=hi[2])
 
     return fn
-
-
-def plan_for(priv: dict[str, Any]) -> list[Skill]:
-    """Skills for the task's goal predicates; raises NotImplementedError for unsupported goals."""
-    skills: list[Skill] = []
-    objects, sites = priv["objects"], priv["sites"]
-    for pred in priv["goal"]:
-        op, *args = [a.lower() for a in pred]
-        if op in ("in", "on") and len(args) == 2 and args[0] in objects:
-            obj, target = args
-            what = display_name(obj)
-            if target in objects:
-                place = _place_on_object(target)
-                where = display_name(target)
-                name = f"pick up the {what} and place it on the {where}"
-            elif target in sites:
-                container = next((k for k in objects if target.startswith(k + "_")), None)
-                movable_container = container is not None and not objects[container]["fixture"]
-                place = _place_in_region(target, container if movable_container else None)
-                prep = "in" if op == "in" else "on"
-                where = display_name(container or target)
-                name = f"pick up the {what} and place it {prep} the {where}"
-            else:
-                raise NotImplementedError(f"no skill for goal {pred}")
-            skills.append(PickPlace(obj, place, name, where))
-        else:
-            raise NotImplementedError(f"no skill for goal {pred}")
-    return skills

@@ -1,0 +1,79 @@
+"""From a LIBERO task's BDDL goal predicates to the scripted expert's list of skills."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from etts.envs.libero.scene import display_name
+from etts.envs.libero.skills import PickPlace, Skill, _place_in_region, _place_on_object
+from etts.envs.libero.skills_goal import OpenDrawer, Push, TurnKnob
+
+FLAT = 0.03  # objects lower than this (plates) are pushed, not picked
+
+
+def _owner(priv: dict[str, Any], site: str) -> str | None:
+    return next((k for k in priv["objects"] if site.startswith(k + "_")), None)
+
+
+def _drawer_joint(priv: dict[str, Any], region: str) -> str | None:
+    """The slide joint of the drawer holding `region` (`<cabinet>_<level>_region` -> `<cabinet>_<level>_level`)."""
+    owner = _owner(priv, region)
+    if owner is None:
+        return None
+    level = region[len(owner) + 1 :].split("_")[0]
+    for name, j in priv["joints"].items():
+        if j["object"] == owner and j["type"] == "slide" and level in name:
+            return name
+    return None
+
+
+def _open_sign(j: dict[str, Any]) -> float:
+    return -1.0 if j["range"][0] < -0.05 else 1.0
+
+
+def _pick_place(priv: dict[str, Any], op: str, obj: str, target: str) -> list[Skill]:
+    objects, sites = priv["objects"], priv["sites"]
+    what = display_name(obj)
+    lo, hi = objects[obj]["aabb"]
+    if target in sites and hi[2] - lo[2] < FLAT and "plate" not in obj:
+        return [Push(obj, target, f"push the {what} to the {display_name(target)}")]
+    if target in objects:
+        where = display_name(target)
+        return [PickPlace(obj, _place_on_object(target), f"pick up the {what} and place it on the {where}", where)]
+    if target not in sites:
+        raise NotImplementedError(f"no skill for goal ({op} {obj} {target})")
+    skills: list[Skill] = []
+    joint = _drawer_joint(priv, target)
+    if joint is not None:
+        j = priv["joints"][joint]
+        if abs(j["qpos"]) < 0.1:
+            skills.append(OpenDrawer(joint, f"open the {display_name(target).split(' of ')[0]} drawer", _open_sign(j)))
+    container = _owner(priv, target)
+    movable = container is not None and not objects[container]["fixture"]
+    where = display_name(container if movable else target) if container else display_name(target)
+    if joint is not None:
+        where = f"{display_name(target).split(' of ')[0].replace(' region', '')} drawer"
+    prep = "in" if op == "in" else "on"
+    name = f"pick up the {what} and place it {prep} the {where}"
+    skills.append(PickPlace(obj, _place_in_region(target, container if movable else None), name, where))
+    return skills
+
+
+def plan_for(priv: dict[str, Any]) -> list[Skill]:
+    """Skills for the task's goal predicates; raises NotImplementedError for unsupported goals."""
+    skills: list[Skill] = []
+    for pred in priv["goal"]:
+        op, *args = [a.lower() for a in pred]
+        if op in ("in", "on") and len(args) == 2 and args[0] in priv["objects"]:
+            skills += _pick_place(priv, op, *args)
+        elif op == "open" and len(args) == 1 and (joint := _drawer_joint(priv, args[0])):
+            j = priv["joints"][joint]
+            skills.append(OpenDrawer(joint, f"open the {display_name(args[0]).split(' of ')[0]} drawer", _open_sign(j)))
+        elif op == "turnon" and len(args) == 1:
+            hinge = next((n for n, j in priv["joints"].items() if j["object"] == args[0] and j["type"] == "hinge"), None)
+            if hinge is None:
+                raise NotImplementedError(f"no hinge to turn on for {pred}")
+            skills.append(TurnKnob(hinge, f"turn on the {display_name(args[0])}"))
+        else:
+            raise NotImplementedError(f"no skill for goal {pred}")
+    return skills

@@ -1,0 +1,137 @@
+"""`embedded_ecot`: the in-house reasoning VLA (`etts.models.reasoning_vla`) as a `ReasoningPolicy`.
+
+It emits E-CoT-format text (parsed back by `etts.reasoning.ecot`, so verifiers and overlays treat it
+like a real E-CoT model's output) and samples actions conditioned on any E-CoT trace: the trace's
+plan, subtask, subtask reasoning, move and gripper points are mapped back onto the model's label
+sets, so a trace edited or proposed by someone else steers the action too. Feedback in the `Prompt`
+goes to the model's feedback encoder. Sees only the agentview and wrist images, proprio and text.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from etts.config import knob
+from etts.policies.base import PolicyConfig
+from etts.registry import POLICIES
+from etts.types import Observation, Prompt, Reasoning
+
+
+@POLICIES.register("embedded_ecot")
+@dataclass
+class EmbeddedECoTConfig(PolicyConfig):
+    """The embedded reasoning VLA.
+
+    Attributes:
+        checkpoint: model folder written by `etts train policy` (`<out>/model`).
+        reasoning_temperature: temperature of every reasoning head (0 = greedy).
+        action_temperature: temperature of the 256-bin action heads (0 = argmax bins).
+        threads: torch intra-op threads (1 is fastest for this size).
+    """
+
+    checkpoint: str = ""
+    reasoning_temperature: float = knob(1.0, ge=0.0, doc="reasoning sampling temperature")
+    action_temperature: float = knob(1.0, ge=0.0, doc="action-bin sampling temperature")
+    threads: int = knob(1, ge=1, doc="torch threads")
+
+    def build(self, **context: Any) -> EmbeddedECoTPolicy:
+        """Loads the checkpoint (imports torch)."""
+        if not self.checkpoint:
+            raise ValueError("policy.checkpoint must name a folder written by `etts train policy` (<out>/model)")
+        from etts.models.checkpoint import load_model
+
+        return EmbeddedECoTPolicy(load_model(self.checkpoint), self)
+
+
+class EmbeddedECoTPolicy:
+    """Implements `etts.protocols.ReasoningPolicy` over a loaded `ReasoningVLA`."""
+
+    reasoning_format = "ecot"
+
+    def __init__(self, model: Any, config: EmbeddedECoTConfig | None = None) -> None:
+        import torch
+
+        self.config = config or EmbeddedECoTConfig()
+        torch.set_num_threads(self.config.threads)
+        self.model = model.eval()
+        self.action_dim = int(model.config.action_dim)
+        self._cache: tuple[Any, Any] | None = None
+
+    def reset(self) -> None:
+        self._cache = None
+
+    def sample_reasoning(self, obs: Observation, prompt: Prompt, n: int, rng: np.random.Generator) -> list[Reasoning]:
+        from etts.models.vocab import render_fields
+        from etts.reasoning.ecot import ECOT
+
+        m, c = self.model, self.model.config
+        h = self._features(obs, prompt).expand(n, -1)
+        r = m.sample_reasoning(h, self.config.reasoning_temperature, _generator(rng))
+        out = []
+        for k in range(n):
+            row = {f: r[f][k].tolist() for f in r}
+            fields = render_fields(row, obs.instruction, m.vocab, c.coord_size, c.coord_bins)
+            out.append(ECOT.parse(ECOT.format(fields)))
+        return out
+
+    def sample_actions(
+        self, obs: Observation, prompt: Prompt, reasoning: Reasoning, n: int, rng: np.random.Generator
+    ) -> np.ndarray:
+        import torch
+
+        from etts.models.reasoning_vla import sample
+
+        m = self.model
+        h = self._features(obs, prompt).expand(n, -1)
+        r = {k: v.expand(n, *v.shape[1:]) for k, v in self._trace_indices(reasoning).items()}
+        with torch.no_grad():
+            bins = sample(m.action_logits(h, r), self.config.action_temperature, _generator(rng))
+        return m.bins_to_actions(bins).double().numpy()
+
+    # ------------------------------------------------------------------ internals
+
+    def _features(self, obs: Observation, prompt: Prompt) -> Any:
+        """Observation features (1, hidden), cached for the last (observation, prompt)."""
+        import torch
+
+        key = (id(obs), obs.step, prompt.instruction, prompt.feedback)
+        if self._cache is not None and self._cache[0] == key:
+            return self._cache[1]
+        s = self.model.config.image_size
+        imgs = [torch.from_numpy(resize(np.asarray(obs.images[cam]), s))[None] for cam in ("agentview", "wrist")]
+        state = torch.as_tensor(np.asarray(obs.state, dtype=np.float32)[None, :8])
+        with torch.no_grad():
+            h = self.model.encode(imgs[0], imgs[1], state, [prompt.instruction], [prompt.feedback or ""])
+        self._cache = (key, h)
+        return h
+
+    def _trace_indices(self, reasoning: Reasoning) -> dict[str, Any]:
+        """E-CoT fields of any trace -> the action head's conditioning indices (unknown -> 0)."""
+        import torch
+
+        from etts.models.vocab import REASONING_FIELDS, encode_labels
+
+        c = self.model.config
+        lab = encode_labels([dict(reasoning.fields)], self.model.vocab, c.n_points, c.coord_size, c.coord_bins)
+        return {k: torch.from_numpy(lab[k]) for k in (*REASONING_FIELDS, "points")}
+
+
+def resize(image: np.ndarray, size: int) -> np.ndarray:
+    """HxWx3 uint8 -> size x size: block average when divisible (as training data), else PIL."""
+    h, w = image.shape[:2]
+    if h == w and h % size == 0:
+        from etts.models.data import downsample
+
+        return downsample(image[None], size)[0]
+    from PIL import Image
+
+    return np.asarray(Image.fromarray(image).resize((size, size), Image.Resampling.BILINEAR))
+
+
+def _generator(rng: np.random.Generator) -> Any:
+    import torch
+
+    return torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))

@@ -1,0 +1,197 @@
+"""`etts train policy`: behaviour cloning of the embedded reasoning VLA on LIBERO demos.
+
+Loss = cross-entropy of every reasoning head (teacher-forced: each head conditioned on the label
+fields before it) + box presence/corners + the action head's 256-bin cross-entropy with soft
+(Gaussian) targets, conditioned on the *label* reasoning. A fraction of steps gets a
+feedback-augmented prompt whose feedback states the correct subtask and move, so that feedback
+steers the reasoning heads. Checkpoints (model folder + optimiser/RNG state) are written every
+epoch into `--out`; rerunning the same command resumes from the last one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from etts.models.checkpoint import load_model, save_model
+from etts.models.data import Steps, load_steps, split_episodes
+from etts.models.reasoning_vla import ReasoningVLA, ReasoningVLAConfig
+from etts.models.vocab import REASONING_FIELDS, Vocab, encode_labels
+
+FEEDBACK_TEMPLATES = (
+    "The robot should {subtask} now.",
+    "The gripper should {move}.",
+    "The robot should {subtask}; the gripper should {move}.",
+)
+
+
+class Batches:
+    """Tensors of a `Steps` set plus its encoded labels, sliced into (augmented) batches."""
+
+    def __init__(self, steps: Steps, vocab: Vocab, config: ReasoningVLAConfig) -> None:
+        self.steps = steps
+        lab = encode_labels(steps.labels, vocab, config.n_points, config.coord_size, config.coord_bins)
+        self.t = {k: torch.from_numpy(v) for k, v in lab.items()}
+        self.t.update(
+            agentview=torch.from_numpy(steps.agentview),
+            wrist=torch.from_numpy(steps.wrist),
+            state=torch.from_numpy(steps.state),
+            actions=torch.from_numpy(steps.actions),
+        )
+
+    def get(self, idx: np.ndarray, rng: np.random.Generator, p_feedback: float = 0.0, shift: int = 0) -> dict[str, Any]:
+        b: dict[str, Any] = {k: v[idx] for k, v in self.t.items()}
+        if shift:
+            b["agentview"], b["wrist"] = (random_shift(b[k], shift, rng) for k in ("agentview", "wrist"))
+        b["instructions"] = [self.steps.instructions[i] for i in idx]
+        fb = []
+        for i in idx:
+            lab = self.steps.labels[i]
+            use = rng.random() < p_feedback
+            fb.append(FEEDBACK_TEMPLATES[rng.integers(len(FEEDBACK_TEMPLATES))].format(**lab) if use else "")
+        b["feedback"] = fb
+        return b
+
+
+def random_shift(images: torch.Tensor, pad: int, rng: np.random.Generator) -> torch.Tensor:
+    """Random translation by up to `pad` pixels (replicate padding), one offset per batch."""
+    x = F.pad(images.permute(0, 3, 1, 2).float(), (pad,) * 4, mode="replicate")
+    dy, dx = rng.integers(0, 2 * pad + 1, size=2)
+    s = images.shape[1]
+    return x[:, :, dy : dy + s, dx : dx + s].permute(0, 2, 3, 1).to(images.dtype)
+
+
+def soft_ce(logits: torch.Tensor, target: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Cross-entropy against a Gaussian over neighbouring bins (sigma in bins; 0 = one-hot)."""
+    if sigma <= 0:
+        return F.cross_entropy(logits.flatten(0, -2), target.flatten())
+    k = torch.arange(logits.shape[-1])
+    w = torch.exp(-0.5 * ((k - target.unsqueeze(-1)) / sigma) ** 2)
+    w = w / w.sum(-1, keepdim=True)
+    return -(w * F.log_softmax(logits, -1)).sum(-1).mean()
+
+
+def losses(model: ReasoningVLA, b: dict[str, Any]) -> dict[str, torch.Tensor]:
+    """Per-part training losses of one batch (teacher-forced reasoning)."""
+    h = model.encode(b["agentview"], b["wrist"], b["state"], b["instructions"], b["feedback"])
+    out = model.reasoning_logits(h, b)
+    parts = {f: F.cross_entropy(out[f], b[f]) for f in REASONING_FIELDS}
+    parts["points"] = soft_ce(out["points"], b["points"], 1.0)
+    box = out["boxes"]
+    parts["box_present"] = F.binary_cross_entropy_with_logits(box[..., 0], b["box_present"])
+    coords = box[..., 1:].reshape(*box.shape[:2], 4, -1)
+    m = b["box_present"].bool()
+    parts["boxes"] = soft_ce(coords[m], b["boxes"][m], 1.0) if m.any() else box.sum() * 0
+    parts["action"] = soft_ce(model.action_logits(h, b), model.actions_to_bins(b["actions"]), 2.0)
+    return parts
+
+
+@torch.no_grad()
+def evaluate(model: ReasoningVLA, data: Batches, batch: int = 256, seed: int = 0) -> dict[str, float]:
+    """Held-out action MSE to the expert: given label reasoning, sampled (greedy) reasoning, shuffled reasoning."""
+    model.eval()
+    gen = torch.Generator().manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    sums = {"mse_label_reasoning": 0.0, "mse_greedy_reasoning": 0.0, "mse_shuffled_reasoning": 0.0, "subtask_acc": 0.0, "move_acc": 0.0}
+    n = len(data.steps)
+    for lo in range(0, n, batch):
+        idx = np.arange(lo, min(n, lo + batch))
+        b = data.get(idx, rng)
+        h = model.encode(b["agentview"], b["wrist"], b["state"], b["instructions"], b["feedback"])
+        target = b["actions"]
+        greedy = model.sample_reasoning(h, 0.0, gen)
+        perm = torch.from_numpy(rng.permutation(len(idx)))
+        shuffled = {k: b[k][perm] for k in (*REASONING_FIELDS, "points")}
+        for key, r in (("mse_label_reasoning", b), ("mse_greedy_reasoning", greedy), ("mse_shuffled_reasoning", shuffled)):
+            sums[key] += float(((model.expected_action(model.action_logits(h, r)) - target) ** 2).mean(1).sum())
+        sums["subtask_acc"] += float((greedy["subtask"] == b["subtask"]).sum())
+        sums["move_acc"] += float((greedy["move"] == b["move"]).sum())
+    model.train()
+    return {k: round(v / max(n, 1), 5) for k, v in sums.items()}
+
+
+def train(args: argparse.Namespace) -> dict[str, Any]:
+    """Trains (or resumes) and returns the summary written to `<out>/summary.json`."""
+    torch.set_num_threads(args.threads)
+    out = Path(args.out)
+    rng = np.random.default_rng(args.seed)
+    steps = load_steps(args.demos, image_size=args.image_size)
+    train_steps, test_steps = split_episodes(steps, args.held_out, np.random.default_rng(args.seed))
+    state_file = out / "trainer_state.pt"
+    if state_file.is_file():
+        model = load_model(out / "model").train()
+        ts = torch.load(state_file, weights_only=False)
+    else:
+        st = train_steps.state
+        cfg = ReasoningVLAConfig(image_size=args.image_size, channels=args.channels, hidden=args.hidden,
+                                 state_mean=st.mean(0).tolist(), state_std=(st.std(0) + 1e-3).tolist())
+        torch.manual_seed(args.seed)
+        model = ReasoningVLA(cfg, Vocab.from_labels(train_steps.labels)).train()
+        ts = {"epoch": 0, "history": [], "wall_s": 0.0}
+    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
+    if "optim" in ts:
+        opt.load_state_dict(ts["optim"])
+        rng = np.random.default_rng(ts["rng_seed"])
+    tr, te = Batches(train_steps, model.vocab, model.config), Batches(test_steps, model.vocab, model.config)
+    t_start = time.perf_counter()
+    while ts["epoch"] < args.epochs and ts["wall_s"] < 60 * args.max_minutes:
+        t0 = time.perf_counter()
+        perm = rng.permutation(len(train_steps))
+        total: dict[str, float] = {}
+        for lo in range(0, len(perm) - args.batch + 1, args.batch):
+            parts = losses(model, tr.get(perm[lo : lo + args.batch], rng, args.p_feedback, args.shift))
+            loss = sum(parts.values())
+            opt.zero_grad()
+            loss.backward()  # type: ignore[union-attr]
+            opt.step()
+            for k, v in parts.items():
+                total[k] = total.get(k, 0.0) + float(v.detach()) * args.batch / len(perm)
+        ts["epoch"] += 1
+        ts["wall_s"] += time.perf_counter() - t0
+        row = {"epoch": ts["epoch"], "epoch_s": round(time.perf_counter() - t0, 2), **{k: round(v, 4) for k, v in total.items()}}
+        if ts["epoch"] % args.eval_every == 0 or ts["epoch"] >= args.epochs:
+            row.update(evaluate(model, te) if len(test_steps) else {})
+        ts["history"].append(row)
+        print(json.dumps(row), flush=True)
+        save_model(model, out / "model")
+        ts.update(optim=opt.state_dict(), rng_seed=int(rng.integers(2**31)))
+        torch.save(ts, state_file)
+    summary = {
+        "train_steps": len(train_steps), "test_steps": len(test_steps), "epochs": ts["epoch"],
+        "train_wall_s": round(ts["wall_s"], 1), "this_run_s": round(time.perf_counter() - t_start, 1),
+        "params": sum(p.numel() for p in model.parameters()),
+        "final": evaluate(model, te) if len(test_steps) else {},
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def main(argv: list[str]) -> int:
+    """`etts train policy --demos DIR --out DIR`: BC-train the embedded reasoning VLA (resumable)."""
+    p = argparse.ArgumentParser(prog="etts train policy", description=main.__doc__)
+    p.add_argument("--demos", required=True, help="HDF5 demo file or directory (etts data demos)")
+    p.add_argument("--out", required=True, help="run folder: model/, trainer_state.pt, summary.json")
+    p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--max-minutes", type=float, default=1e9, help="stop after this much training wall time")
+    p.add_argument("--batch", type=int, default=64)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--image-size", type=int, default=64)
+    p.add_argument("--channels", type=int, default=32)
+    p.add_argument("--hidden", type=int, default=256)
+    p.add_argument("--p-feedback", type=float, default=0.25)
+    p.add_argument("--shift", type=int, default=3, help="random image shift augmentation (px)")
+    p.add_argument("--held-out", type=float, default=0.2, help="fraction of episodes per task held out")
+    p.add_argument("--eval-every", type=int, default=1)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0)
+    summary = train(p.parse_args(argv))
+    print(json.dumps(summary))
+    return 0

@@ -1,0 +1,117 @@
+import argparse
+
+import numpy as np
+import pytest
+import torch
+
+from etts.models.checkpoint import is_model_folder, load_model, random_model, save_model
+from etts.models.data import downsample, split_episodes
+from etts.models.vocab import UNK, Vocab, encode_labels, render_fields
+from etts.reasoning.ecot import ECOT
+from etts.train.policy import Batches, evaluate, losses, soft_ce
+from tests.models import synthetic
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def _model(seed=0):
+    s = synthetic.steps()
+    return s, random_model(Vocab.from_labels(s.labels), seed=seed, **synthetic.SMALL)
+
+
+def test_vocab_round_trips_labels_to_ecot_text():
+    s = synthetic.steps()
+    vocab = Vocab.from_labels(s.labels)
+    assert vocab.fields["move"][0] == UNK and set(synthetic.MOVES) <= set(vocab.fields["move"])
+    lab = encode_labels(s.labels[:2], vocab, 5, 256, 64)
+    row = {k: lab[k][1].tolist() for k in ("plan", "subtask", "subtask_reasoning", "move", "points", "boxes")}
+    row["box_present"] = lab["box_present"][1].astype(int).tolist()
+    fields = render_fields(row, synthetic.INSTRUCTION, vocab, 256, 64)
+    parsed = ECOT.parse(ECOT.format(fields))
+    assert parsed.complete, parsed.missing
+    assert parsed.fields["subtask"] == s.labels[1]["subtask"] and parsed.fields["move"] == s.labels[1]["move"]
+    assert set(parsed.fields["boxes"]) == set(s.labels[1]["boxes"])
+    # binned coordinates come back within one bin (4 px) of the label
+    assert np.abs(np.array(parsed.fields["points"]) - np.array(s.labels[1]["points"])).max() <= 4
+    assert vocab.index("move", "fly away") == 0
+
+
+def test_downsample_block_average_and_episode_split():
+    img = np.arange(4 * 4 * 3, dtype=np.uint8).reshape(1, 4, 4, 3)
+    assert downsample(img, 2)[0, 0, 0, 0] == round(img[0, :2, :2, 0].mean())
+    s = synthetic.steps(episodes=4)
+    tr, te = split_episodes(s, 0.25, np.random.default_rng(0))
+    assert len(set(tr.episode) & set(te.episode)) == 0 and len(np.unique(te.episode)) == 1
+
+
+def test_temperature_sampling_is_diverse_and_greedy_is_deterministic():
+    s, m = _model()
+    b = Batches(s, m.vocab, m.config).get(np.zeros(64, dtype=int), np.random.default_rng(0))
+    h = m.encode(b["agentview"], b["wrist"], b["state"], b["instructions"], b["feedback"])
+    g = torch.Generator().manual_seed(0)
+    hot = m.sample_reasoning(h, 2.0, g)
+    assert len(set(hot["move"].tolist())) > 1 and len({tuple(p) for p in hot["points"].tolist()}) > 1
+    cold = m.sample_reasoning(h, 0.0, g)
+    assert len(set(cold["move"].tolist())) == 1
+
+
+def test_actions_depend_on_reasoning_after_training():
+    s, m = _model()
+    data = Batches(s, m.vocab, m.config)
+    opt = torch.optim.Adam(m.parameters(), lr=3e-3)
+    rng = np.random.default_rng(0)
+    m.train()
+    first = None
+    for _ in range(60):
+        loss = sum(losses(m, data.get(np.arange(len(s)), rng, p_feedback=0.3)).values())
+        first = float(loss.detach()) if first is None else first
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert float(loss.detach()) < 0.7 * first
+    ev = evaluate(m, data)
+    # the actions are a function of the move label: label reasoning must beat shuffled reasoning clearly
+    assert ev["mse_label_reasoning"] < 0.5 * ev["mse_shuffled_reasoning"]
+
+
+def test_soft_ce_is_minimised_at_target():
+    t = torch.tensor([5])
+    good = torch.full((1, 16), -5.0)
+    good[0, 5] = 5.0
+    bad = torch.full((1, 16), -5.0)
+    bad[0, 12] = 5.0
+    assert soft_ce(good, t, 1.0) < soft_ce(bad, t, 1.0)
+
+
+def test_checkpoint_round_trip(tmp_path):
+    s, m = _model(seed=3)
+    save_model(m, tmp_path / "model")
+    assert is_model_folder(tmp_path / "model") and not is_model_folder(tmp_path)
+    m2 = load_model(tmp_path / "model")
+    for (k, a), (_, b) in zip(m.state_dict().items(), m2.state_dict().items(), strict=True):
+        assert torch.equal(a, b), k
+    assert m2.vocab == m.vocab and m2.config == m.config
+
+
+def test_train_resumes_from_checkpoint(tmp_path, monkeypatch):
+    from etts.train import policy as train_policy
+
+    s = synthetic.steps(n=40)
+    monkeypatch.setattr(train_policy, "load_steps", lambda *a, **k: s)
+    args = argparse.Namespace(
+        demos="unused", out=str(tmp_path / "run"), epochs=2, max_minutes=1e9, batch=16, lr=1e-3,
+        image_size=16, channels=8, hidden=32, p_feedback=0.25, shift=1, held_out=0.25, eval_every=1,
+        threads=1, seed=0,
+    )
+    first = train_policy.train(args)
+    assert first["epochs"] == 2 and (tmp_path / "run" / "model" / "model.safetensors").is_file()
+    args.epochs = 3
+    second = train_policy.train(args)
+    state = torch.load(tmp_path / "run" / "trainer_state.pt", weights_only=False)
+    assert second["epochs"] == 3 and [r["epoch"] for r in state["history"]] == [1, 2, 3]

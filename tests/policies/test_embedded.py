@@ -1,0 +1,79 @@
+import numpy as np
+import pytest
+
+from etts.config import ConfigError, parse
+from etts.models.checkpoint import random_model, save_model
+from etts.models.vocab import Vocab
+from etts.policies.embedded import EmbeddedECoTConfig, resize
+from etts.protocols import ReasoningPolicy
+from etts.registry import POLICIES
+from etts.types import Observation, Prompt, Reasoning
+from tests.models import synthetic
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    s = synthetic.steps()
+    path = tmp_path_factory.mktemp("embedded") / "model"
+    save_model(random_model(Vocab.from_labels(s.labels), seed=1, **synthetic.SMALL), path)
+    return str(path)
+
+
+def _obs(seed=0, size=32):
+    rng = np.random.default_rng(seed)
+    return Observation(
+        images={c: rng.integers(0, 255, (size, size, 3), dtype=np.uint8) for c in ("agentview", "wrist")},
+        state=rng.normal(size=8).astype(np.float32),
+        instruction=synthetic.INSTRUCTION,
+        privileged={"objects": "must never be read"},
+    )
+
+
+def test_registered_and_builds(checkpoint):
+    assert POLICIES.get("embedded_ecot") is EmbeddedECoTConfig
+    policy = EmbeddedECoTConfig(checkpoint=checkpoint).build()
+    assert isinstance(policy, ReasoningPolicy) and policy.reasoning_format == "ecot" and policy.action_dim == 7
+    with pytest.raises(ValueError, match="checkpoint"):
+        EmbeddedECoTConfig().build()
+
+
+def test_bad_temperature_is_a_config_error():
+    with pytest.raises(ConfigError, match="reasoning_temperature"):
+        parse(EmbeddedECoTConfig, {"checkpoint": "x", "reasoning_temperature": -1})
+
+
+def test_reasoning_is_parsed_ecot_and_diverse(checkpoint):
+    policy = EmbeddedECoTConfig(checkpoint=checkpoint, reasoning_temperature=2.0).build()
+    traces = policy.sample_reasoning(_obs(), Prompt(synthetic.INSTRUCTION), 6, np.random.default_rng(0))
+    assert len(traces) == 6 and all(t.format == "ecot" for t in traces)
+    assert all(t.text.startswith("TASK: " + synthetic.INSTRUCTION) for t in traces)
+    assert all({"subtask", "move", "points"} <= set(t.fields) for t in traces)
+    assert len({t.text for t in traces}) > 1
+    again = policy.sample_reasoning(_obs(), Prompt(synthetic.INSTRUCTION), 6, np.random.default_rng(0))
+    assert [t.text for t in again] == [t.text for t in traces]  # seeded
+
+
+def test_actions_are_conditioned_on_the_trace(checkpoint):
+    policy = EmbeddedECoTConfig(checkpoint=checkpoint, action_temperature=0.0).build()
+    obs, prompt = _obs(), Prompt(synthetic.INSTRUCTION)
+    trace = policy.sample_reasoning(obs, prompt, 1, np.random.default_rng(0))[0]
+    acts = policy.sample_actions(obs, prompt, trace, 3, np.random.default_rng(0))
+    assert acts.shape == (3, 7) and np.all(np.abs(acts) <= 1) and np.allclose(acts, acts[0])
+    other = dict(trace.fields, move="close gripper", points=[[10, 10]] * 5)
+    edited = Reasoning(text="edited", format="ecot", fields=other)
+    assert not np.allclose(policy.sample_actions(obs, prompt, edited, 1, np.random.default_rng(0)), acts[0])
+    hot = EmbeddedECoTConfig(checkpoint=checkpoint, action_temperature=1.0).build()
+    assert len({tuple(a) for a in hot.sample_actions(obs, prompt, trace, 4, np.random.default_rng(0))}) > 1
+
+
+def test_feedback_reaches_the_model(checkpoint):
+    policy = EmbeddedECoTConfig(checkpoint=checkpoint, reasoning_temperature=0.0).build()
+    obs = _obs()
+    plain = policy._features(obs, Prompt(synthetic.INSTRUCTION))
+    fed = policy._features(obs, Prompt(synthetic.INSTRUCTION, "The gripper should move left.", "prev"))
+    assert not np.allclose(plain.numpy(), fed.numpy())
+
+
+def test_resize_matches_training_downsample():
+    img = np.random.default_rng(0).integers(0, 255, (32, 32, 3), dtype=np.uint8)
+    assert resize(img, 16).shape == (16, 16, 3) and resize(img[:30, :30], 16).shape == (16, 16, 3)
