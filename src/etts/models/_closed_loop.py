@@ -42,7 +42,8 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             obs = env.reset(f"{args.suite}/{t}", ep, args.seed)
             policy.reset()
-            prompt, steps, success, phases = Prompt(obs.instruction), 0, False, []
+            prompt, steps, success = Prompt(obs.instruction), 0, False
+            phases: list[tuple[int, object]] = []
             while True:
                 trace = policy.sample_reasoning(obs, prompt, 1, rng)[0]
                 action = policy.sample_actions(obs, prompt, trace, 1, rng)[0]

@@ -112,6 +112,8 @@ class LiberoEnv:
         assert self._env is not None
         np.random.seed(np.random.SeedSequence([seed, episode]).generate_state(1)[0])  # robosuite samplers
         self._env.reset()
+        for robot in self._env.env.robots:  # hard resets rebuild the gripper; ours must zero its ramp state
+            robot.gripper.current_action = np.zeros(robot.gripper.dof)
         if self.config.init == "bundled":
             states = self._suite(suite_name).get_task_init_states(idx)
             if not 0 <= episode < len(states):

@@ -77,10 +77,10 @@ class ExpertInfo:
 
 
 class LiberoExpert:
-    """A scripted policy for one LIBERO task (a `Policy`: `reset()`, `act(obs)`).
+    """A scripted policy for LIBERO tasks (a `Policy`: `reset()`, `act(obs)`).
 
-    Args:
-        instruction: the task instruction (used only for the plan's wording).
+    The plan is built from `obs.privileged["goal"]` at the first `act` after `reset`; `info`
+    describes the current step (the reasoning labels' source).
     """
 
     def __init__(self) -> None:

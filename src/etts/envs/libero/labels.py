@@ -19,6 +19,8 @@ from etts.types import Observation
 
 AXES = (("forward", "backward"), ("left", "right"), ("up", "down"))  # robot frame: +x, +y, +z
 
+GRIPPER_PHASES = {"grasp": "close gripper", "release": "open gripper"}
+
 PHASE_REASONS = {
     "approach": "The gripper is empty, so it first moves above the {obj}.",
     "descend": "The gripper is above the {obj} and lowers around it.",
@@ -98,7 +100,10 @@ def label_step(
     obs, info = observations[t], infos[t]
     obj, target = _subjects(info.subtask, obs)
     reason = PHASE_REASONS.get(info.phase, "").format(obj=obj, target=target)
-    move = move_primitive(actions[t], actions[t - 1][6] if t > 0 else None)
+    if info.phase in GRIPPER_PHASES:  # the whole closing/opening phase, not only its first step
+        move = GRIPPER_PHASES[info.phase]
+    else:
+        move = move_primitive(actions[t], actions[t - 1][6] if t > 0 else None)
     return {
         "task": obs.instruction,
         "plan": ", ".join(info.plan),

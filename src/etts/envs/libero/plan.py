@@ -6,9 +6,7 @@ from typing import Any
 
 from etts.envs.libero.scene import display_name
 from etts.envs.libero.skills import PickPlace, Skill, _place_in_region, _place_on_object
-from etts.envs.libero.skills_goal import OpenDrawer, Push, TurnKnob
-
-FLAT = 0.03  # objects lower than this (plates) are pushed, not picked
+from etts.envs.libero.skills_goal import OpenDrawer, TurnKnob
 
 
 def _owner(priv: dict[str, Any], site: str) -> str | None:
@@ -34,9 +32,6 @@ def _open_sign(j: dict[str, Any]) -> float:
 def _pick_place(priv: dict[str, Any], op: str, obj: str, target: str) -> list[Skill]:
     objects, sites = priv["objects"], priv["sites"]
     what = display_name(obj)
-    lo, hi = objects[obj]["aabb"]
-    if target in sites and hi[2] - lo[2] < FLAT and "plate" not in obj:
-        return [Push(obj, target, f"push the {what} to the {display_name(target)}")]
     if target in objects:
         where = display_name(target)
         return [PickPlace(obj, _place_on_object(target), f"pick up the {what} and place it on the {where}", where)]

@@ -12,8 +12,10 @@ lands on the pixel where that point is drawn.
 
 from __future__ import annotations
 
+import atexit
 import copy
 import os
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -153,6 +155,8 @@ class SceneRenderer:
         self.width, self.height = width, height
         self.options = options
         self._ctx = make_gl_context(width, height)
+        # Free before EGL's own atexit terminate (atexit runs LIFO), or GLContext.__del__ complains.
+        atexit.register(_close_if_alive, weakref.ref(self))
         render_model = copy.copy(model)
         render_model.vis.quality.offsamples = options.msaa
         render_model.vis.quality.shadowsize = options.shadow_size
@@ -229,6 +233,12 @@ class SceneRenderer:
             self._con.free()
             self._con = None
             self._ctx.free()
+
+
+def _close_if_alive(ref: weakref.ref) -> None:
+    renderer = ref()
+    if renderer is not None:
+        renderer.close()
 
 
 def camera_model(

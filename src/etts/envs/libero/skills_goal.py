@@ -59,7 +59,7 @@ class OpenDrawer(_Phased):
         eef, g, axis = priv["eef_pos"], self.grasp, self.dir[:2]
         q = priv["joints"][self.joint]["qpos"]
         if self.phase == "approach":
-            above = [*g, 0.0, 0.0, 0.08]
+            above = g + np.array([0.0, 0.0, 0.08])
             if np.linalg.norm(above - eef) < 0.015 or self.t > 80:
                 self._to("descend")
             return Command(above, OPEN, "approach", axis)
@@ -113,7 +113,7 @@ class TurnKnob(_Phased):
         eef, g = priv["eef_pos"], self.grasp
         j = priv["joints"][self.joint]
         if self.phase == "approach":
-            above = [*g, 0.0, 0.0, 0.08]
+            above = g + np.array([0.0, 0.0, 0.08])
             if np.linalg.norm(above - eef) < 0.015 or self.t > 80:
                 self._to("descend")
             return Command(above, OPEN, "approach", self.axis)
@@ -172,7 +172,7 @@ class Push(_Phased):
         behind = np.r_[center[:2] - d[:2] * (radius + 0.025), lo[2] + 0.012]
         self.last_gripper = CLOSE
         if self.phase == "approach":
-            above = [*behind, 0.0, 0.0, 0.08]
+            above = behind + np.array([0.0, 0.0, 0.08])
             if np.linalg.norm(above - eef) < 0.015 or self.t > 80:
                 self._to("descend")
             return Command(above, CLOSE, "approach", d[:2])
