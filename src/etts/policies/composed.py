@@ -6,10 +6,9 @@ carries feedback) and each is scored by the reasoning verifier; N actions are sa
 actor prompted with the subtask. Planners are registered in `PLANNERS`:
 
 - `fixed`: the instruction itself (or one of a fixed list of subtasks): no planner model.
-- `hf`: any transformers chat VLM (`AutoModelForImageTextToText` + processor chat template).
-
-The verifier issue's `etts.backends` engines (vLLM, OpenAI-compatible servers) slot in as a
-planner by satisfying `TextGenerator`; until that lands, `hf` covers local models.
+- `backend`: any VLM engine of `etts.backends` (`transformers`, `vllm`, `openai`-compatible
+  server), the same engines the verifiers use.
+- `hf`: a transformers chat VLM loaded directly (`AutoModelForImageTextToText` + chat template).
 """
 
 from __future__ import annotations
@@ -20,6 +19,7 @@ from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
+from etts.backends.config import VLMBackendConfig
 from etts.config import ComponentConfig, knob
 from etts.policies import _hf
 from etts.policies.base import PolicyConfig
@@ -126,6 +126,50 @@ class HFPlanner:
         return [t.splitlines()[0].strip() if t else "" for t in texts]
 
 
+@PLANNERS.register("backend")
+@dataclass
+class BackendPlannerConfig(PlannerConfig):
+    """Any `etts.backends` VLM engine as the planner: `backend: {type: transformers|vllm|openai, ...}`.
+
+    Attributes:
+        backend: the engine config (built engines with identical configs are shared, so a planner
+            and a verifier naming the same model load it once).
+        camera: observation image shown to the planner (null: the first).
+        temperature: sampling temperature for subtasks.
+        max_new_tokens: generation limit per subtask.
+    """
+
+    backend: VLMBackendConfig = field(default_factory=lambda: _transformers_backend())
+    camera: str | None = None
+    temperature: float = knob(1.0, ge=0.0)
+    max_new_tokens: int = knob(48, ge=1)
+
+    def build(self, **context: Any) -> BackendPlanner:
+        return BackendPlanner(self, self.backend.build())
+
+
+def _transformers_backend() -> VLMBackendConfig:
+    from etts.backends.config import TransformersBackendConfig
+
+    return TransformersBackendConfig()
+
+
+class BackendPlanner:
+    """Samples subtasks through a `VLMBackend`: n copies of one conversation in one call."""
+
+    def __init__(self, config: BackendPlannerConfig, engine: Any) -> None:
+        self.config, self.engine = config, engine
+
+    def sample_subtasks(self, obs: Observation, prompt: Prompt, n: int, rng: np.random.Generator) -> list[str]:
+        from etts.backends.base import user
+
+        image = obs.images[self.config.camera] if self.config.camera else obs.image
+        conv = [user(image, TEXT.render(prompt))]
+        seed = int(rng.integers(2**31 - 1))
+        texts = self.engine.generate([conv] * n, self.config.max_new_tokens, self.config.temperature, seed)
+        return [t.strip().splitlines()[0].strip() if t.strip() else "" for t in texts]
+
+
 def _default_actor() -> PolicyConfig:
     from etts.policies.openpi import OpenPIConfig
 
@@ -138,7 +182,7 @@ class ComposedConfig(PolicyConfig):
     """A planner plus a language-conditioned actor policy.
 
     Attributes:
-        planner: writes the subtask text (`fixed`, `hf`).
+        planner: writes the subtask text (`fixed`, `backend`, `hf`).
         actor: any registered policy whose actions follow its prompt (`openpi`, ...).
         actor_prompt: what the actor is prompted with: the `subtask` (π0.5's low-level prompt)
             or the original `instruction` (the subtask then only steers selection).

@@ -60,10 +60,9 @@ def expert_main(argv: list[str]) -> int:
                 row["failed"].append(r["episode"])
             if "error" in r:
                 row["error"] = r["error"]
+            print(f"{r['task']} ep {r['episode']}: {'ok' if r['success'] else 'FAIL'} ({r['steps']} steps)", file=sys.stderr, flush=True)
             if row["episodes"] == args.episodes:
                 print(json.dumps(_row(r["task"], row)), flush=True)
-            else:
-                print(f"{r['task']} ep {r['episode']}: {'ok' if r['success'] else 'FAIL'} ({r['steps']} steps)", file=sys.stderr, flush=True)
     total = sum(r["successes"] for r in per.values())
     n = sum(r["episodes"] for r in per.values())
     summary = {
