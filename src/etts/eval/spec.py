@@ -20,7 +20,6 @@ YAML layout::
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -155,9 +154,7 @@ def expand_dotted(data: dict[str, Any]) -> dict[str, Any]:
     """Turns `{"strategy.epsilon": 0.2}` into `{"strategy": {"epsilon": 0.2}}` (recursively merged)."""
     out: dict[str, Any] = {}
     for k, v in data.items():
-        out = set_dotted(out, k, expand_dotted(v) if isinstance(v, dict) else v) if "." in k else deep_merge(
-            out, {k: expand_dotted(v) if isinstance(v, dict) else v}
-        )
+        out = set_dotted(out, k, expand_dotted(v) if isinstance(v, dict) else v)
     return out
 
 
@@ -220,7 +217,3 @@ def episode_seeds(seed: int, task_index: int, episode: int) -> tuple[int, int]:
     ss = np.random.SeedSequence([seed, task_index, episode])
     env_ss, pol_ss = ss.spawn(2)
     return int(env_ss.generate_state(1)[0]), int(pol_ss.generate_state(1)[0])
-
-
-def replace(cfg: RunConfig, **kw: Any) -> RunConfig:
-    return dataclasses.replace(cfg, **kw)
