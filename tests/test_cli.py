@@ -13,7 +13,7 @@ from etts.cli import main
 
 def test_run_all_strategies_prints_table_and_writes_store(tmp_path, capsys):
     out = tmp_path / "run"
-    rc = main(["run", "--out", str(out), "--episodes", "1", "--set", "tasks=[tabletop/0]", "--no-progress"])
+    rc = main(["run", "tabletop_table", "--out", str(out), "--episodes", "1", "--set", "tasks=[tabletop/0]", "--no-progress"])
     assert rc == 0
     text = capsys.readouterr().out
     arms = ["base", "best_of_n", "robomonkey", "wo_feedback", "wo_reasoning_scaling", "wo_action_scaling",
@@ -39,7 +39,7 @@ def test_run_refuses_to_mix_into_existing_store_without_resume(tmp_path, capsys)
 
 
 def test_config_prints_resolved(capsys):
-    assert main(["config", "default", "--set", "strategy.epsilon=0.25"]) == 0
+    assert main(["config", "tabletop_table", "--set", "strategy.epsilon=0.25"]) == 0
     out = capsys.readouterr().out
     assert "epsilon: 0.25" in out and "wo_feedback:" in out
 

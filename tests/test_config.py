@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
+
+import etts as etts_pkg
 
 from etts.config import ConfigError, load_yaml, parse, parse_override, set_dotted, to_dict
 from etts.engine.strategies import EttsConfig
@@ -65,7 +69,7 @@ def test_type_change_replaces_section(tmp_path):
 
 
 def test_include_and_arm_presets():
-    p = load_plan("default")
+    p = load_plan("tabletop_table")
     assert list(p.arms)[:3] == ["base", "best_of_n", "robomonkey"]
     e = p.arms["etts"].strategy
     assert (e.interval, e.epsilon, e.threshold, e.action_samples, e.reasoning_samples, e.history) == (
@@ -118,6 +122,35 @@ def test_parse_override_values():
 
 
 def test_round_trip(tmp_path):
-    cfg = load_plan("default").arms["etts"]
+    cfg = load_plan("tabletop_table").arms["etts"]
     again = parse(RunConfig, to_dict(cfg))
     assert to_dict(again) == to_dict(cfg)
+
+
+def test_default_is_the_embedded_libero_object_run():
+    p = load_plan("default")
+    assert list(p.arms) == ["base", "best_of_n", "robomonkey", "etts"]
+    arm = p.arms["etts"]
+    assert (arm.env.type, arm.env.suite, arm.env.init) == ("libero", "libero_object", "bundled")
+    assert arm.policy.type == "embedded_ecot" and arm.policy.checkpoint.startswith("etts:weights/")
+    s = arm.strategy
+    assert (s.interval, s.reasoning_samples, s.action_samples, s.history) == (5, 4, 4, 2)
+    assert p.arms["best_of_n"].strategy.samples == s.reasoning_samples * s.action_samples
+
+
+def test_full_preset_ablation_rows_change_exactly_one_knob_of_etts():
+    import yaml
+
+    from etts.config import to_dict
+
+    p = load_plan("libero_object_full")
+    etts = to_dict(p.arms["etts"].strategy)
+    rows = {n: a for n, a in p.arms.items() if n.startswith("wo_")}
+    assert len(rows) == 6
+    for name, arm in rows.items():
+        ablation = yaml.safe_load((Path(etts_pkg.__file__).parent / "configs" / "ablations" / f"{name}.yaml").read_text())
+        (key, value), = ablation["strategy"].items()
+        diff = {k: v for k, v in to_dict(arm.strategy).items() if etts.get(k) != v}
+        assert diff == {key: value}, name
+    paper = p.arms["etts_paper"].strategy
+    assert (paper.interval, paper.reasoning_samples, paper.action_samples) == (10, 20, 20)

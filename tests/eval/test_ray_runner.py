@@ -43,7 +43,7 @@ def _steps(store):
 
 
 def test_ray_gives_the_same_results_as_local(tmp_path, ray_session):
-    plan = load_plan("default", ["tasks=[tabletop/3]", "videos=1"], episodes=2)
+    plan = load_plan("tabletop_table", ["tasks=[tabletop/3]", "videos=1"], episodes=2)
     with ResultsStore(tmp_path / "l" / "results.sqlite") as a, ResultsStore(tmp_path / "r" / "results.sqlite") as b:
         run_local(plan, a, progress=False)
         seen = []

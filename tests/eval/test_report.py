@@ -55,7 +55,7 @@ class _Checker(HTMLParser):
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
-    rc = main(["run", "default", "--out", str(out), "--episodes", "2", "--videos", "1", "--no-progress",
+    rc = main(["run", "tabletop_table", "--out", str(out), "--episodes", "2", "--videos", "1", "--no-progress",
                "--set", "tasks=[tabletop/0, tabletop/1]"])
     assert rc == 0
     return out

@@ -178,7 +178,7 @@ def test_jobs_run_episode_major_and_skip_done(tmp_path):
     from etts.eval.runner import plan_jobs
     from etts.eval.store import EpisodeKey
 
-    plan = load_plan("default", ["tasks=[tabletop/0, tabletop/1]"], episodes=2)
+    plan = load_plan("tabletop_table", ["tasks=[tabletop/0, tabletop/1]"], episodes=2)
     worker = EpisodeWorker(plan.arms)
     done = {EpisodeKey("base", "tabletop/0", 0, 42)}
     jobs = plan_jobs(plan, worker.tasks, done)

@@ -74,11 +74,11 @@ def test_top_level_sweep_expands_the_single_arm():
 
 def test_unknown_baseline_is_an_error():
     with pytest.raises(ConfigError, match="baseline: no arm named 'nope'"):
-        load_plan("default", ["baseline=nope"])
+        load_plan("tabletop_table", ["baseline=nope"])
 
 
 def test_default_groups_and_reference():
-    plan = load_plan("default")
+    plan = load_plan("tabletop_table")
     assert plan.meta["wo_feedback"].group == "ablation" and plan.meta["robomonkey"].group == "method"
     assert plan.baseline == "base" and plan.reference == "etts"
 

@@ -115,3 +115,39 @@ def test_train_resumes_from_checkpoint(tmp_path, monkeypatch):
     second = train_policy.train(args)
     state = torch.load(tmp_path / "run" / "trainer_state.pt", weights_only=False)
     assert second["epochs"] == 3 and [r["epoch"] for r in state["history"]] == [1, 2, 3]
+
+
+def test_directive_drops_negated_clauses_so_bag_of_words_keeps_the_direction():
+    from etts.models.critique import critique
+    from etts.models.reasoning_vla import directive, hash_words
+
+    a = critique({"subtask": "pick up the milk", "move": "move down"}, {"subtask": "move to the basket", "move": "move up"})
+    b = critique({"subtask": "move to the basket", "move": "move up"}, {"subtask": "pick up the milk", "move": "move down"})
+    assert "not move to the basket" in a and "not move up" in a
+    assert directive(a) == "The subtask is wrong: the robot should pick up the milk. The gripper should move down."
+    ids_a, ids_b = hash_words([directive(a)], 1024)[0], hash_words([directive(b)], 1024)[0]
+    assert sorted(ids_a.tolist()) != sorted(ids_b.tolist())
+    assert critique({"subtask": "x", "move": "y"}, {"subtask": "x", "move": "y"}) == "The robot should x. The gripper should y."
+
+
+def test_instruction_film_changes_features_and_old_checkpoints_load_without_it(tmp_path):
+    import json
+
+    s, m = _model(seed=1)
+    assert m.film is not None
+    img = torch.from_numpy(s.agentview[:1])
+    wr, st = torch.from_numpy(s.wrist[:1]), torch.from_numpy(s.state[:1])
+    with torch.no_grad():
+        h1 = m.encode(img, wr, st, ["pick up the milk"], [""])
+        torch.nn.init.normal_(m.film.weight)
+        h2 = m.encode(img, wr, st, ["pick up the milk"], [""])
+    assert not torch.allclose(h1, h2)
+    m.config.film = False
+    from etts.models.reasoning_vla import ReasoningVLA
+
+    old = ReasoningVLA(m.config, m.vocab)
+    save_model(old, tmp_path / "old")
+    meta = json.loads((tmp_path / "old" / "config.json").read_text())
+    del meta["config"]["film"]  # written before the knob existed
+    (tmp_path / "old" / "config.json").write_text(json.dumps(meta))
+    assert load_model(tmp_path / "old").film is None

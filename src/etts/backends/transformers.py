@@ -81,7 +81,9 @@ def load_model(spec: str, device: str = "cpu", dtype: str = "auto") -> tuple[Any
         from transformers import AutoModelForImageTextToText
 
         from etts.models.tiny import load_processor
+        from etts.weights import resolve
 
+        spec = resolve(spec)
         want = _DTYPES.get(dtype, torch.bfloat16 if device.startswith("cuda") else torch.float32)
         model = AutoModelForImageTextToText.from_pretrained(spec, dtype=want)
         processor = load_processor(spec)

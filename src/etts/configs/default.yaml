@@ -1,15 +1,13 @@
-# The main job: every strategy and every ablation of the paper's table on the default env
-include: tabletop.yaml
+# The main job (`etts run`): the embedded default on LIBERO-Object — the in-house reasoning VLA
+# alone (base), naive best-of-N, RoboMonkey and E-TTS, on bundled evaluation init states that no
+# model was trained on. Sized to finish in under 30 minutes on a 2-core CPU (docs/embedded-default.md);
+# `etts run libero_object_full` is the larger preset (50 init states, every ablation row).
+include: libero_object.yaml
 name: default
-episodes: 5
+episodes: 10
+baseline: base
 arms:
   - {name: base, include: [strategies/base.yaml]}
-  - {name: best_of_n, include: [strategies/best_of_n.yaml]}
-  - {name: robomonkey, include: [strategies/robomonkey.yaml]}
-  - {name: wo_feedback, include: [ablations/wo_feedback.yaml]}
-  - {name: wo_reasoning_scaling, include: [ablations/wo_reasoning_scaling.yaml]}
-  - {name: wo_action_scaling, include: [ablations/wo_action_scaling.yaml]}
-  - {name: wo_joint_scoring, include: [ablations/wo_joint_scoring.yaml]}
-  - {name: wo_history, include: [ablations/wo_history.yaml]}
-  - {name: wo_epsilon_greedy, include: [ablations/wo_epsilon_greedy.yaml]}
-  - {name: etts, include: [strategies/etts.yaml]}
+  - {name: best_of_n, include: [strategies/best_of_n_embedded.yaml]}
+  - {name: robomonkey, include: [strategies/robomonkey_embedded.yaml]}
+  - {name: etts, include: [strategies/etts_embedded.yaml]}

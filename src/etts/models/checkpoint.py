@@ -37,6 +37,7 @@ def load_model(path: str | Path) -> ReasoningVLA:
     if not is_model_folder(folder):
         raise FileNotFoundError(f"{folder} is not a reasoning-VLA checkpoint (no config.json with model_type={KIND})")
     meta = json.loads((folder / "config.json").read_text())
+    meta["config"].setdefault("film", False)  # checkpoints from before instruction FiLM
     model = ReasoningVLA(ReasoningVLAConfig(**meta["config"]), Vocab.from_dict(meta["vocab"]))
     model.load_state_dict(load_file(str(folder / "model.safetensors")))
     return model.eval()

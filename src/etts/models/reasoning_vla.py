@@ -42,8 +42,21 @@ class ReasoningVLAConfig:
     action_dim: int = 7
     action_bins: int = 256
     obs_bottleneck: int = 32
+    film: bool = True
     state_mean: list[float] = field(default_factory=lambda: [0.0] * 8)
     state_std: list[float] = field(default_factory=lambda: [1.0] * 8)
+
+
+_NEGATED = re.compile(r",?\s*\bnot\b[^.;]*")
+
+
+def directive(feedback: str) -> str:
+    """Feedback with negated clauses removed ("should X, not Y" -> "should X").
+
+    The feedback encoder is a bag of words, which cannot tell "X, not Y" from "Y, not X"; the
+    supervisor's directive is what steers the policy.
+    """
+    return _NEGATED.sub("", feedback or "")
 
 
 def hash_words(texts: list[str], buckets: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -70,8 +83,12 @@ class CameraEncoder(nn.Module):
         )  # fmt: skip
         self.out_dim: int = 3 * c
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        f = self.net(x)
+    def forward(self, x: torch.Tensor, film: torch.Tensor | None = None) -> torch.Tensor:
+        f = self.net[:-1](x)
+        if film is not None:  # instruction FiLM: which object the keypoints should find
+            gamma, beta = film.unsqueeze(-1).unsqueeze(-1).chunk(2, dim=1)
+            f = f * (1 + gamma) + beta
+        f = self.net[-1](f)
         b, c, h, w = f.shape
         attn = F.softmax(f.flatten(2), dim=-1).view(b, c, h, w)
         ys = torch.linspace(-1, 1, h, device=x.device)
@@ -96,6 +113,7 @@ class ReasoningVLA(nn.Module):
         self.instr = nn.EmbeddingBag(c.text_buckets, c.text_dim, mode="mean")
         self.feedback = nn.EmbeddingBag(c.text_buckets, c.text_dim, mode="mean")
         self.state = nn.Linear(8, 32)
+        self.film = nn.Linear(c.text_dim, 2 * 2 * c.channels) if c.film else None
         cam_dim = 3 * c.channels  # CameraEncoder.out_dim
         self.trunk = _mlp(2 * cam_dim + 32 + 2 * c.text_dim, hd, hd)
         self.emb = nn.ModuleDict({f: nn.Embedding(len(vocab.fields[f]), e) for f in REASONING_FIELDS})
@@ -123,11 +141,16 @@ class ReasoningVLA(nn.Module):
     def encode(self, agentview: torch.Tensor, wrist: torch.Tensor, state: torch.Tensor,
                instructions: list[str], feedback: list[str]) -> torch.Tensor:
         """uint8 (B, S, S, 3) images, (B, 8) state, texts -> features h (B, hidden)."""
-        feats = [cam(img.permute(0, 3, 1, 2).float() / 127.5 - 1.0) for cam, img in zip(self.cams, (agentview, wrist), strict=True)]
         ii, io = hash_words(instructions, self.config.text_buckets)
-        fi, fo = hash_words(feedback, self.config.text_buckets)
+        fi, fo = hash_words([directive(f) for f in feedback], self.config.text_buckets)
+        instr = self.instr(ii, io)
+        films = self.film(instr).chunk(2, dim=1) if self.film is not None else (None, None)
+        feats = [
+            cam(img.permute(0, 3, 1, 2).float() / 127.5 - 1.0, film)
+            for cam, img, film in zip(self.cams, (agentview, wrist), films, strict=True)
+        ]
         s = self.state((state - self.state_mean) / self.state_std)
-        return F.relu(self.trunk(torch.cat([*feats, s, self.instr(ii, io), self.feedback(fi, fo)], dim=1)))
+        return F.relu(self.trunk(torch.cat([*feats, s, instr, self.feedback(fi, fo)], dim=1)))
 
     # ---------------------------------------------------------------- reasoning
 

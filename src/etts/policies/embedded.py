@@ -42,8 +42,9 @@ class EmbeddedECoTConfig(PolicyConfig):
         if not self.checkpoint:
             raise ValueError("policy.checkpoint must name a folder written by `etts train policy` (<out>/model)")
         from etts.models.checkpoint import load_model
+        from etts.weights import resolve
 
-        return EmbeddedECoTPolicy(load_model(self.checkpoint), self)
+        return EmbeddedECoTPolicy(load_model(resolve(self.checkpoint)), self)
 
 
 class EmbeddedECoTPolicy:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -21,22 +22,17 @@ import torch
 from torch.nn import functional as F
 
 from etts.models.checkpoint import load_model, save_model
+from etts.models.critique import critique
 from etts.models.data import Steps, load_steps, split_episodes
 from etts.models.reasoning_vla import ReasoningVLA, ReasoningVLAConfig
 from etts.models.vocab import REASONING_FIELDS, Vocab, encode_labels
-
-FEEDBACK_TEMPLATES = (
-    "The robot should {subtask} now.",
-    "The gripper should {move}.",
-    "The robot should {subtask}; the gripper should {move}.",
-)
 
 
 class Batches:
     """Tensors of a `Steps` set plus its encoded labels, sliced into (augmented) batches."""
 
     def __init__(self, steps: Steps, vocab: Vocab, config: ReasoningVLAConfig) -> None:
-        self.steps = steps
+        self.steps, self.vocab = steps, vocab
         lab = encode_labels(steps.labels, vocab, config.n_points, config.coord_size, config.coord_bins)
         self.t = {k: torch.from_numpy(v) for k, v in lab.items()}
         self.t.update(
@@ -51,13 +47,15 @@ class Batches:
         if shift:
             b["agentview"], b["wrist"] = (random_shift(b[k], shift, rng) for k in ("agentview", "wrist"))
         b["instructions"] = [self.steps.instructions[i] for i in idx]
-        fb = []
-        for i in idx:
-            lab = self.steps.labels[i]
-            use = rng.random() < p_feedback
-            fb.append(FEEDBACK_TEMPLATES[rng.integers(len(FEEDBACK_TEMPLATES))].format(**lab) if use else "")
-        b["feedback"] = fb
+        b["feedback"] = [self.feedback(i, rng) if rng.random() < p_feedback else "" for i in idx]
         return b
+
+    def feedback(self, i: int, rng: np.random.Generator) -> str:
+        """The advisor's critique of a random wrong-or-right trace at step `i` (correct directive)."""
+        lab = self.steps.labels[i]
+        fields = self.vocab.fields
+        wrong = {f: fields[f][rng.integers(1, len(fields[f]))] if rng.random() < 0.5 else lab[f] for f in ("subtask", "move")}
+        return critique(lab, wrong)
 
 
 def random_shift(images: torch.Tensor, pad: int, rng: np.random.Generator) -> torch.Tensor:
@@ -99,7 +97,8 @@ def evaluate(model: ReasoningVLA, data: Batches, batch: int = 256, seed: int = 0
     model.eval()
     gen = torch.Generator().manual_seed(seed)
     rng = np.random.default_rng(seed)
-    sums = {"mse_label_reasoning": 0.0, "mse_greedy_reasoning": 0.0, "mse_shuffled_reasoning": 0.0, "subtask_acc": 0.0, "move_acc": 0.0}
+    sums = {"mse_label_reasoning": 0.0, "mse_greedy_reasoning": 0.0, "mse_shuffled_reasoning": 0.0, "subtask_acc": 0.0, "move_acc": 0.0,
+            "subtask_acc_feedback": 0.0, "move_acc_feedback": 0.0}
     n = len(data.steps)
     for lo in range(0, n, batch):
         idx = np.arange(lo, min(n, lo + batch))
@@ -113,6 +112,11 @@ def evaluate(model: ReasoningVLA, data: Batches, batch: int = 256, seed: int = 0
             sums[key] += float(((model.expected_action(model.action_logits(h, r)) - target) ** 2).mean(1).sum())
         sums["subtask_acc"] += float((greedy["subtask"] == b["subtask"]).sum())
         sums["move_acc"] += float((greedy["move"] == b["move"]).sum())
+        fb = [data.feedback(int(i), rng) for i in idx]  # does the critique steer the reasoning?
+        hf = model.encode(b["agentview"], b["wrist"], b["state"], b["instructions"], fb)
+        steered = model.sample_reasoning(hf, 0.0, gen)
+        sums["subtask_acc_feedback"] += float((steered["subtask"] == b["subtask"]).sum())
+        sums["move_acc_feedback"] += float((steered["move"] == b["move"]).sum())
     model.train()
     return {k: round(v / max(n, 1), 5) for k, v in sums.items()}
 
@@ -143,6 +147,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     t_start = time.perf_counter()
     while ts["epoch"] < args.epochs and ts["wall_s"] < 60 * args.max_minutes:
         t0 = time.perf_counter()
+        for g in opt.param_groups:  # cosine decay to 5% over --epochs
+            g["lr"] = args.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * ts["epoch"] / args.epochs)))
         perm = rng.permutation(len(train_steps))
         total: dict[str, float] = {}
         for lo in range(0, len(perm) - args.batch + 1, args.batch):

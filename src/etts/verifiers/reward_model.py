@@ -17,6 +17,7 @@ from typing import Any, Literal
 import numpy as np
 
 from etts.config import knob
+from etts.weights import resolve
 from etts.registry import ACTION_VERIFIERS
 from etts.types import Observation, Reasoning
 from etts.verifiers.base import ActionVerifierConfig
@@ -104,7 +105,7 @@ class RewardModelConfig(ActionVerifierConfig):
             from etts.verifiers.reward_net import RewardNet
         except ImportError as e:  # pragma: no cover - CI installs the extra
             raise ImportError(f"the reward-model action verifier needs `pip install 'etts[hf]'` ({e})") from e
-        net = RewardNet.load(self.path, device=self.device, dtype=self.dtype)
+        net = RewardNet.load(resolve(self.path), device=self.device, dtype=self.dtype)
         net.backend.prefix_cache = self.prefix_cache
         net.backend.max_batch = self.max_batch
         return RewardModelVerifier(net, self.use_reasoning)

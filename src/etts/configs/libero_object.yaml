@@ -1,0 +1,32 @@
+# Components of the embedded default on LIBERO-Object: the in-house reasoning VLA and verifiers
+# shipped in etts/weights (trained here by `etts train ...`, see docs/embedded-default.md).
+# Evaluation uses LIBERO's bundled init states, which no model was trained on (demos use random resets).
+name: libero_object
+env:
+  type: libero
+  suite: libero_object
+  image_size: 128
+  init: bundled
+policy:
+  type: embedded_ecot
+  checkpoint: etts:weights/policy
+  reasoning_temperature: 1.0
+  action_temperature: 1.0
+verifier:
+  type: vlm
+  backend: {type: transformers, model: etts:weights/reasoning_verifier}
+  prompt: textual
+  history: 2
+  history_images: false
+  visual_prompt: true
+  camera: agentview
+advisor:
+  type: vlm
+  backend: {type: transformers, model: etts:weights/feedback_advisor}
+  max_new_tokens: 40
+action_verifier:
+  type: reward_model
+  path: etts:weights/action_verifier
+# the policy was trained on these two tasks (see docs/embedded-default.md)
+tasks: [libero_object/0, libero_object/1]
+include: strategies/etts_embedded.yaml
