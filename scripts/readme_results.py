@@ -1,6 +1,10 @@
 """Regenerates the README's results table from a real run (never typed by hand).
 
-Usage: python scripts/readme_results.py [--episodes 8] [--out runs/readme]
+Usage: python scripts/readme_results.py [--config default] [--episodes N] [--out runs/readme]
+                                      [--runner ray --workers 2]
+
+Runs (or, with the store already there, resumes) the config and pastes its `summary.md` into
+the README between the `results` markers, with the command that produced it.
 """
 
 from __future__ import annotations
@@ -17,10 +21,16 @@ ROOT = Path(__file__).resolve().parents[1]
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--config", default="default")
-    p.add_argument("--episodes", type=int, default=8)
+    p.add_argument("--episodes", type=int, default=0, help="episodes per task (0: the config's)")
     p.add_argument("--out", default="runs/readme")
+    p.add_argument("--runner", default="local", choices=["local", "ray"])
+    p.add_argument("--workers", type=int, default=0)
     args = p.parse_args()
-    cmd = ["etts", "run", args.config, "--episodes", str(args.episodes), "--out", args.out, "--no-progress"]
+    cmd = ["etts", "run", args.config, "--out", args.out, "--no-progress"]
+    if args.episodes:
+        cmd += ["--episodes", str(args.episodes)]
+    if args.runner == "ray":
+        cmd += ["--runner", "ray"] + (["--workers", str(args.workers)] if args.workers else [])
     out = Path(args.out)
     if (out / "results.sqlite").exists():
         cmd.append("--resume")

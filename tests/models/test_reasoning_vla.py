@@ -151,3 +151,17 @@ def test_instruction_film_changes_features_and_old_checkpoints_load_without_it(t
     del meta["config"]["film"]  # written before the knob existed
     (tmp_path / "old" / "config.json").write_text(json.dumps(meta))
     assert load_model(tmp_path / "old").film is None
+
+
+def test_sampled_subtasks_are_steps_of_the_sampled_plan():
+    from etts.models.reasoning_vla import plan_subtask_mask
+
+    s, m = _model(seed=2)
+    mask = plan_subtask_mask(m.vocab)
+    plans, subtasks = m.vocab.fields["plan"], m.vocab.fields["subtask"]
+    for i in range(1, len(plans)):
+        for j in range(1, len(subtasks)):
+            assert bool(mask[i, j]) == (subtasks[j] == "done" or subtasks[j] in plans[i].split(", "))
+    h = torch.randn(256, m.config.hidden) * 5
+    r = m.sample_reasoning(h, 3.0, torch.Generator().manual_seed(0))  # hot: every allowed value
+    assert bool(mask[r["plan"], r["subtask"]].all())

@@ -77,3 +77,18 @@ def test_feedback_reaches_the_model(checkpoint):
 def test_resize_matches_training_downsample():
     img = np.random.default_rng(0).integers(0, 255, (32, 32, 3), dtype=np.uint8)
     assert resize(img, 16).shape == (16, 16, 3) and resize(img[:30, :30], 16).shape == (16, 16, 3)
+
+
+def test_outputs_do_not_depend_on_privileged_state(checkpoint):
+    from dataclasses import replace
+
+    policy = EmbeddedECoTConfig(checkpoint=checkpoint).build()
+    obs = _obs(seed=4)
+    bare = replace(obs, privileged={})
+    secret = replace(obs, privileged={"eef_pos": np.ones(3), "objects": {"alphabet soup": np.zeros(3)}})
+    out = []
+    for o in (bare, secret):
+        rng = np.random.default_rng(7)
+        traces = policy.sample_reasoning(o, Prompt(o.instruction), 3, rng)
+        out.append(([t.text for t in traces], policy.sample_actions(o, Prompt(o.instruction), traces[0], 4, rng)))
+    assert out[0][0] == out[1][0] and np.array_equal(out[0][1], out[1][1])

@@ -38,6 +38,7 @@ def load_model(path: str | Path) -> ReasoningVLA:
         raise FileNotFoundError(f"{folder} is not a reasoning-VLA checkpoint (no config.json with model_type={KIND})")
     meta = json.loads((folder / "config.json").read_text())
     meta["config"].setdefault("film", False)  # checkpoints from before instruction FiLM
+    meta["config"].setdefault("plan_mask", False)  # ... and before plan-constrained subtasks
     model = ReasoningVLA(ReasoningVLAConfig(**meta["config"]), Vocab.from_dict(meta["vocab"]))
     model.load_state_dict(load_file(str(folder / "model.safetensors")))
     return model.eval()

@@ -69,11 +69,12 @@ def downsample(images: np.ndarray, size: int) -> np.ndarray:
 
 
 def load_steps(paths: Sequence[str] | str, image_size: int = 64, max_demos: int | None = None) -> Steps:
-    """Loads every demo of the given HDF5 files (or a directory of them) into `Steps`."""
+    """Loads every demo of the given HDF5 files (or directories of them) into `Steps`."""
     from etts.envs.libero.demos import read_demos
 
     if isinstance(paths, str):
-        paths = sorted(glob.glob(os.path.join(paths, "*.hdf5"))) if os.path.isdir(paths) else [paths]
+        paths = [paths]
+    paths = [f for p in paths for f in (sorted(glob.glob(os.path.join(p, "*.hdf5"))) if os.path.isdir(p) else [p])]
     if not paths:
         raise FileNotFoundError("no demo files (*.hdf5) found")
     cols: dict[str, list[Any]] = {k: [] for k in ("agentview", "wrist", "state", "actions", "episode")}

@@ -43,6 +43,7 @@ class ReasoningVLAConfig:
     action_bins: int = 256
     obs_bottleneck: int = 32
     film: bool = True
+    plan_mask: bool = True
     state_mean: list[float] = field(default_factory=lambda: [0.0] * 8)
     state_std: list[float] = field(default_factory=lambda: [1.0] * 8)
 
@@ -131,6 +132,8 @@ class ReasoningVLA(nn.Module):
         self.obs_proj = nn.Linear(hd, c.obs_bottleneck)
         self.point_feat = nn.Linear(2 * npts - 2, 32)
         self.action = _mlp(c.obs_bottleneck + 3 * e + 32, hd, c.action_dim * c.action_bins)
+        self.subtask_mask: torch.Tensor
+        self.register_buffer("subtask_mask", plan_subtask_mask(vocab) if c.plan_mask else torch.empty(0), persistent=False)
         self.state_mean: torch.Tensor
         self.state_std: torch.Tensor
         self.register_buffer("state_mean", torch.tensor(c.state_mean))
@@ -160,7 +163,10 @@ class ReasoningVLA(nn.Module):
         if f == "plan":
             return self.heads["plan"](h)
         if f == "subtask":
-            return self.heads["subtask"](torch.cat([h, E["plan"](r["plan"])], 1))
+            logits = self.heads["subtask"](torch.cat([h, E["plan"](r["plan"])], 1))
+            if self.subtask_mask.numel():  # the subtask is a step of the plan (or done)
+                logits = logits.masked_fill(~self.subtask_mask[r["plan"]], -1e4)
+            return logits
         if f == "subtask_reasoning":
             return self.heads["subtask_reasoning"](torch.cat([h, E["subtask"](r["subtask"])], 1))
         if f == "move":
@@ -223,6 +229,18 @@ class ReasoningVLA(nn.Module):
     def meta(self) -> dict[str, Any]:
         """JSON-serialisable description (config + vocab) for checkpoints."""
         return {"config": asdict(self.config), "vocab": self.vocab.to_dict()}
+
+
+def plan_subtask_mask(vocab: Vocab) -> torch.Tensor:
+    """(plans, subtasks) bool: which subtask strings are steps of which plan (`done` always; an
+    unknown plan allows every subtask)."""
+    plans, subtasks = vocab.fields["plan"], vocab.fields["subtask"]
+    mask = torch.zeros(len(plans), len(subtasks), dtype=torch.bool)
+    for i, plan in enumerate(plans):
+        steps = {x.strip() for x in plan.split(",")}
+        for j, sub in enumerate(subtasks):
+            mask[i, j] = i == 0 or sub == "done" or sub in steps
+    return mask
 
 
 def sample(logits: torch.Tensor, temperature: float, generator: torch.Generator) -> torch.Tensor:

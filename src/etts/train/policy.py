@@ -135,6 +135,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     else:
         st = train_steps.state
         cfg = ReasoningVLAConfig(image_size=args.image_size, channels=args.channels, hidden=args.hidden,
+                                 obs_bottleneck=getattr(args, "obs_bottleneck", 128),
                                  state_mean=st.mean(0).tolist(), state_std=(st.std(0) + 1e-3).tolist())
         torch.manual_seed(args.seed)
         model = ReasoningVLA(cfg, Vocab.from_labels(train_steps.labels)).train()
@@ -183,7 +184,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
 def main(argv: list[str]) -> int:
     """`etts train policy --demos DIR --out DIR`: BC-train the embedded reasoning VLA (resumable)."""
     p = argparse.ArgumentParser(prog="etts train policy", description=main.__doc__)
-    p.add_argument("--demos", required=True, help="HDF5 demo file or directory (etts data demos)")
+    p.add_argument("--demos", required=True, nargs="+", help="HDF5 demo files or directories (etts data demos)")
     p.add_argument("--out", required=True, help="run folder: model/, trainer_state.pt, summary.json")
     p.add_argument("--epochs", type=int, default=30)
     p.add_argument("--max-minutes", type=float, default=1e9, help="stop after this much training wall time")
@@ -192,6 +193,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--image-size", type=int, default=64)
     p.add_argument("--channels", type=int, default=32)
     p.add_argument("--hidden", type=int, default=256)
+    p.add_argument("--obs-bottleneck", type=int, default=128,
+                   help="width of the observation features the action head sees next to the reasoning")
     p.add_argument("--p-feedback", type=float, default=0.25)
     p.add_argument("--shift", type=int, default=3, help="random image shift augmentation (px)")
     p.add_argument("--held-out", type=float, default=0.2, help="fraction of episodes per task held out")

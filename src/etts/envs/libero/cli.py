@@ -102,6 +102,10 @@ def demos_main(argv: list[str]) -> int:
     p.add_argument("--size", type=int, default=128)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-attempts", type=float, default=2.0, help="attempts per demo before giving up (x episodes)")
+    p.add_argument("--noise", type=float, default=0.0,
+                   help="DART: std of correlated noise added to executed translations (recorded actions stay clean)")
+    p.add_argument("--takeover", default="", help="embedded-policy checkpoint that drives first; the expert's recovery is recorded")
+    p.add_argument("--takeover-steps", type=int, default=80, help="the policy drives a random 0..N steps")
     args = p.parse_args(argv)
 
     from etts.envs.libero.demos import collect_demos
@@ -115,6 +119,9 @@ def demos_main(argv: list[str]) -> int:
         image_size=args.size,
         seed=args.seed,
         max_attempts=args.max_attempts,
+        noise=args.noise,
+        takeover=args.takeover,
+        takeover_steps=args.takeover_steps,
     )
     print(json.dumps(summary))
     return 0

@@ -51,13 +51,49 @@ def _h5py() -> Any:
     return h5py
 
 
-def record_attempt(env: Any, task: str, attempt: int, seed: int) -> dict[str, Any]:
-    """Worker side: one expert episode from a random reset; arrays ready to write (or a failure)."""
+_PREFIX_POLICIES: dict[str, Any] = {}
+
+
+def policy_prefix(checkpoint: str, max_steps: int, attempt: int, seed: int) -> Any:
+    """A `run_episode` prefix: the embedded policy (sampling) drives for 0..max_steps steps."""
+    from etts.policies.embedded import EmbeddedECoTConfig
+    from etts.types import Prompt
+
+    if checkpoint not in _PREFIX_POLICIES:  # one load per worker process
+        _PREFIX_POLICIES[checkpoint] = EmbeddedECoTConfig(checkpoint=checkpoint).build()
+    policy = _PREFIX_POLICIES[checkpoint]
+    rng = np.random.default_rng([seed, attempt, 11])
+    steps = int(rng.integers(0, max_steps + 1))
+
+    def run(env: Any, obs: Any) -> tuple[Any, bool]:
+        policy.reset()
+        prompt = Prompt(obs.instruction)
+        for _ in range(steps):
+            trace = policy.sample_reasoning(obs, prompt, 1, rng)[0]
+            result = env.step(policy.sample_actions(obs, prompt, trace, 1, rng)[0])
+            obs = result.observation
+            if result.done:
+                return obs, True
+        return obs, False
+
+    return run
+
+
+def record_attempt(
+    env: Any, task: str, attempt: int, seed: int, noise: float = 0.0, takeover: str = "", takeover_steps: int = 0
+) -> dict[str, Any]:
+    """Worker side: one expert episode from a random reset; arrays ready to write (or a failure).
+
+    With `takeover` (an embedded-policy checkpoint), that policy drives for a random 0..`takeover_steps`
+    steps first and the expert's recovery from there is what gets recorded.
+    """
     from etts.envs.libero.expert import run_episode
     from etts.envs.libero.labels import label_episode
 
-    r = run_episode(env, task, attempt, seed, record=True)
-    out: dict[str, Any] = {"task": task, "attempt": attempt, "seed": seed, "success": r["success"], "steps": r["steps"]}
+    prefix = policy_prefix(takeover, takeover_steps, attempt, seed) if takeover else None
+    r = run_episode(env, task, attempt, seed, record=True, noise=noise, prefix=prefix)
+    out: dict[str, Any] = {"task": task, "attempt": attempt, "seed": seed, "noise": noise, "takeover": takeover,
+                           "success": r["success"], "steps": r["steps"]}
     if not r["success"]:
         return out
     obs, raw = r["observations"], env.raw
@@ -91,7 +127,8 @@ def _write(f: Any, result: dict[str, Any], image_size: int) -> str:
         kw = {"compression": "gzip", "compression_opts": 4} if key.endswith("_rgb") else {}
         g.create_dataset(key, data=arr, **kw)
     g.create_dataset("reasoning", data=np.array(result["reasoning"], dtype=object), dtype=h5py.string_dtype())
-    g.attrs.update(num_samples=len(result["arrays"]["actions"]), attempt=result["attempt"], seed=result["seed"], init="random")
+    g.attrs.update(num_samples=len(result["arrays"]["actions"]), attempt=result["attempt"], seed=result["seed"], init="random",
+                   noise=result.get("noise", 0.0), takeover=result.get("takeover", ""))
     data.attrs["total_demos"] = i + 1
     data.attrs["total"] = int(data.attrs.get("total", 0)) + len(result["arrays"]["actions"])
     data.attrs["problem_info"] = result["problem_info"]
@@ -122,8 +159,16 @@ def collect_demos(
     image_size: int = 128,
     seed: int = 0,
     max_attempts: float = 2.0,
+    noise: float = 0.0,
+    takeover: str = "",
+    takeover_steps: int = 80,
 ) -> dict[str, Any]:
-    """Writes `episodes` successful expert demos per task; resumes files already there."""
+    """Writes `episodes` successful expert demos per task; resumes files already there.
+
+    `noise` > 0 perturbs the executed actions (DART, see `expert.run_episode`); recorded actions
+    are the expert's. `takeover` (a policy checkpoint) records the expert's recovery after that
+    policy drove for a random number of steps (see `record_attempt`).
+    """
     from tqdm import tqdm
 
     from etts.envs.libero.env import get_suite
@@ -144,7 +189,7 @@ def collect_demos(
                 for chunk in _chunks(todo, max(1, episodes - have), workers):
                     if have >= episodes:
                         break
-                    for _, res in vec.map(record_attempt, [(name, a, seed) for a in chunk]):
+                    for _, res in vec.map(record_attempt, [(name, a, seed, noise, takeover, takeover_steps) for a in chunk]):
                         tried.add(res["attempt"])
                         if res["success"] and have < episodes:
                             _write(f, res, image_size)

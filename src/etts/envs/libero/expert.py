@@ -108,22 +108,40 @@ class LiberoExpert:
         return osc_action(priv, cmd)
 
 
-def run_episode(env: Any, task: str, episode: int, seed: int, record: bool = False) -> dict[str, Any]:
+def run_episode(
+    env: Any, task: str, episode: int, seed: int, record: bool = False, noise: float = 0.0, prefix: Any = None
+) -> dict[str, Any]:
     """Runs the expert for one episode of `task` in `env`; returns success, steps and (optionally) the trace.
 
     With `record`, also returns `observations`, `actions` and `infos` per step (for demos and labels).
+    With `noise` > 0 the *executed* translation is perturbed by temporally correlated Gaussian noise
+    of that standard deviation (action units) while the recorded action stays the expert's (DART):
+    demonstrations then show how the expert recovers from the small errors a learned policy makes.
+    With `prefix(env, obs) -> (obs, done)`, another controller (a learned policy) drives first and the
+    expert takes over from wherever it left the robot; only the expert's part is recorded (recovery
+    demonstrations from the states that policy visits, DAgger-style).
     """
     expert = LiberoExpert()
     obs = env.reset(task, episode, seed)
+    if prefix is not None:
+        obs, done = prefix(env, obs)
+        if done:
+            return {"task": task, "episode": episode, "seed": seed, "success": False, "steps": 0, "prefix_done": True}
     observations, actions, infos = [], [], []
     success, steps = False, 0
+    rng, drift = np.random.default_rng([seed, episode, 7]), np.zeros(3)
     while True:
         action = expert.act(obs)
         if record:
             observations.append(obs)
             actions.append(action)
             infos.append(expert.info)
-        result = env.step(action)
+        executed = action
+        if noise > 0:
+            drift = 0.8 * drift + 0.6 * rng.normal(0.0, noise, 3)
+            executed = action.copy()
+            executed[:3] = np.clip(executed[:3] + drift, -1.0, 1.0)
+        result = env.step(executed)
         steps += 1
         obs = result.observation
         if result.done:

@@ -1,0 +1,48 @@
+import numpy as np
+import pytest
+
+from etts.envs.libero import LiberoConfig
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_dart_noise_perturbs_execution_but_records_the_experts_actions():
+    from etts.envs.libero.expert import run_episode
+
+    env = LiberoConfig(suite="libero_object", cameras=("agentview",), image_size=32).build()
+    try:
+        clean = run_episode(env, "libero_object/0", 0, 0, record=True)
+        noisy = run_episode(env, "libero_object/0", 0, 0, record=True, noise=0.2)
+    finally:
+        env.close()
+    assert clean["success"] and noisy["success"]
+    path = lambda r: np.stack([o.privileged["eef_pos"] for o in r["observations"]])  # noqa: E731
+    n = min(len(clean["actions"]), len(noisy["actions"]))
+    assert np.abs(path(clean)[:n] - path(noisy)[:n]).max() > 0.01  # the executed motion was perturbed
+    # recorded actions are the expert's own commands: saturated P-law outputs, no noise on top
+    assert np.abs(noisy["actions"][:, :3]).max() <= 1.0 + 1e-9
+    steps = np.diff(noisy["actions"][:, :3], axis=0)
+    assert np.median(np.abs(steps)) < 0.05  # smooth, unlike the correlated noise (std 0.2 per step)
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_takeover_records_only_the_experts_recovery_after_the_policy_drove(tmp_path):
+    from etts.envs.libero.demos import policy_prefix
+    from etts.envs.libero.expert import run_episode
+    from etts.models.checkpoint import random_model, save_model
+    from etts.models.vocab import Vocab
+    from tests.models import synthetic
+
+    save_model(random_model(Vocab.from_labels(synthetic.steps().labels), seed=0, **synthetic.SMALL), tmp_path / "m")
+    env = LiberoConfig(suite="libero_object", image_size=64).build()
+    try:
+        start = env.reset("libero_object/0", 0, 0).privileged["eef_pos"]
+        prefix = policy_prefix(str(tmp_path / "m"), 30, attempt=0, seed=0)
+        r = run_episode(env, "libero_object/0", 0, 0, record=True, prefix=prefix)
+    finally:
+        env.close()
+    first = r["observations"][0]
+    assert r["success"]
+    assert np.linalg.norm(first.privileged["eef_pos"] - start) > 1e-3  # recording starts where the policy left it
+    assert r["infos"][0].phase == "approach"  # a fresh expert took over
