@@ -129,7 +129,8 @@ def test_round_trip(tmp_path):
 
 def test_default_is_the_embedded_libero_object_run():
     p = load_plan("default")
-    assert list(p.arms) == ["base", "best_of_n", "robomonkey", "etts"]
+    assert list(p.arms) == ["base", "base_greedy", "best_of_n", "robomonkey", "etts"]
+    assert p.arms["base_greedy"].policy.reasoning_temperature == 0.0 and p.arms["base"].policy.reasoning_temperature == 1.0
     arm = p.arms["etts"]
     assert (arm.env.type, arm.env.suite, arm.env.init) == ("libero", "libero_object", "bundled")
     assert arm.policy.type == "embedded_ecot" and arm.policy.checkpoint.startswith("etts:weights/")

@@ -165,3 +165,13 @@ def test_sampled_subtasks_are_steps_of_the_sampled_plan():
     h = torch.randn(256, m.config.hidden) * 5
     r = m.sample_reasoning(h, 3.0, torch.Generator().manual_seed(0))  # hot: every allowed value
     assert bool(mask[r["plan"], r["subtask"]].all())
+
+
+def test_half_precision_export_halves_the_file_and_loads_as_float32(tmp_path):
+    s, m = _model(seed=5)
+    full, half = save_model(m, tmp_path / "f"), save_model(m, tmp_path / "h", half=True)
+    size = lambda d: (d / "model.safetensors").stat().st_size  # noqa: E731
+    assert size(half) < 0.6 * size(full)
+    m2 = load_model(half)
+    for (k, a), (_, b) in zip(m.state_dict().items(), m2.state_dict().items(), strict=True):
+        assert b.dtype == a.dtype and torch.allclose(a, b, atol=1e-2, rtol=1e-3), k

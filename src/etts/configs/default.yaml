@@ -8,6 +8,8 @@ episodes: 10
 baseline: base
 arms:
   - {name: base, include: [strategies/base.yaml]}
+  # the same policy decoded greedily (temperature 0), as VLAs are usually run without TTS
+  - {name: base_greedy, include: [strategies/base.yaml], set: {policy.reasoning_temperature: 0.0, policy.action_temperature: 0.0}}
   - {name: best_of_n, include: [strategies/best_of_n_embedded.yaml]}
   - {name: robomonkey, include: [strategies/robomonkey_embedded.yaml]}
   - {name: etts, include: [strategies/etts_embedded.yaml]}

@@ -23,10 +23,13 @@ verifier:
 advisor:
   type: vlm
   backend: {type: transformers, model: etts:weights/feedback_advisor}
-  max_new_tokens: 40
+  max_new_tokens: 64
+  temperature: 0.0
+  visual_prompt: true
 action_verifier:
   type: reward_model
   path: etts:weights/action_verifier
+  use_reasoning: false  # trained on (image, instruction, action) only
 # the policy was trained on these two tasks (see docs/embedded-default.md)
 tasks: [libero_object/0, libero_object/1]
 include: strategies/etts_embedded.yaml

@@ -7,6 +7,7 @@ episodes: 50
 baseline: base
 arms:
   - {name: base, include: [strategies/base.yaml]}
+  - {name: base_greedy, include: [strategies/base.yaml], set: {policy.reasoning_temperature: 0.0, policy.action_temperature: 0.0}}
   - {name: best_of_n, include: [strategies/best_of_n_embedded.yaml]}
   - {name: robomonkey, include: [strategies/robomonkey_embedded.yaml]}
   - {name: wo_feedback, include: [strategies/etts_embedded.yaml], set: {strategy.feedback: false}}

@@ -15,11 +15,13 @@ from etts.models.vocab import Vocab
 KIND = "etts.reasoning_vla"
 
 
-def save_model(model: ReasoningVLA, path: str | Path) -> Path:
-    """Writes `model` to folder `path` (created); returns the folder."""
+def save_model(model: ReasoningVLA, path: str | Path, half: bool = False) -> Path:
+    """Writes `model` to folder `path` (created); returns the folder. `half` stores float16 weights
+    (half the size, for shipping; `load_model` casts them back to float32)."""
     out = Path(path)
     out.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().contiguous().clone() for k, v in model.state_dict().items()}
+    cast = (lambda v: v.half() if v.is_floating_point() else v) if half else (lambda v: v)
+    state = {k: cast(v.detach()).contiguous().clone() for k, v in model.state_dict().items()}
     save_file(state, str(out / "model.safetensors"))
     (out / "config.json").write_text(json.dumps({"model_type": KIND, **model.meta()}, indent=1))
     return out

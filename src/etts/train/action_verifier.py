@@ -32,7 +32,12 @@ class TrainConfig:
         backbone: model folder, hub name or `tiny:<hidden>`.
         finetune: `head` (backbone frozen), `lora` (adapters + head) or `full`.
         alpha: weight of the graded term of the loss.
-        val_fraction: share of samples (observations) held out for pair accuracy.
+        val_fraction: share of samples (observations; whole episodes when the data has them) held
+            out for pair accuracy.
+        batch_samples: when > 0, a step takes every pair of this many observations, each
+            candidate run once (K forward passes instead of 2 per pair); else `batch_pairs` pairs.
+        max_seconds: stop after the step that passes this much training time (0: no limit).
+        eval_train: also report the training-pair accuracy each epoch (one scoring pass).
     """
 
     backbone: str = "tiny:64"
@@ -40,6 +45,7 @@ class TrainConfig:
     lr: float = 1e-3
     weight_decay: float = 0.0
     batch_pairs: int = 8
+    batch_samples: int = 0
     alpha: float = 1.0
     finetune: Literal["head", "lora", "full"] = "lora"
     lora_rank: int = 8
@@ -49,6 +55,8 @@ class TrainConfig:
     seed: int = 0
     device: str = "cpu"
     max_steps: int = 0
+    max_seconds: float = 0.0
+    eval_train: bool = True
 
 
 @dataclass
@@ -62,12 +70,17 @@ class TrainResult:
 
 
 def pair_rewards(net: RewardNet, data: PreferenceData, idx: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-    """Rewards (B, 2) of (winner, loser) with autograd, and errors (B, 2)."""
+    """Rewards (B, 2) of (winner, loser) with autograd, and errors (B, 2); each candidate runs once."""
+    rows = data.pairs[idx]
+    slot: dict[tuple[int, int], int] = {}
     encs = []
-    for s, w, lo in data.pairs[idx]:
-        actions = data.candidates[s][[w, lo]]
-        encs += net.encode(data.images[s], str(data.instructions[s]), actions)
-    r = net.rewards(encs, grad=True).view(-1, 2)
+    for s in np.unique(rows[:, 0]):
+        used = np.unique(rows[rows[:, 0] == s, 1:])
+        encs += net.encode(data.images[s], str(data.instructions[s]), data.candidates[s][used])
+        base = len(slot)
+        slot.update({(int(s), int(c)): base + k for k, c in enumerate(used)})
+    flat = net.rewards(encs, grad=True)
+    r = flat[torch.tensor([[slot[int(s), int(w)], slot[int(s), int(lo)]] for s, w, lo in rows], device=flat.device)]
     e = torch.tensor(np.stack([data.errors[s][[w, lo]] for s, w, lo in data.pairs[idx]]), dtype=r.dtype, device=r.device)
     return r, e
 
@@ -82,6 +95,45 @@ def pair_accuracy(net: RewardNet, data: PreferenceData, idx: np.ndarray) -> floa
         scores[int(s)] = net.score(data.images[s], str(data.instructions[s]), data.candidates[s])
     hits = [np.sign(scores[int(s)][w] - scores[int(s)][lo]) for s, w, lo in data.pairs[idx]]
     return float(np.mean([(h + 1) / 2 for h in hits]))
+
+
+@torch.no_grad()
+def best_of_n(net: RewardNet, data: PreferenceData, samples: np.ndarray, ns: tuple[int, ...] = (4, 8), seed: int = 0
+              ) -> dict[str, float]:
+    """Error of the verifier's pick among N policy samples vs a random pick and the oracle.
+
+    For each sample, N of its policy candidates (`sources == 0`, all when unknown) are drawn at
+    random and scored in one call; errors are the data's normalised RMSE to the expert.
+    """
+    rng = np.random.default_rng(seed)
+    out: dict[str, list[float]] = {}
+    for s in samples:
+        pool = np.arange(data.candidates.shape[1]) if data.sources is None else np.flatnonzero(data.sources[s] == 0)
+        for n in ns:
+            if len(pool) < n:
+                continue
+            pick = rng.choice(pool, size=n, replace=False)
+            e = data.errors[s][pick]
+            scores = net.score(data.images[s], str(data.instructions[s]), data.candidates[s][pick])
+            for key, value in (("verifier", e[int(np.argmax(scores))]), ("random", e.mean()), ("oracle", e.min())):
+                out.setdefault(f"n{n}_{key}", []).append(float(value))
+    return {k: float(np.mean(v)) for k, v in out.items()}
+
+
+def _batches(data: PreferenceData, train_idx: np.ndarray, cfg: TrainConfig, rng: np.random.Generator) -> list[np.ndarray]:
+    """One epoch of pair-index batches: by pairs, or by observations (`batch_samples`)."""
+    if cfg.batch_samples <= 0:
+        order = train_idx[rng.permutation(len(train_idx))]
+        return [order[i : i + cfg.batch_pairs] for i in range(0, len(order), cfg.batch_pairs)]
+    owner = data.pairs[train_idx, 0]
+    samples = rng.permutation(np.unique(owner))
+    groups = [samples[i : i + cfg.batch_samples] for i in range(0, len(samples), cfg.batch_samples)]
+    return [train_idx[np.isin(owner, g)] for g in groups]
+
+
+def _out_of_budget(cfg: TrainConfig, step: int, t0: float) -> bool:
+    return bool(cfg.max_steps and step >= cfg.max_steps) or bool(
+        cfg.max_seconds and time.perf_counter() - t0 >= cfg.max_seconds)
 
 
 def _optimizer(net: RewardNet, cfg: TrainConfig) -> tuple[torch.optim.Optimizer, object | None]:
@@ -124,14 +176,13 @@ def train_reward_model(
     opt, lora = _optimizer(net, cfg)
     res = TrainResult()
     t0 = time.perf_counter()
-    res.train_acc.append(pair_accuracy(net, data, train_idx))
+    res.train_acc.append(pair_accuracy(net, data, train_idx) if cfg.eval_train else float("nan"))
     res.val_acc.append(pair_accuracy(net, data, val_idx))
     step = 0
     for epoch in range(1, cfg.epochs + 1):
         net.train()
-        order = train_idx[rng.permutation(len(train_idx))]
-        for lo in range(0, len(order), cfg.batch_pairs):
-            batch = order[lo : lo + cfg.batch_pairs]
+        first = len(res.losses)
+        for batch in _batches(data, train_idx, cfg, rng):
             r, e = pair_rewards(net, data, batch)
             loss = graded_bt_loss(r[:, 0], r[:, 1], e[:, 0], e[:, 1], cfg.alpha)
             opt.zero_grad()
@@ -139,18 +190,17 @@ def train_reward_model(
             opt.step()
             res.losses.append(float(loss.detach()))
             step += 1
-            if cfg.max_steps and step >= cfg.max_steps:
+            if _out_of_budget(cfg, step, t0):
                 break
         net.eval()
-        res.train_acc.append(pair_accuracy(net, data, train_idx))
+        res.train_acc.append(pair_accuracy(net, data, train_idx) if cfg.eval_train else float("nan"))
         res.val_acc.append(pair_accuracy(net, data, val_idx))
         if log:
-            recent = res.losses[-max(1, len(train_idx) // cfg.batch_pairs) :]
-            print(json.dumps({"epoch": epoch, "loss": float(np.mean(recent)), "train_acc": res.train_acc[-1],
+            print(json.dumps({"epoch": epoch, "loss": float(np.mean(res.losses[first:])), "train_acc": res.train_acc[-1],
                               "val_acc": res.val_acc[-1]}), flush=True)
         if out is not None:
             _save(net, lora, Path(out) / f"ckpt-{epoch}")
-        if cfg.max_steps and step >= cfg.max_steps:
+        if _out_of_budget(cfg, step, t0):
             break
     if lora is not None:
         net.backbone = lora.merge()  # type: ignore[attr-defined]
@@ -170,16 +220,23 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--low", type=float, nargs="+", help="action lower bounds (demo files; default: data min)")
     ap.add_argument("--high", type=float, nargs="+", help="action upper bounds (demo files; default: data max)")
     ap.add_argument("--candidates", type=int, default=8, help="candidates per demo step when synthesising")
+    ap.add_argument("--best-of", type=int, nargs="*", default=[4, 8],
+                    help="report the held-out error of the verifier's pick among N policy samples")
     defaults = TrainConfig()
     choices = {"finetune": ["head", "lora", "full"], "lora_impl": ["auto", "peft", "inhouse"]}
     for name, value in asdict(defaults).items():
         flag = "--" + name.replace("_", "-")
-        ap.add_argument(flag, type=type(value), default=value, choices=choices.get(name))
+        kind = (lambda v: v.lower() in ("1", "true", "yes")) if isinstance(value, bool) else type(value)
+        ap.add_argument(flag, type=kind, default=value, choices=choices.get(name))
     args = ap.parse_args(argv)
     cfg = TrainConfig(**{k: getattr(args, k) for k in asdict(defaults)})
     data = load_preferences(args.data, np.random.default_rng(cfg.seed), args.low, args.high, args.candidates)
     print(json.dumps({"samples": len(data.images), "pairs": len(data.pairs), "backbone": cfg.backbone}), flush=True)
-    _, res = train_reward_model(data, cfg, args.out, log=True)
-    print(json.dumps({"out": str(args.out), "final_loss": float(np.mean(res.losses[-5:])) if res.losses else None,
-                      "val_acc": res.val_acc, "train_acc": res.train_acc, "seconds": round(res.seconds, 2)}))
+    net, res = train_reward_model(data, cfg, args.out, log=True)
+    summary: dict[str, object] = {"out": str(args.out), "final_loss": float(np.mean(res.losses[-5:])) if res.losses else None,
+               "val_acc": res.val_acc, "train_acc": res.train_acc, "seconds": round(res.seconds, 2)}
+    if args.best_of:
+        val = data.held_out_samples(cfg.val_fraction, np.random.default_rng(cfg.seed))  # the split's draw
+        summary["best_of_n"] = best_of_n(net, data, val, tuple(args.best_of), seed=cfg.seed)
+    print(json.dumps(summary))
     return 0

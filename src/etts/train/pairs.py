@@ -8,7 +8,9 @@ are kept so the graded Bradley-Terry loss can ask the reward gap to match the er
 
 File format (`.npz`, written by `PreferenceData.save`): `images` (S,H,W,3) uint8,
 `instructions` (S,) str, `experts` (S,D), `candidates` (S,K,D), `errors` (S,K), `pairs` (P,3)
-int rows (sample, winner, loser), `low`/`high` (D,). A demo file with only `images`,
+int rows (sample, winner, loser), `low`/`high` (D,); optionally `episodes` (S,) int (the split then
+holds out whole episodes), `sources` (S,K) int (0: policy sample, 1: around the expert) and
+`reasoning` (S,K) str (the trace a policy sample was drawn under). A demo file with only `images`,
 `instructions` and `actions` is turned into preferences by `synthesize_preferences`.
 """
 
@@ -68,23 +70,33 @@ class PreferenceData:
     pairs: np.ndarray
     low: np.ndarray
     high: np.ndarray
+    episodes: np.ndarray | None = None
+    sources: np.ndarray | None = None
+    reasoning: np.ndarray | None = None
 
     def save(self, path: str | Path) -> Path:
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(p, **{k: getattr(self, k) for k in self.__dataclass_fields__})
+        arrays = {k: getattr(self, k) for k in self.__dataclass_fields__ if getattr(self, k) is not None}
+        np.savez_compressed(p, **arrays)
         return p
 
     @classmethod
     def load(cls, path: str | Path) -> PreferenceData:
         with np.load(path, allow_pickle=False) as z:
-            return cls(**{k: z[k] for k in cls.__dataclass_fields__})
+            return cls(**{k: z[k] for k in cls.__dataclass_fields__ if k in z.files})
+
+    def held_out_samples(self, val_fraction: float, rng: np.random.Generator) -> np.ndarray:
+        """Sample indices held out: whole episodes when `episodes` is set, else single samples."""
+        groups = np.arange(len(self.images)) if self.episodes is None else np.asarray(self.episodes)
+        ids = rng.permutation(np.unique(groups))
+        n_val = round(val_fraction * len(ids))
+        return np.flatnonzero(np.isin(groups, ids[:n_val]))
 
     def split(self, val_fraction: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """Pair indices (train, val), split by sample so held-out pairs show unseen observations."""
-        samples = rng.permutation(len(self.images))
-        n_val = round(val_fraction * len(samples))
-        val = np.isin(self.pairs[:, 0], samples[:n_val])
+        """Pair indices (train, val), split by sample (by episode when known) so held-out pairs
+        show unseen observations."""
+        val = np.isin(self.pairs[:, 0], self.held_out_samples(val_fraction, rng))
         return np.flatnonzero(~val), np.flatnonzero(val)
 
 

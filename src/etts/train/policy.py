@@ -178,6 +178,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     }
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    if getattr(args, "export", ""):
+        save_model(model, args.export, half=True)
     return summary
 
 
@@ -201,6 +203,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--eval-every", type=int, default=1)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--export", default="", help="also write the final model here in float16 (e.g. src/etts/weights/policy)")
     summary = train(p.parse_args(argv))
     print(json.dumps(summary))
     return 0

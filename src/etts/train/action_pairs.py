@@ -1,0 +1,142 @@
+"""Preference data for the action verifier from a policy's own samples at demonstration states.
+
+    etts data action-pairs --demos /work/data/embedded/demos_v3 --policy run_c/model --out pairs.npz
+
+At `--steps-per-episode` states of every demo episode the policy sees what it sees in the
+simulator (agentview + wrist image, proprio, instruction), samples reasoning traces and
+actions under each of them (`--samples` in all), and a few candidates are drawn around the
+expert action (`--expert-samples`) so low errors are covered too. Each candidate is graded
+by its normalised RMSE to the expert action (`etts.train.pairs.normalized_rmse`) and graded
+(winner, loser) pairs are formed. The file is a `PreferenceData` with `episodes`, `sources`
+(0: policy, 1: around the expert) and `reasoning` (the trace text of each policy sample), so
+`etts train action-verifier --data FILE` holds out whole episodes and reports best-of-N.
+Only the agentview image and the instruction are stored as verifier input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import time
+from typing import Any
+
+import numpy as np
+
+from etts.models.data import Steps
+from etts.train.pairs import PreferenceData, candidates_around, make_pairs, normalized_rmse
+from etts.types import Observation, Prompt
+
+POLICY, EXPERT = 0, 1
+
+
+def observation(steps: Steps, i: int) -> Observation:
+    """The observation a policy sees at demo step `i` (no privileged state)."""
+    first = int(np.flatnonzero(steps.episode == steps.episode[i])[0])
+    return Observation(images={"agentview": steps.agentview[i], "wrist": steps.wrist[i]}, state=steps.state[i],
+                       instruction=steps.instructions[i], step=i - first)
+
+
+def pick_states(episode: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+    """`k` step indices per episode (all when shorter), spread over it: one random step per stratum."""
+    out = []
+    for e in np.unique(episode):
+        idx = np.flatnonzero(episode == e)
+        if len(idx) <= k:
+            out.append(idx)
+            continue
+        edges = np.linspace(0, len(idx), k + 1).astype(int)
+        out.append(idx[[rng.integers(lo, hi) for lo, hi in itertools.pairwise(edges)]])
+    return np.concatenate(out)
+
+
+def policy_samples(policy: Any, obs: Observation, n: int, per_trace: int, rng: np.random.Generator
+                   ) -> tuple[np.ndarray, list[str]]:
+    """`n` actions (n, D): `per_trace` under each of ceil(n / per_trace) sampled reasoning traces."""
+    prompt = Prompt(obs.instruction)
+    traces = policy.sample_reasoning(obs, prompt, -(-n // per_trace), rng)
+    actions, texts = [], []
+    for trace in traces:
+        actions.append(policy.sample_actions(obs, prompt, trace, per_trace, rng))
+        texts += [trace.text] * per_trace
+    return np.concatenate(actions)[:n], texts[:n]
+
+
+def build_action_pairs(
+    steps: Steps, policy: Any, rng: np.random.Generator, steps_per_episode: int = 16, samples: int = 12,
+    expert_samples: int = 4, per_trace: int = 2, low: np.ndarray | None = None, high: np.ndarray | None = None,
+    min_gap: float = 0.01, max_pairs: int = 32, progress: bool = False,
+) -> PreferenceData:
+    """Policy and near-expert candidates at sampled demo states, graded by normalised RMSE."""
+    dim = steps.actions.shape[1]
+    low = -np.ones(dim) if low is None else np.asarray(low, np.float64)
+    high = np.ones(dim) if high is None else np.asarray(high, np.float64)
+    states = pick_states(steps.episode, steps_per_episode, rng)
+    cands, errs, texts, pairs = [], [], [], []
+    for s, i in enumerate(_progress(states, progress)):
+        if hasattr(policy, "reset"):
+            policy.reset()
+        expert = steps.actions[i].astype(np.float64)
+        acts, why = policy_samples(policy, observation(steps, int(i)), samples, per_trace, rng)
+        near = candidates_around(expert, expert_samples, rng, low, high)
+        c = np.concatenate([np.clip(acts, low, high), near])
+        e = normalized_rmse(c, expert, low, high)
+        p = make_pairs(e, rng, min_gap, max_pairs)
+        cands.append(c)
+        errs.append(e)
+        texts.append(why + [""] * expert_samples)
+        pairs.append(np.concatenate([np.full((len(p), 1), s), p], axis=1))
+    return PreferenceData(
+        images=steps.agentview[states], instructions=np.asarray([steps.instructions[i] for i in states], dtype=str),
+        experts=steps.actions[states].astype(np.float64), candidates=np.stack(cands), errors=np.stack(errs),
+        pairs=np.concatenate(pairs).astype(np.int64), low=low, high=high, episodes=steps.episode[states].astype(np.int64),
+        sources=np.tile(np.r_[np.full(samples, POLICY), np.full(expert_samples, EXPERT)], (len(states), 1)),
+        reasoning=np.asarray(texts, dtype=str),
+    )
+
+
+def _progress(items: np.ndarray, on: bool) -> Any:
+    if not on:
+        return items
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover - tqdm comes with the hf extra
+        return items
+    return tqdm(items, desc="action pairs", unit="state")
+
+
+def main(argv: list[str]) -> int:
+    """`etts data action-pairs`."""
+    ap = argparse.ArgumentParser(prog="etts data action-pairs", description=__doc__.split("\n")[0])
+    ap.add_argument("--demos", required=True, help="HDF5 demo file or folder (etts data demos)")
+    ap.add_argument("--policy", required=True, help="embedded policy checkpoint (<etts train policy --out>/model)")
+    ap.add_argument("--out", required=True, help="preference .npz to write")
+    ap.add_argument("--steps-per-episode", type=int, default=16)
+    ap.add_argument("--samples", type=int, default=12, help="policy samples per state")
+    ap.add_argument("--expert-samples", type=int, default=4, help="candidates around the expert per state")
+    ap.add_argument("--per-trace", type=int, default=2, help="actions per sampled reasoning trace")
+    ap.add_argument("--temperature", type=float, default=1.0, help="reasoning and action temperature")
+    ap.add_argument("--image-size", type=int, default=128, help="stored agentview size (policy input is resized)")
+    ap.add_argument("--max-demos", type=int, default=None, help="demos per file")
+    ap.add_argument("--max-pairs", type=int, default=48, help="pairs per state")
+    ap.add_argument("--min-gap", type=float, default=0.002, help="least error gap of a pair (policy samples are close)")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    from etts.models.data import load_steps
+    from etts.policies.embedded import EmbeddedECoTConfig
+
+    t0 = time.perf_counter()
+    steps = load_steps(args.demos, image_size=args.image_size, max_demos=args.max_demos)
+    policy = EmbeddedECoTConfig(checkpoint=args.policy, reasoning_temperature=args.temperature,
+                                action_temperature=args.temperature).build()
+    data = build_action_pairs(steps, policy, np.random.default_rng(args.seed), args.steps_per_episode, args.samples,
+                              args.expert_samples, args.per_trace, min_gap=args.min_gap, max_pairs=args.max_pairs,
+                              progress=True)
+    data.save(args.out)
+    pol = data.errors[:, : args.samples]
+    print(json.dumps({"out": args.out, "states": len(data.images), "episodes": len(np.unique(np.asarray(data.episodes))),
+                      "pairs": len(data.pairs), "policy_error_mean": round(float(pol.mean()), 4),
+                      "policy_error_min_mean": round(float(pol.min(1).mean()), 4),
+                      "expert_noise_error_mean": round(float(data.errors[:, args.samples :].mean()), 4),
+                      "seconds": round(time.perf_counter() - t0, 1)}))
+    return 0

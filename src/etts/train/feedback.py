@@ -1,0 +1,255 @@
+"""`etts train feedback`: a tiny Qwen2.5-VL trained to write the critique of a rejected trace.
+
+    etts train feedback --demos /work/data/embedded/demos_v3 \
+        --policy /work/data/embedded/run_c/model --out /work/data/embedded/fb_run
+
+The request is the advisor's own prompt (`VLMFeedbackAdvisor.prompt`: the paper's feedback
+prompt with the trace drawn on the observation, a low verifier score and, for half of the
+examples, an action-verifier score), encoded by the transformers engine; the target is
+`etts.models.critique.critique(label, trace)` followed by `<|im_end|>`, trained with token
+cross-entropy on the assistant turn. Held-out traces are answered through
+`VLMAdvisorConfig(...).build().feedback` with greedy decoding. The run folder holds the
+examples, `ckpt/` (resumed on rerun), `model/` (fp16) and `summary.json`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shutil
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from etts.models.critique import critique
+from etts.models.data import Steps
+from etts.train import verifier_data as D
+from etts.train.reasoning_verifier import RVTrainConfig, prepare, save_fp16
+from etts.types import JointPair
+from etts.verifiers.vlm import VLMAdvisorConfig, VLMFeedbackAdvisor
+
+
+@dataclass
+class FBTrainConfig:
+    """Trainer knobs."""
+
+    hidden: int = 64
+    layers: int = 2
+    max_pixels: int = 112 * 112
+    lr: float = 2e-3
+    batch: int = 8
+    max_steps: int = 400
+    max_minutes: float = 10.0
+    max_new_tokens: int = 64
+    eval_examples: int = 60
+    ckpt_every: int = 25
+    stride: int = 16
+    test_stride: int = 32
+    seed: int = 0
+
+
+@dataclass
+class Request:
+    """One feedback request: the rejected trace at a step, its scores, and the wanted answer."""
+
+    example: D.Example
+    score: float
+    action_score: float | None
+    target: str
+
+
+def requests(steps: Steps, examples: Sequence[D.Example], seed: int) -> list[Request]:
+    """A request per example (scores drawn per example; half carry an action score)."""
+    out = []
+    for k, e in enumerate(examples):
+        rng = np.random.default_rng([seed, k])
+        action_score = float(rng.uniform(-2, 2)) if rng.random() < 0.5 else None
+        out.append(Request(e, float(rng.uniform(0.02, 0.5)), action_score, critique(steps.labels[e.index], e.reasoning.fields)))
+    return out
+
+
+def advisor_prompt(advisor: VLMFeedbackAdvisor, steps: Steps, r: Request) -> Any:
+    """The advisor's user message for `r` (the executed action shown is the expert's)."""
+    i = r.example.index
+    pair = JointPair(r.example.reasoning, steps.actions[i], batch=0, index=0)
+    return advisor.prompt(D.observation(steps, i), steps.instructions[i], pair, r.score, r.action_score)
+
+
+def lm_inputs(advisor: VLMFeedbackAdvisor, steps: Steps, batch: Sequence[Request]) -> dict[str, torch.Tensor]:
+    """Left-padded prompt + target ids (the generation layout of the engine) and `labels`."""
+    backend: Any = advisor.backend
+    tok = backend.tokenizer
+    encs = backend.encode([[advisor_prompt(advisor, steps, r)] for r in batch])
+    eos = int(tok.convert_tokens_to_ids("<|im_end|>"))
+    targets = [[*tok(r.target, add_special_tokens=False)["input_ids"], eos] for r in batch]
+    width = max(len(e.ids) + len(t) for e, t in zip(encs, targets, strict=True))
+    ids = torch.full((len(batch), width), backend.pad_id, dtype=torch.long)
+    labels = torch.full_like(ids, -100)
+    mask = torch.zeros_like(ids)
+    for b, (e, t) in enumerate(zip(encs, targets, strict=True)):
+        seq = e.ids + t
+        ids[b, width - len(seq) :] = torch.tensor(seq)
+        mask[b, width - len(seq) :] = 1
+        labels[b, width - len(t) :] = torch.tensor(t)
+    model = backend.model
+    images = [im for e in encs for im in e.images]
+    return {
+        "input_ids": ids, "attention_mask": mask, "labels": labels,
+        "mm_token_type_ids": (ids == model.config.image_token_id).int(),
+        "pixel_values": torch.cat([p for p, _ in images]), "image_grid_thw": torch.stack([g for _, g in images]),
+    }
+
+
+_ROBOT = re.compile(r"robot should (.+?)(?:, not |\.(?: |$))")
+_GRIPPER = re.compile(r"gripper should (.+?)(?:, not |\.(?: |$))")
+
+
+def judge(text: str, label: dict[str, Any], target: str) -> dict[str, bool]:
+    """Exact match, and whether the critique states the correct subtask and move."""
+    sub, move = _ROBOT.search(text), _GRIPPER.search(text)
+    return {
+        "exact": text.strip() == target,
+        "subtask": bool(sub) and sub.group(1) == str(label.get("subtask")),  # type: ignore[union-attr]
+        "move": bool(move) and move.group(1) == str(label.get("move")),  # type: ignore[union-attr]
+    }
+
+
+def evaluate(advisor: VLMFeedbackAdvisor, steps: Steps, reqs: Sequence[Request]) -> dict[str, Any]:
+    """Greedy critiques through `advisor.feedback` -> exact / subtask / move rates, ms per call."""
+    hits: dict[str, list[bool]] = {"exact": [], "subtask": [], "move": []}
+    samples: list[dict[str, str]] = []
+    t0 = time.perf_counter()
+    for r in reqs:
+        i = r.example.index
+        pair = JointPair(r.example.reasoning, steps.actions[i], batch=0, index=0)
+        text = advisor.feedback(D.observation(steps, i), steps.instructions[i], pair, r.score, r.action_score, [])
+        for k, v in judge(text, steps.labels[i], r.target).items():
+            hits[k].append(v)
+        if len(samples) < 5:
+            samples.append({"generated": text, "target": r.target})
+    ms = 1000 * (time.perf_counter() - t0) / max(1, len(reqs))
+    return {**{k: float(np.mean(v)) if v else float("nan") for k, v in hits.items()}, "ms_per_call": ms, "n": len(reqs), "samples": samples}
+
+
+def advisor_config(cfg: FBTrainConfig, model: str = "") -> VLMAdvisorConfig:
+    """The inference config this advisor is trained for."""
+    from etts.backends.config import TransformersBackendConfig
+
+    return VLMAdvisorConfig(
+        backend=TransformersBackendConfig(model=model or "tiny:64", device="cpu"),
+        max_new_tokens=cfg.max_new_tokens, temperature=0.0, visual_prompt=True,
+    )
+
+
+def build_advisor(cfg: FBTrainConfig, path: Path | None = None) -> VLMFeedbackAdvisor:
+    """An advisor around a fresh tiny model, or the one saved at `path`."""
+    from etts.backends.transformers import TransformersBackend
+    from etts.models.tiny import build_tiny_vlm, load_tiny
+
+    if path is not None and path.is_dir():
+        model, proc = load_tiny(path)
+    else:
+        model, proc = build_tiny_vlm(hidden=cfg.hidden, layers=cfg.layers, seed=cfg.seed, max_pixels=cfg.max_pixels)
+    return VLMFeedbackAdvisor(advisor_config(cfg), TransformersBackend(model, proc))
+
+
+def train(
+    advisor: VLMFeedbackAdvisor, steps: Steps, reqs: Sequence[Request], cfg: FBTrainConfig,
+    out: Path | None = None, log: bool = False,
+) -> dict[str, Any]:
+    """AdamW on the critique tokens; resumes from `out/ckpt`; stops at `max_steps` or `max_minutes`."""
+    backend: Any = advisor.backend
+    model = backend.model
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=0.0)
+    state: dict[str, Any] = {"step": 0, "train_s": 0.0, "losses": []}
+    ckpt = out / "ckpt" if out is not None else None
+    if ckpt is not None and (ckpt / "state.json").is_file():
+        state = json.loads((ckpt / "state.json").read_text())
+        opt.load_state_dict(torch.load(ckpt / "optimizer.pt", weights_only=True))
+        if log:
+            print(json.dumps({"resumed_at_step": state["step"]}), flush=True)
+    t0, done0 = time.perf_counter(), state["train_s"]
+    while state["step"] < cfg.max_steps and state["train_s"] < 60 * cfg.max_minutes:
+        rng = np.random.default_rng([cfg.seed, state["step"]])
+        batch = [reqs[i] for i in rng.choice(len(reqs), size=min(cfg.batch, len(reqs)), replace=False)]
+        for g in opt.param_groups:
+            g["lr"] = cfg.lr * min(1.0, (state["step"] + 1) / 20)
+        loss = model(**lm_inputs(advisor, steps, batch)).loss
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+        state["step"] += 1
+        state["losses"].append(round(float(loss.detach()), 5))
+        state["train_s"] = done0 + time.perf_counter() - t0
+        if log and state["step"] % 10 == 0:
+            print(json.dumps({"step": state["step"], "loss": round(float(np.mean(state["losses"][-10:])), 4),
+                              "train_s": round(state["train_s"], 1)}), flush=True)
+        if ckpt is not None and state["step"] % cfg.ckpt_every == 0:
+            _checkpoint(advisor, opt, state, ckpt)
+    if ckpt is not None:
+        _checkpoint(advisor, opt, state, ckpt)
+    return state
+
+
+def _checkpoint(advisor: VLMFeedbackAdvisor, opt: torch.optim.Optimizer, state: dict[str, Any], ckpt: Path) -> None:
+    from etts.models.tiny import save_tiny
+
+    backend: Any = advisor.backend
+    save_tiny(backend.model, backend.processor, ckpt / "model")
+    torch.save(opt.state_dict(), ckpt / "optimizer.pt")
+    (ckpt / "state.json").write_text(json.dumps(state))
+
+
+def main(argv: list[str]) -> int:
+    """`etts train feedback`."""
+    ap = argparse.ArgumentParser(prog="etts train feedback", description=__doc__.splitlines()[0])
+    ap.add_argument("--demos", required=True, help="directory of LIBERO HDF5 demos with E-CoT labels")
+    ap.add_argument("--policy", default="", help="embedded policy checkpoint for sampled traces (empty: none)")
+    ap.add_argument("--out", required=True, help="run folder (resumed when it holds a checkpoint)")
+    ap.add_argument("--cache", default="", help="npz cache of the loaded demo steps (default: <out>/steps128.npz)")
+    ap.add_argument("--examples-from", default="", help="reuse examples_{train,test}.jsonl of a verifier run folder")
+    defaults = FBTrainConfig()
+    for name, value in asdict(defaults).items():
+        ap.add_argument("--" + name.replace("_", "-"), type=type(value), default=value)
+    args = ap.parse_args(argv)
+    cfg = FBTrainConfig(**{k: getattr(args, k) for k in asdict(defaults)})
+    torch.set_num_threads(1)
+    torch.manual_seed(cfg.seed)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for name in ("train", "test"):
+        src = Path(args.examples_from) / f"examples_{name}.jsonl"
+        if args.examples_from and src.is_file() and not (out / src.name).is_file():
+            shutil.copy(src, out / src.name)
+    t_start = time.perf_counter()
+    rv = RVTrainConfig(stride=cfg.stride, test_stride=cfg.test_stride, seed=cfg.seed)
+    train_steps, test_steps, train_ex, test_ex = prepare(args.demos, args.policy, out, rv, args.cache or str(out / "steps128.npz"))
+    # The advisor is asked about rejected traces: the negatives, plus a few sound ones.
+    train_req = requests(train_steps, [e for e in train_ex if e.label == 0 or e.kind == "policy_pos"], cfg.seed)
+    test_all = requests(test_steps, [e for e in test_ex if e.label == 0], cfg.seed + 1)
+    pick = np.random.default_rng(cfg.seed).permutation(len(test_all))[: cfg.eval_examples]
+    test_req = [test_all[i] for i in sorted(pick)]
+    data_s = time.perf_counter() - t_start
+    print(json.dumps({"train_requests": len(train_req), "test_requests": len(test_req), "data_s": round(data_s, 1)}), flush=True)
+    advisor = build_advisor(cfg, out / "ckpt" / "model")
+    state = train(advisor, train_steps, train_req, cfg, out, log=True)
+    backend: Any = advisor.backend
+    save_fp16(backend.model, backend.processor, out / "model")
+    final = advisor_config(cfg, str(out / "model")).build()  # the inference path, from the fp16 folder
+    metrics = evaluate(final, test_steps, test_req)
+    summary = {
+        "config": asdict(cfg), "policy": args.policy, "demos": args.demos, "steps": state["step"],
+        "train_s": round(state["train_s"], 1), "data_s": round(data_s, 1), "this_run_s": round(time.perf_counter() - t_start, 1),
+        "final_loss": float(np.mean(state["losses"][-20:])) if state["losses"] else None,
+        "train_requests": len(train_req), "held_out": metrics, "params": sum(p.numel() for p in backend.model.parameters()),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    print(json.dumps({k: metrics[k] for k in ("exact", "subtask", "move", "ms_per_call")}))
+    return 0

@@ -1,0 +1,251 @@
+"""`etts train reasoning-verifier`: a tiny Qwen2.5-VL trained to answer the verifier's question.
+
+    etts train reasoning-verifier --demos /work/data/embedded/demos_v3 \
+        --policy /work/data/embedded/run_c/model --out /work/data/embedded/rv_run
+
+Examples come from `etts.train.verifier_data` (label traces and agreeing policy samples are
+"yes", corrupted labels and disagreeing policy samples "no"). Each prompt is built by
+`VLMReasoningVerifier.prompt` and encoded by the transformers engine, and the loss is the
+cross-entropy of the first assistant token ("yes"/"no") over the whole vocabulary: exactly the
+distribution `score_yes_no` reads P(yes) from. Held-out episodes are scored through
+`VLMReasoningVerifier.score` (prefix cache on) for AUROC per negative kind and ms per trace.
+The run folder holds `examples_*.jsonl`, `ckpt/` (model + optimiser, resumed on rerun),
+`model/` (the final HF folder, fp16) and `summary.json`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from etts.models.data import Steps, split_episodes
+from etts.train import verifier_data as D
+from etts.verifiers.vlm import VLMReasoningVerifier, VLMReasoningVerifierConfig
+
+
+@dataclass
+class RVTrainConfig:
+    """Trainer knobs (the verifier prompt settings are the inference config's)."""
+
+    hidden: int = 96
+    layers: int = 2
+    max_pixels: int = 112 * 112
+    history: int = 2
+    camera: str = "agentview"
+    lr: float = 2e-3
+    batch: int = 16
+    max_steps: int = 600
+    max_minutes: float = 10.0
+    stride: int = 8
+    test_stride: int = 16
+    held_out: float = 0.2
+    n_policy: int = 8
+    n_corrupt: int = 2
+    ckpt_every: int = 50
+    seed: int = 0
+
+
+def verifier_config(cfg: RVTrainConfig, model: str = "") -> VLMReasoningVerifierConfig:
+    """The inference config this verifier is trained for."""
+    from etts.backends.config import TransformersBackendConfig
+
+    return VLMReasoningVerifierConfig(
+        backend=TransformersBackendConfig(model=model or "tiny:64", device="cpu"),
+        prompt="textual", history=cfg.history, history_images=False, visual_prompt=True, camera=cfg.camera,
+    )
+
+
+def auroc(scores: Sequence[float] | np.ndarray, labels: Sequence[int] | np.ndarray) -> float:
+    """Area under the ROC curve (ties count half); nan without both classes."""
+    s, y = np.asarray(scores, np.float64), np.asarray(labels, bool)
+    pos, neg = s[y], s[~y]
+    if not len(pos) or not len(neg):
+        return float("nan")
+    greater = (pos[:, None] > neg[None]).mean()
+    ties = (pos[:, None] == neg[None]).mean()
+    return float(greater + 0.5 * ties)
+
+
+def encode(verifier: VLMReasoningVerifier, steps: Steps, examples: Sequence[D.Example], k: int) -> list[Any]:
+    """The engine's encodings of the verifier prompts of `examples`."""
+    convs = [
+        [verifier.prompt(D.observation(steps, e.index), steps.instructions[e.index], e.reasoning, D.history(steps, e.index, k))]
+        for e in examples
+    ]
+    return verifier.backend.encode(convs)  # type: ignore[attr-defined]
+
+
+def loss_on(verifier: VLMReasoningVerifier, steps: Steps, batch: Sequence[D.Example], k: int) -> torch.Tensor:
+    """Cross-entropy of the answer token ("yes" for sound traces, else "no")."""
+    backend: Any = verifier.backend
+    hidden = backend.last_hidden(encode(verifier, steps, batch, k), grad=True)
+    logits = backend.model.get_output_embeddings()(hidden).float()
+    yes, no = backend.tokenizer.encode("yes")[0], backend.tokenizer.encode("no")[0]
+    target = torch.tensor([yes if e.label else no for e in batch])
+    return torch.nn.functional.cross_entropy(logits, target)
+
+
+def evaluate(verifier: VLMReasoningVerifier, steps: Steps, examples: Sequence[D.Example], k: int) -> dict[str, Any]:
+    """Scores every example through `verifier.score` (one call per step) -> AUROC and ms per trace."""
+    by_step: dict[int, list[D.Example]] = {}
+    for e in examples:
+        by_step.setdefault(e.index, []).append(e)
+    scores, labels, kinds = [], [], []
+    t0 = time.perf_counter()
+    for i, group in by_step.items():
+        p = verifier.score(D.observation(steps, i), steps.instructions[i], [e.reasoning for e in group], D.history(steps, i, k))
+        scores += p.tolist()
+        labels += [e.label for e in group]
+        kinds += [e.kind for e in group]
+    ms = 1000 * (time.perf_counter() - t0) / max(1, len(scores))
+    s, y, kd = np.array(scores), np.array(labels), np.array(kinds)
+    pos = y == 1
+    negatives = sorted({str(c) for c in kd[~pos]})
+    per_kind = {c: auroc(np.r_[s[pos], s[kd == c]], np.r_[y[pos], y[kd == c]]) for c in negatives}
+    return {
+        "auroc": auroc(s, y), "auroc_per_negative": per_kind, "ms_per_trace": ms, "n": len(scores),
+        "mean_p_yes": {str(c): float(s[kd == c].mean()) for c in sorted(set(kinds))},
+        "accuracy@0.5": float(((s > 0.5) == pos).mean()) if len(s) else float("nan"),
+    }
+
+
+def _examples(out: Path, name: str, steps: Steps, stride: int, cfg: RVTrainConfig, policy: Any) -> list[D.Example]:
+    path = out / f"examples_{name}.jsonl"
+    if path.is_file():
+        return D.load_examples(path)
+    rng = np.random.default_rng(cfg.seed + (name == "test"))
+    idx = D.sample_indices(steps, stride, rng)
+    ex = D.build_examples(steps, idx, rng, policy, cfg.n_policy, cfg.n_corrupt, log_every=200)
+    D.save_examples(ex, path)
+    return ex
+
+
+def prepare(demos: str, policy_ckpt: str, out: Path, cfg: RVTrainConfig, cache: str | None = None) -> tuple[Steps, Steps, list[D.Example], list[D.Example]]:
+    """(train steps, held-out steps, train examples, held-out examples), reusing `out`'s files."""
+    steps = D.load_steps_cached(demos, cache)
+    train, test = split_episodes(steps, cfg.held_out, np.random.default_rng(cfg.seed))
+    policy = None
+    if policy_ckpt and not (out / "examples_test.jsonl").is_file():
+        from etts.policies.embedded import EmbeddedECoTConfig
+
+        policy = EmbeddedECoTConfig(checkpoint=policy_ckpt, reasoning_temperature=1.0).build()
+    return train, test, _examples(out, "train", train, cfg.stride, cfg, policy), _examples(out, "test", test, cfg.test_stride, cfg, policy)
+
+
+def build_verifier(cfg: RVTrainConfig, path: Path | None = None) -> VLMReasoningVerifier:
+    """A verifier around a fresh tiny model, or the one saved at `path`."""
+    from etts.backends.transformers import TransformersBackend
+    from etts.models.tiny import build_tiny_vlm, load_tiny
+
+    if path is not None and path.is_dir():
+        model, proc = load_tiny(path)
+    else:
+        model, proc = build_tiny_vlm(hidden=cfg.hidden, layers=cfg.layers, seed=cfg.seed, max_pixels=cfg.max_pixels)
+    return VLMReasoningVerifier(verifier_config(cfg), TransformersBackend(model, proc, prefix_cache=True))
+
+
+def save_fp16(model: Any, processor: Any, path: Path) -> None:
+    """The model in float16 (the engine loads it back as float32 on CPU)."""
+    import copy
+
+    from etts.models.tiny import save_tiny
+
+    save_tiny(copy.deepcopy(model).half(), processor, path)
+
+
+def train(
+    verifier: VLMReasoningVerifier, steps: Steps, examples: Sequence[D.Example], cfg: RVTrainConfig,
+    out: Path | None = None, log: bool = False,
+) -> dict[str, Any]:
+    """AdamW on the answer-token cross-entropy; resumes from `out/ckpt` when present.
+
+    Stops after `cfg.max_steps` steps or `cfg.max_minutes` of training (counted over resumes).
+    Returns the state: step, wall seconds, losses.
+    """
+    backend: Any = verifier.backend
+    model = backend.model
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=0.0)
+    state: dict[str, Any] = {"step": 0, "train_s": 0.0, "losses": []}
+    ckpt = out / "ckpt" if out is not None else None
+    if ckpt is not None and (ckpt / "state.json").is_file():
+        state = json.loads((ckpt / "state.json").read_text())
+        opt.load_state_dict(torch.load(ckpt / "optimizer.pt", weights_only=True))
+        if log:
+            print(json.dumps({"resumed_at_step": state["step"]}), flush=True)
+    t0, done0 = time.perf_counter(), state["train_s"]
+    while state["step"] < cfg.max_steps and state["train_s"] < 60 * cfg.max_minutes:
+        rng = np.random.default_rng([cfg.seed, state["step"]])
+        batch = [examples[i] for i in rng.choice(len(examples), size=min(cfg.batch, len(examples)), replace=False)]
+        for g in opt.param_groups:  # linear warm-up, then constant
+            g["lr"] = cfg.lr * min(1.0, (state["step"] + 1) / 20)
+        loss = loss_on(verifier, steps, batch, cfg.history)
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+        state["step"] += 1
+        state["losses"].append(round(float(loss.detach()), 5))
+        state["train_s"] = done0 + time.perf_counter() - t0
+        if log and state["step"] % 10 == 0:
+            recent = float(np.mean(state["losses"][-10:]))
+            print(json.dumps({"step": state["step"], "loss": round(recent, 4), "train_s": round(state["train_s"], 1)}), flush=True)
+        if ckpt is not None and (state["step"] % cfg.ckpt_every == 0):
+            _checkpoint(verifier, opt, state, ckpt)
+    if ckpt is not None:
+        _checkpoint(verifier, opt, state, ckpt)
+    return state
+
+
+def _checkpoint(verifier: VLMReasoningVerifier, opt: torch.optim.Optimizer, state: dict[str, Any], ckpt: Path) -> None:
+    from etts.models.tiny import save_tiny
+
+    backend: Any = verifier.backend
+    save_tiny(backend.model, backend.processor, ckpt / "model")
+    torch.save(opt.state_dict(), ckpt / "optimizer.pt")
+    (ckpt / "state.json").write_text(json.dumps(state))
+
+
+def main(argv: list[str]) -> int:
+    """`etts train reasoning-verifier`."""
+    ap = argparse.ArgumentParser(prog="etts train reasoning-verifier", description=__doc__.splitlines()[0])
+    ap.add_argument("--demos", required=True, help="directory of LIBERO HDF5 demos with E-CoT labels")
+    ap.add_argument("--policy", default="", help="embedded policy checkpoint for policy negatives (empty: none)")
+    ap.add_argument("--out", required=True, help="run folder (resumed when it holds a checkpoint)")
+    ap.add_argument("--cache", default="", help="npz cache of the loaded demo steps (default: <out>/steps128.npz)")
+    defaults = RVTrainConfig()
+    for name, value in asdict(defaults).items():
+        ap.add_argument("--" + name.replace("_", "-"), type=type(value), default=value)
+    args = ap.parse_args(argv)
+    cfg = RVTrainConfig(**{k: getattr(args, k) for k in asdict(defaults)})
+    torch.set_num_threads(1)
+    torch.manual_seed(cfg.seed)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    train_steps, test_steps, train_ex, test_ex = prepare(args.demos, args.policy, out, cfg, args.cache or str(out / "steps128.npz"))
+    data_s = time.perf_counter() - t_start
+    print(json.dumps({"train_examples": len(train_ex), "test_examples": len(test_ex), "data_s": round(data_s, 1)}), flush=True)
+    verifier = build_verifier(cfg, out / "ckpt" / "model")
+    state = train(verifier, train_steps, train_ex, cfg, out, log=True)
+    backend: Any = verifier.backend
+    save_fp16(backend.model, backend.processor, out / "model")
+    final = build_verifier(cfg, out / "model")  # scored as loaded from the fp16 folder
+    metrics = evaluate(final, test_steps, test_ex, cfg.history)
+    summary = {
+        "config": asdict(cfg), "policy": args.policy, "demos": args.demos, "steps": state["step"],
+        "train_s": round(state["train_s"], 1), "data_s": round(data_s, 1), "this_run_s": round(time.perf_counter() - t_start, 1),
+        "final_loss": float(np.mean(state["losses"][-20:])) if state["losses"] else None,
+        "train_examples": len(train_ex), "test_examples": len(test_ex), "held_out": metrics,
+        "params": sum(p.numel() for p in backend.model.parameters()),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    print(json.dumps({"auroc": metrics["auroc"], "per_negative": metrics["auroc_per_negative"], "ms_per_trace": metrics["ms_per_trace"]}))
+    return 0

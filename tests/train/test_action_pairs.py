@@ -1,0 +1,114 @@
+import json
+
+import numpy as np
+import pytest
+
+from etts.models.checkpoint import random_model, save_model
+from etts.models.vocab import Vocab
+from etts.policies.embedded import EmbeddedECoTConfig
+from etts.train import action_pairs
+from etts.train.action_pairs import EXPERT, POLICY, build_action_pairs, observation, pick_states
+from etts.train.action_verifier import TrainConfig, best_of_n, train_reward_model
+from etts.train.pairs import PreferenceData, load_preferences
+from tests.models import synthetic
+
+SAMPLES, NEAR = 6, 2
+
+
+@pytest.fixture(scope="module")
+def steps():
+    return synthetic.steps(n=24, episodes=3)
+
+
+@pytest.fixture(scope="module")
+def policy(steps, tmp_path_factory):
+    path = tmp_path_factory.mktemp("embedded") / "model"
+    save_model(random_model(Vocab.from_labels(steps.labels), seed=1, **synthetic.SMALL), path)
+    return EmbeddedECoTConfig(checkpoint=str(path)).build()
+
+
+@pytest.fixture(scope="module")
+def data(steps, policy):
+    return build_action_pairs(steps, policy, np.random.default_rng(0), steps_per_episode=3, samples=SAMPLES,
+                              expert_samples=NEAR, per_trace=2, max_pairs=100)
+
+
+def test_states_are_spread_over_every_episode(steps):
+    idx = pick_states(steps.episode, 3, np.random.default_rng(0))
+    assert len(idx) == 9 and sorted(np.unique(steps.episode[idx])) == [0, 1, 2]
+    for e in range(3):
+        assert len(set(idx[steps.episode[idx] == e])) == 3
+    obs = observation(steps, int(idx[4]))
+    assert set(obs.images) == {"agentview", "wrist"} and obs.privileged == {}
+    assert obs.step == idx[4] - np.flatnonzero(steps.episode == steps.episode[idx[4]])[0]
+
+
+def test_errors_are_the_normalised_rmse_to_the_expert(data, steps):
+    assert data.candidates.shape == (9, SAMPLES + NEAR, 7)
+    span = data.high - data.low
+    want = np.sqrt((((data.candidates - data.experts[:, None]) / span) ** 2).mean(-1))
+    np.testing.assert_allclose(data.errors, want)
+    np.testing.assert_array_equal(data.low, -np.ones(7))
+    # the expert actions and images are the demo's at the chosen states
+    rows = [int(np.flatnonzero((steps.agentview == im).all(axis=(1, 2, 3)))[0]) for im in data.images]
+    np.testing.assert_allclose(data.experts, steps.actions[rows])
+    np.testing.assert_array_equal(data.episodes, steps.episode[rows])
+
+
+def test_candidates_are_policy_samples_then_near_expert(data):
+    assert (data.sources[:, :SAMPLES] == POLICY).all() and (data.sources[:, SAMPLES:] == EXPERT).all()
+    assert all(len(t) > 0 for t in data.reasoning[:, :SAMPLES].ravel())
+    assert (data.reasoning[:, SAMPLES:] == "").all()
+    # policy samples are not the expert (random model); near-expert ones are closer on average
+    assert data.errors[:, SAMPLES:].mean() < data.errors[:, :SAMPLES].mean()
+    assert len({tuple(np.round(c, 6)) for c in data.candidates[0, :SAMPLES]}) > 1
+
+
+def test_pairs_put_the_lower_error_first(data):
+    s, w, lo = data.pairs.T
+    assert (data.errors[s, w] < data.errors[s, lo] - 0.01).all()
+    assert set(s) == set(range(len(data.images)))
+
+
+def test_file_roundtrips_through_load_preferences_and_splits_by_episode(data, tmp_path):
+    path = data.save(tmp_path / "pairs.npz")
+    back = load_preferences(path, np.random.default_rng(0))
+    for k in PreferenceData.__dataclass_fields__:
+        np.testing.assert_array_equal(getattr(back, k), getattr(data, k))
+    tr, va = back.split(0.34, np.random.default_rng(0))
+    held = set(back.episodes[back.pairs[va, 0]])
+    assert len(held) == 1 and held.isdisjoint(back.episodes[back.pairs[tr, 0]])
+
+
+def test_trains_by_observation_batches_and_reports_best_of_n(data):
+    cfg = TrainConfig(backbone="tiny:32", epochs=1, lr=5e-3, finetune="full", batch_samples=3, val_fraction=0.0)
+    net, res = train_reward_model(data, cfg)
+    assert len(res.losses) == 3 and np.isfinite(res.losses).all()
+    out = best_of_n(net, data, np.arange(len(data.images)), ns=(4,))
+    assert out["n4_oracle"] <= out["n4_verifier"] and out["n4_oracle"] <= out["n4_random"]
+    assert "n8_random" not in out  # only 6 policy samples per state
+
+
+def test_cli_writes_a_preference_file(steps, policy, tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr("etts.models.data.load_steps", lambda *a, **k: steps)
+    ckpt = policy.config.checkpoint
+    out = tmp_path / "p.npz"
+    assert action_pairs.main(["--demos", "unused", "--policy", ckpt, "--out", str(out), "--steps-per-episode", "2",
+                              "--samples", "4", "--expert-samples", "1"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["states"] == 6 and summary["episodes"] == 3
+    assert PreferenceData.load(out).candidates.shape == (6, 5, 7)
+
+
+def test_observation_batches_score_each_candidate_as_scoring_does(data):
+    from etts.train.action_verifier import pair_rewards
+    from etts.verifiers.reward_net import RewardNet
+
+    net = RewardNet.create("tiny:32", data.low, data.high).eval()
+    idx = np.flatnonzero(np.isin(data.pairs[:, 0], [0, 1]))
+    r, e = pair_rewards(net, data, idx)
+    s, w, lo = data.pairs[idx].T
+    scores = {k: net.score(data.images[k], str(data.instructions[k]), data.candidates[k]) for k in (0, 1)}
+    want = np.stack([[scores[a][b], scores[a][c]] for a, b, c in zip(s, w, lo, strict=True)])
+    np.testing.assert_allclose(r.detach().numpy(), want, atol=1e-4)
+    np.testing.assert_allclose(e.numpy(), np.stack([data.errors[s, w], data.errors[s, lo]], 1))

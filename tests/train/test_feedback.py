@@ -1,0 +1,70 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from etts.models.critique import critique
+from etts.train import feedback as FB
+from etts.train import verifier_data as D
+from tests.models import synthetic
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def steps():
+    return synthetic.steps(n=16, size=16, episodes=2)
+
+
+CFG = FB.FBTrainConfig(hidden=32, layers=1, lr=1e-2, batch=2, max_steps=8, ckpt_every=100, max_new_tokens=12)
+
+
+def test_judge_reads_the_stated_subtask_and_move():
+    lab = {"subtask": "pick up the milk", "move": "move down"}
+    wrong = critique(lab, {"subtask": "move to the basket", "move": "move left"})
+    assert FB.judge(wrong, lab, wrong) == {"exact": True, "subtask": True, "move": True}
+    right = critique(lab, lab)
+    assert FB.judge(right, lab, wrong) == {"exact": False, "subtask": True, "move": True}
+    swapped = critique({"subtask": "move to the basket", "move": "move down"}, lab)
+    assert FB.judge(swapped, lab, wrong) == {"exact": False, "subtask": False, "move": True}
+    assert FB.judge("", lab, wrong) == {"exact": False, "subtask": False, "move": False}
+
+
+def test_only_the_critique_and_end_token_are_supervised(steps):
+    adv = FB.build_advisor(CFG)
+    ex = [D.Example(3, D.to_reasoning({**steps.labels[3], "move": "move up"}), 0, "wrong_move")]
+    (req,) = FB.requests(steps, ex, seed=0)
+    assert "not move up" in req.target
+    inputs = FB.lm_inputs(adv, steps, [req])
+    tok = adv.backend.tokenizer
+    kept = inputs["labels"][0][inputs["labels"][0] >= 0]
+    assert tok.decode(kept) == req.target + "<|im_end|>"
+    assert "Evaluation Score" in tok.decode(inputs["input_ids"][0][inputs["labels"][0] < 0])
+
+
+def test_training_lowers_the_loss_and_the_saved_folder_answers_through_the_advisor_config(tmp_path, steps):
+    from etts.config import parse_component
+    from etts.train.reasoning_verifier import save_fp16
+    from etts.verifiers.base import AdvisorConfig
+
+    ex = [D.Example(i, D.to_reasoning({**steps.labels[i], "move": "move up"}), 0, "wrong_move") for i in (2, 6)]
+    reqs = FB.requests(steps, ex, seed=0)
+    adv = FB.build_advisor(CFG)
+    state = FB.train(adv, steps, reqs, CFG, out=tmp_path)
+    assert state["losses"][-1] < state["losses"][0] - 0.5, state["losses"]
+    assert json.loads((tmp_path / "ckpt" / "state.json").read_text())["step"] == CFG.max_steps
+
+    save_fp16(adv.backend.model, adv.backend.processor, tmp_path / "model")
+    cfg = parse_component(AdvisorConfig, {"type": "vlm", "max_new_tokens": 12, "temperature": 0.0, "backend": {
+        "type": "transformers", "model": str(tmp_path / "model"), "device": "cpu", "share": False}}, "advisor")
+    metrics = FB.evaluate(cfg.build(), steps, reqs)
+    assert metrics["n"] == 2 and metrics["ms_per_call"] > 0
+    assert isinstance(metrics["samples"][0]["generated"], str)
+    assert np.isfinite(metrics["exact"])

@@ -1,0 +1,83 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from etts.train import reasoning_verifier as RV
+from etts.train import verifier_data as D
+from tests.models import synthetic
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def steps():
+    return synthetic.steps(n=16, size=16, episodes=2)
+
+
+def _toy(steps, idx):
+    """Labels vs traces that state another, never-seen plan of action (separable from the text)."""
+    out = []
+    for i in idx:
+        lab = steps.labels[i]
+        bad = {**lab, "subtask": "open the drawer", "move": "stop", "move_reasoning": "The task is complete."}
+        out += [D.Example(i, D.to_reasoning(lab), 1, "label"), D.Example(i, D.to_reasoning(bad), 0, "wrong_subtask")]
+    return out
+
+
+CFG = RV.RVTrainConfig(hidden=32, layers=1, history=1, lr=5e-3, batch=8, max_steps=12, ckpt_every=100)
+
+
+def test_auroc_counts_ordered_pairs_and_ties():
+    assert RV.auroc([0.9, 0.8, 0.1], [1, 1, 0]) == 1.0
+    assert RV.auroc([0.1, 0.9], [1, 0]) == 0.0
+    assert RV.auroc([0.5, 0.5], [1, 0]) == 0.5
+    assert np.isnan(RV.auroc([0.5], [1]))
+
+
+def test_training_on_a_separable_set_raises_auroc_and_the_saved_folder_scores_the_same(tmp_path, steps):
+    from etts.config import parse_component
+    from etts.verifiers.base import ReasoningVerifierConfig
+
+    ex = _toy(steps, range(1, 16, 2))
+    v = RV.build_verifier(CFG)
+    before = RV.evaluate(v, steps, ex, CFG.history)
+    state = RV.train(v, steps, ex, CFG, out=tmp_path)
+    after = RV.evaluate(v, steps, ex, CFG.history)
+    assert state["step"] == CFG.max_steps and np.mean(state["losses"][-3:]) < np.mean(state["losses"][:3])
+    assert after["auroc"] > max(0.9, before["auroc"] + 0.2), (before["auroc"], after["auroc"])
+    assert set(after["auroc_per_negative"]) == {"wrong_subtask"} and after["ms_per_trace"] > 0
+
+    RV.save_fp16(v.backend.model, v.backend.processor, tmp_path / "model")
+    cfg = parse_component(ReasoningVerifierConfig, {
+        "type": "vlm", "prompt": "textual", "history": CFG.history, "history_images": False, "visual_prompt": True,
+        "camera": "agentview", "backend": {"type": "transformers", "model": str(tmp_path / "model"), "device": "cpu",
+                                           "share": False}}, "reasoning_verifier")
+    loaded = cfg.build()
+    i = ex[0].index
+    args = (D.observation(steps, i), steps.instructions[i], [e.reasoning for e in ex[:2]], D.history(steps, i, 2))
+    np.testing.assert_allclose(loaded.score(*args), v.score(*args), atol=0.02)
+
+
+def test_cli_writes_summary_and_resumes(tmp_path, steps, capsys):
+    cache = tmp_path / "steps.npz"
+    np.savez(cache, agentview=steps.agentview, wrist=steps.wrist, state=steps.state, actions=steps.actions,
+             episode=steps.episode, instructions=np.array(steps.instructions),
+             labels=np.array([json.dumps(x) for x in steps.labels]))
+    out = tmp_path / "run"
+    common = ["--demos", "unused", "--out", str(out), "--cache", str(cache), "--hidden", "32", "--layers", "1",
+              "--history", "1", "--stride", "4", "--test-stride", "4", "--held-out", "0.5", "--batch", "4"]
+    assert RV.main([*common, "--max-steps", "2"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == 2 and 0 <= summary["held_out"]["auroc"] <= 1
+    assert (out / "model" / "config.json").is_file() and (out / "examples_test.jsonl").is_file()
+    assert RV.main([*common, "--max-steps", "3"]) == 0
+    assert '"resumed_at_step": 2' in capsys.readouterr().out
+    assert json.loads((out / "summary.json").read_text())["steps"] == 3
