@@ -148,7 +148,8 @@ def test_vector_runs_workers_in_parallel_and_reports_worker_errors():
         assert obs[0].instruction != obs[1].instruction
         out = vec.step({0: np.r_[0.0, 0.0, 1.0, 0, 0, 0, -1.0], 1: np.r_[0.0, 0.0, -1.0, 0, 0, 0, -1.0]})
         assert out[0].observation.state[2] > obs[0].state[2] and out[1].observation.state[2] < obs[1].state[2]
-        results = dict(vec.map(_task_and_z, [("libero_object/2",), ("libero_object/3",), ("libero_object/2",)]))
+        # Tasks the workers already hold: a scene load per new task would dominate this test's time.
+        results = dict(vec.map(_task_and_z, [("libero_object/0",), ("libero_object/1",), ("libero_object/0",)]))
         assert sorted(results) == [0, 1, 2] and results[0] == results[2]
         with pytest.raises(WorkerError, match="valid tasks"):
             vec.reset({0: ("libero_object/99", 0, 0)})

@@ -25,12 +25,50 @@ def test_display_names():
     assert display_name("flat_stove_1_cook_region") == "cook region of the stove"
 
 
+def _box_object(center, rot, half):
+    """Privileged-state entry of a box-shaped object (8 corners in `_boxes`' order)."""
+    signs = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)], dtype=float)
+    corners = center + (signs * half) @ rot.T
+    return {"pos": center, "corners": corners, "collision_corners": corners, "aabb": (corners.min(0), corners.max(0))}
+
+
+def _rot_x(deg):
+    c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def test_rim_grasp_on_a_tilted_bowl_closes_across_the_level_rim():
+    from etts.envs.libero.skills import PickPlace
+
+    half = np.array([0.05, 0.05, 0.02])
+    for tilt in (0.0, 35.0):
+        bowl = _box_object(np.array([0.0, 0.0, 0.95]), _rot_x(tilt), half)
+        skill = PickPlace("akita_black_bowl_1", None, "pick", "plate")
+        point, axis = skill._rim_grasp({"objects": {"akita_black_bowl_1": bowl}}, bowl)
+        assert abs(np.linalg.norm(point[:2]) - 0.045) < 0.01  # on the rim, just inside the wall
+        if tilt:  # tilted about x: the rim is level at +-x, its wall inclined at +-y
+            assert abs(axis[1]) < 0.3 and abs(axis[0]) > 0.9, axis
+
+
+def test_pick_replans_while_the_object_settles():
+    from etts.envs.libero.skills import PickPlace
+
+    skill = PickPlace("cream_cheese_1", None, "pick", "basket")
+    box = {"cream_cheese_1": _box_object(np.array([0.1, 0.0, 0.92]), np.eye(3), np.array([0.04, 0.02, 0.01]))}
+    priv = {"objects": box, "eef_pos": np.array([0.0, 0.0, 1.2])}
+    first = skill.step(priv).pos
+    box["cream_cheese_1"] = _box_object(np.array([0.13, 0.02, 0.91]), np.eye(3), np.array([0.04, 0.02, 0.01]))
+    second = skill.step(priv).pos
+    np.testing.assert_allclose(second - first, [0.03, 0.02, -0.01], atol=1e-9)
+    assert skill.phase == "approach"
+
+
 @pytest.fixture(scope="module")
 def recorded():
     """One expert episode of libero_object/0 (init state 0) with segmentation, recorded."""
     from etts.envs.libero.expert import run_episode
 
-    env = LiberoConfig(suite="libero_object", segmentation=True).build()
+    env = LiberoConfig(suite="libero_object", cameras=("agentview",), segmentation=True).build()  # labels use agentview only
     try:
         yield run_episode(env, "libero_object/0", 0, 0, record=True)
     finally:
@@ -74,17 +112,21 @@ def test_labels_boxes_overlap_segmented_object_pixels(recorded):
     assert {"close gripper", "open gripper", "move down"} <= moves
 
 
+@pytest.fixture(scope="module")
+def spatial_env():
+    """One spatial env without cameras (the expert reads privileged state only), shared by the tasks."""
+    env = LiberoConfig(suite="libero_spatial", cameras=()).build()
+    yield env
+    env.close()
+
+
 @pytest.mark.sim
 @pytest.mark.slow
 @pytest.mark.parametrize("task,episode", [("libero_spatial/0", 0), ("libero_spatial/6", 1)])
-def test_expert_solves_spatial_tasks(task, episode):
+def test_expert_solves_spatial_tasks(spatial_env, task, episode):
     from etts.envs.libero.expert import run_episode
 
-    env = LiberoConfig(suite="libero_spatial", cameras=()).build()
-    try:
-        assert run_episode(env, task, episode, 0)["success"]
-    finally:
-        env.close()
+    assert run_episode(spatial_env, task, episode, 0)["success"]
 
 
 @pytest.mark.sim
@@ -109,3 +151,20 @@ def test_demos_write_resume_and_read_back(tmp_path):
     objects = slice(1 + 9, bundled.shape[1] // 2)  # qpos after time and the robot's 9 joints
     gaps = np.abs(bundled[:, objects] - demo.states[0][objects]).max(axis=1)
     assert gaps.min() > 1e-3  # a random reset, not one of the evaluation init states
+
+
+def test_plan_opens_a_drawer_once_when_the_goal_asks_twice():
+    from etts.envs.libero.plan import plan_for
+    from etts.envs.libero.skills import PickPlace
+    from etts.envs.libero.skills_goal import OpenDrawer
+
+    region = "wooden_cabinet_1_top_region"
+    priv = {
+        "goal": [["Open", region], ["In", "akita_black_bowl_1", region]],  # libero_goal/3's predicates
+        "objects": {"akita_black_bowl_1": {"fixture": False}, "wooden_cabinet_1": {"fixture": True}},
+        "sites": {region: {}},
+        "joints": {"wooden_cabinet_1_top_level": {"object": "wooden_cabinet_1", "type": "slide", "qpos": 0.0, "range": [-0.16, 0.01]}},
+    }
+    skills = plan_for(priv)
+    assert [type(s) for s in skills] == [OpenDrawer, PickPlace]
+    assert skills[0].name == "open the top drawer" and skills[1].name.endswith("in the top drawer")

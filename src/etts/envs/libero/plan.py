@@ -25,6 +25,11 @@ def _drawer_joint(priv: dict[str, Any], region: str) -> str | None:
     return None
 
 
+def _drawer_name(region: str) -> str:
+    """`wooden_cabinet_1_top_region` -> `top drawer`."""
+    return f"{display_name(region).split(' of ')[0].replace(' region', '')} drawer"
+
+
 def _open_sign(j: dict[str, Any]) -> float:
     return -1.0 if j["range"][0] < -0.05 else 1.0
 
@@ -42,12 +47,12 @@ def _pick_place(priv: dict[str, Any], op: str, obj: str, target: str) -> list[Sk
     if joint is not None:
         j = priv["joints"][joint]
         if abs(j["qpos"]) < 0.1:
-            skills.append(OpenDrawer(joint, f"open the {display_name(target).split(' of ')[0]} drawer", _open_sign(j)))
+            skills.append(OpenDrawer(joint, f"open the {_drawer_name(target)}", _open_sign(j)))
     container = _owner(priv, target)
     movable = container is not None and not objects[container]["fixture"]
     where = display_name(container if movable else target) if container else display_name(target)
     if joint is not None:
-        where = f"{display_name(target).split(' of ')[0].replace(' region', '')} drawer"
+        where = _drawer_name(target)
     prep = "in" if op == "in" else "on"
     name = f"pick up the {what} and place it {prep} the {where}"
     skills.append(PickPlace(obj, _place_in_region(target, container if movable else None), name, where))
@@ -63,7 +68,7 @@ def plan_for(priv: dict[str, Any]) -> list[Skill]:
             skills += _pick_place(priv, op, *args)
         elif op == "open" and len(args) == 1 and (joint := _drawer_joint(priv, args[0])):
             j = priv["joints"][joint]
-            skills.append(OpenDrawer(joint, f"open the {display_name(args[0]).split(' of ')[0]} drawer", _open_sign(j)))
+            skills.append(OpenDrawer(joint, f"open the {_drawer_name(args[0])}", _open_sign(j)))
         elif op == "turnon" and len(args) == 1:
             hinge = next((n for n, j in priv["joints"].items() if j["object"] == args[0] and j["type"] == "hinge"), None)
             if hinge is None:
@@ -71,4 +76,17 @@ def plan_for(priv: dict[str, Any]) -> list[Skill]:
             skills.append(TurnKnob(hinge, f"turn on the {display_name(args[0])}"))
         else:
             raise NotImplementedError(f"no skill for goal {pred}")
-    return skills
+    return _drop_repeated_openings(skills)
+
+
+def _drop_repeated_openings(skills: list[Skill]) -> list[Skill]:
+    """One opening per drawer ("open the top drawer and put the bowl inside" asks for it twice)."""
+    seen: set[str] = set()
+    out: list[Skill] = []
+    for s in skills:
+        if isinstance(s, OpenDrawer):
+            if s.joint in seen:
+                continue
+            seen.add(s.joint)
+        out.append(s)
+    return out

@@ -20,18 +20,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from etts.types import CameraModel
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
-
-import mujoco
-
-from etts.types import CameraModel
 
 EGL_HINT = (
     "LIBERO renders offscreen with EGL (MUJOCO_GL=egl). Install Mesa's EGL (CPU rendering with "
     "llvmpipe): `apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libgles2`, or use OSMesa with "
     "`apt-get install libosmesa6` and MUJOCO_GL=osmesa."
 )
+
+try:
+    import mujoco
+except ModuleNotFoundError:  # mujoco itself missing: the caller names the extra to install
+    raise
+except (ImportError, OSError, AttributeError) as _e:  # a missing libEGL surfaces as PyOpenGL's AttributeError
+    raise RuntimeError(f"cannot load MuJoCo's GL backend ({type(_e).__name__}: {_e}). {EGL_HINT}") from _e
 
 
 @dataclass(frozen=True)

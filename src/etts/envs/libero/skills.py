@@ -102,6 +102,7 @@ class PickPlace(Skill):
         self.offset = np.zeros(3)  # eef - object centre while held
         self.carry_z = 0.0
         self.obj_z0 = 0.0
+        self.planned_at = np.zeros(3)
         self.done = False
         self.last_gripper = OPEN
 
@@ -126,6 +127,7 @@ class PickPlace(Skill):
             self.grasp = np.array([center[0], center[1], lo[2] + np.clip(0.6 * height, 0.012, max(0.012, height - 0.025))])
             self.axis = _short_axis(o["corners"])
         self.obj_z0 = float(o["pos"][2])
+        self.planned_at = np.array(o["pos"], dtype=np.float64)
 
     def _rim_grasp(self, priv: dict[str, Any], o: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         """A point on the bowl's wall just below the rim, on the side with the most clearance.
@@ -153,7 +155,10 @@ class PickPlace(Skill):
             fingers = [p + flat * 0.03 + np.array([0, 0, dz]) for dz in (0.0, 0.03, 0.06)]
             fingers += [p - flat * 0.03 + np.array([0, 0, dz]) for dz in (0.03, 0.06)]
             clear = min((_box_distance(boxes, f) for f in fingers), default=1.0)
-            score = min(clear, 0.03) + 0.2 * p[2] - 0.002 * flat[0]
+            # On a tilted bowl the wall is vertical only where the rim is level (across the tilt):
+            # vertical fingers slip off the inclined wall at the rim's high and low points.
+            inclined = abs(float(flat[:2] @ up[:2]))
+            score = min(clear, 0.03) + 0.2 * p[2] - 0.002 * flat[0] - 0.05 * inclined
             if best is None or score > best[0]:
                 best = (score, p, flat[:2])
         assert best is not None
@@ -179,8 +184,8 @@ class PickPlace(Skill):
         self.t += 1
         eef = priv["eef_pos"]
         o = priv["objects"][self.obj]
-        if self.grasp is None:
-            self._plan_grasp(priv)
+        if self.grasp is None or (self.phase == "approach" and np.linalg.norm(o["pos"] - self.planned_at) > 0.004):
+            self._plan_grasp(priv)  # replanned while the object still settles (a bowl sliding off a ramekin)
         assert self.grasp is not None
         g = self.grasp
         if self.phase == "approach":
