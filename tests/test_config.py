@@ -7,7 +7,6 @@ from pathlib import Path
 import pytest
 
 import etts as etts_pkg
-
 from etts.config import ConfigError, load_yaml, parse, parse_override, set_dotted, to_dict
 from etts.engine.strategies import EttsConfig
 from etts.eval.spec import RunConfig, load_plan

@@ -17,10 +17,10 @@ from typing import Any, Literal
 import numpy as np
 
 from etts.config import knob
-from etts.weights import resolve
 from etts.registry import ACTION_VERIFIERS
 from etts.types import Observation, Reasoning
 from etts.verifiers.base import ActionVerifierConfig
+from etts.weights import resolve
 
 ACTION_PROMPT = "What action should the robot take to {instruction}?"
 ACTION_PROMPT_WITH_REASONING = "What action should the robot take to {instruction}?\nReasoning: {reasoning}"

@@ -1,0 +1,46 @@
+"""The shipped default: every model in `etts/weights` loads through its real code path and decides."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from etts.eval.runner import build_policy
+from etts.eval.spec import load_plan
+from etts.types import Observation
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def _obs(step: int, rng: np.random.Generator) -> Observation:
+    return Observation(
+        images={c: rng.integers(0, 255, (128, 128, 3), dtype=np.uint8) for c in ("agentview", "wrist")},
+        state=np.r_[rng.normal(0, 0.1, 6), 0.04, -0.04].astype(np.float32),
+        instruction="pick up the alphabet soup and place it in the basket",
+        step=step,
+    )
+
+
+def test_default_etts_arm_builds_from_shipped_weights_and_makes_verified_decisions():
+    arm = load_plan("default").arms["etts"]
+    arm = replace(arm, strategy=replace(arm.strategy, interval=1, reasoning_samples=2, action_samples=2, threshold=1.01))
+    tts = build_policy(arm)
+    tts.reset(seed=0)
+    rng = np.random.default_rng(0)
+    records = [tts.step(_obs(t, rng)) for t in range(2)]
+    decision = records[-1].decision
+    pair = decision.pair
+    assert records[-1].is_decision_step and pair.action.shape == (7,)
+    assert np.all(np.abs(pair.action) <= 1.0)
+    assert pair.reasoning.format == "ecot" and pair.reasoning.fields.get("subtask")
+    scores = [c.s_c for c in decision.candidates]
+    assert all(0.0 <= s <= 1.0 for s in scores)  # P(yes) from the shipped reasoning verifier
+    assert decision.batches == 2  # η > 1: every batch rejected, so the advisor wrote feedback
+    assert decision.feedback and all(f.raw for f in decision.feedback)  # the advisor wrote something
