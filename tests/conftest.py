@@ -56,5 +56,16 @@ def make_obs(step: int = 0, instruction: str = "put the red block in the blue bo
 
 
 @pytest.fixture
+def torch_one_thread():
+    """Tiny models run fastest single-threaded; restores torch's thread count afterwards."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture
 def obs() -> Observation:
     return make_obs()

@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
-import etts as etts_pkg
 from etts.config import ConfigError, load_yaml, parse, parse_override, set_dotted, to_dict
 from etts.engine.strategies import EttsConfig
 from etts.eval.spec import RunConfig, load_plan
@@ -139,16 +136,19 @@ def test_default_is_the_embedded_libero_object_run():
 
 
 def test_full_preset_ablation_rows_change_exactly_one_knob_of_etts():
+    from pathlib import Path
+
     import yaml
 
     from etts.config import to_dict
+    from etts.weights import resolve
 
     p = load_plan("libero_object_full")
     etts = to_dict(p.arms["etts"].strategy)
     rows = {n: a for n, a in p.arms.items() if n.startswith("wo_")}
     assert len(rows) == 6
     for name, arm in rows.items():
-        ablation = yaml.safe_load((Path(etts_pkg.__file__).parent / "configs" / "ablations" / f"{name}.yaml").read_text())
+        ablation = yaml.safe_load(Path(resolve(f"etts:configs/ablations/{name}.yaml")).read_text())
         (key, value), = ablation["strategy"].items()
         diff = {k: v for k, v in to_dict(arm.strategy).items() if etts.get(k) != v}
         assert diff == {key: value}, name

@@ -4,19 +4,12 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-import torch
 
 from etts.eval.runner import build_policy
 from etts.eval.spec import load_plan
 from etts.types import Observation
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 def _obs(step: int, rng: np.random.Generator) -> Observation:

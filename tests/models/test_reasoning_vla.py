@@ -11,13 +11,7 @@ from etts.reasoning.ecot import ECOT
 from etts.train.policy import Batches, evaluate, losses, soft_ce
 from tests.models import synthetic
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 def _model(seed=0):
@@ -107,7 +101,7 @@ def test_train_resumes_from_checkpoint(tmp_path, monkeypatch):
     args = argparse.Namespace(
         demos="unused", out=str(tmp_path / "run"), epochs=2, max_minutes=1e9, batch=16, lr=1e-3,
         image_size=16, channels=8, hidden=32, p_feedback=0.25, shift=1, held_out=0.25, eval_every=1,
-        threads=1, seed=0,
+        threads=1, seed=0, obs_bottleneck=128, export="",
     )
     first = train_policy.train(args)
     assert first["epochs"] == 2 and (tmp_path / "run" / "model" / "model.safetensors").is_file()

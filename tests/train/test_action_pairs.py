@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 
 from etts.models.checkpoint import random_model, save_model
+from etts.models.data import step_observation as observation
 from etts.models.vocab import Vocab
 from etts.policies.embedded import EmbeddedECoTConfig
 from etts.train import action_pairs
-from etts.train.action_pairs import EXPERT, POLICY, build_action_pairs, observation, pick_states
+from etts.train.action_pairs import EXPERT, POLICY, build_action_pairs, pick_states
 from etts.train.action_verifier import TrainConfig, best_of_n, train_reward_model
 from etts.train.pairs import PreferenceData, load_preferences
 from tests.models import synthetic

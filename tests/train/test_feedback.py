@@ -2,20 +2,13 @@ import json
 
 import numpy as np
 import pytest
-import torch
 
 from etts.models.critique import critique
 from etts.train import feedback as FB
 from etts.train import verifier_data as D
 from tests.models import synthetic
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +44,7 @@ def test_only_the_critique_and_end_token_are_supervised(steps):
 
 def test_training_lowers_the_loss_and_the_saved_folder_answers_through_the_advisor_config(tmp_path, steps):
     from etts.config import parse_component
-    from etts.train.reasoning_verifier import save_fp16
+    from etts.train.tiny_vlm import save_fp16
     from etts.verifiers.base import AdvisorConfig
 
     ex = [D.Example(i, D.to_reasoning({**steps.labels[i], "move": "move up"}), 0, "wrong_move") for i in (2, 6)]

@@ -2,19 +2,12 @@ import json
 
 import numpy as np
 import pytest
-import torch
 
 from etts.train import reasoning_verifier as RV
 from etts.train import verifier_data as D
 from tests.models import synthetic
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 @pytest.fixture(scope="module")

@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from etts.types import Observation
+
 
 @dataclass
 class Steps:
@@ -54,6 +56,26 @@ class Steps:
             episode=self.episode[idx],
             meta=dict(self.meta),
         )
+
+
+def episode_start(steps: Steps, i: int) -> int:
+    """Index of the first step of step `i`'s episode (episodes are contiguous)."""
+    j = i
+    while j > 0 and steps.episode[j - 1] == steps.episode[i]:
+        j -= 1
+    return j
+
+
+def step_observation(steps: Steps, i: int) -> Observation:
+    """The `Observation` a policy or verifier sees at step `i`: agentview (first: the primary
+    camera) and wrist images, proprio, the instruction and the step within its episode; no
+    privileged state."""
+    return Observation(
+        images={"agentview": steps.agentview[i], "wrist": steps.wrist[i]},
+        state=steps.state[i],
+        instruction=steps.instructions[i],
+        step=i - episode_start(steps, i),
+    )
 
 
 def downsample(images: np.ndarray, size: int) -> np.ndarray:

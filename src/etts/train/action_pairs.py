@@ -23,18 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from etts.models.data import Steps
+from etts.models.data import Steps, step_observation
 from etts.train.pairs import PreferenceData, candidates_around, make_pairs, normalized_rmse
 from etts.types import Observation, Prompt
 
 POLICY, EXPERT = 0, 1
-
-
-def observation(steps: Steps, i: int) -> Observation:
-    """The observation a policy sees at demo step `i` (no privileged state)."""
-    first = int(np.flatnonzero(steps.episode == steps.episode[i])[0])
-    return Observation(images={"agentview": steps.agentview[i], "wrist": steps.wrist[i]}, state=steps.state[i],
-                       instruction=steps.instructions[i], step=i - first)
 
 
 def pick_states(episode: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
@@ -77,7 +70,7 @@ def build_action_pairs(
         if hasattr(policy, "reset"):
             policy.reset()
         expert = steps.actions[i].astype(np.float64)
-        acts, why = policy_samples(policy, observation(steps, int(i)), samples, per_trace, rng)
+        acts, why = policy_samples(policy, step_observation(steps, int(i)), samples, per_trace, rng)
         near = candidates_around(expert, expert_samples, rng, low, high)
         c = np.concatenate([np.clip(acts, low, high), near])
         e = normalized_rmse(c, expert, low, high)

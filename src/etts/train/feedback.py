@@ -14,7 +14,6 @@ examples, `ckpt/` (resumed on rerun), `model/` (fp16) and `summary.json`.
 
 from __future__ import annotations
 
-import argparse
 import json
 import re
 import shutil
@@ -30,7 +29,8 @@ import torch
 from etts.models.critique import critique
 from etts.models.data import Steps
 from etts.train import verifier_data as D
-from etts.train.reasoning_verifier import RVTrainConfig, prepare, save_fp16
+from etts.train.reasoning_verifier import RVTrainConfig, prepare
+from etts.train.tiny_vlm import config_from_args, fit, save_fp16, tiny_model, trainer_parser
 from etts.types import JointPair
 from etts.verifiers.vlm import VLMAdvisorConfig, VLMFeedbackAdvisor
 
@@ -150,12 +150,8 @@ def advisor_config(cfg: FBTrainConfig, model: str = "") -> VLMAdvisorConfig:
 def build_advisor(cfg: FBTrainConfig, path: Path | None = None) -> VLMFeedbackAdvisor:
     """An advisor around a fresh tiny model, or the one saved at `path`."""
     from etts.backends.transformers import TransformersBackend
-    from etts.models.tiny import build_tiny_vlm, load_tiny
 
-    if path is not None and path.is_dir():
-        model, proc = load_tiny(path)
-    else:
-        model, proc = build_tiny_vlm(hidden=cfg.hidden, layers=cfg.layers, seed=cfg.seed, max_pixels=cfg.max_pixels)
+    model, proc = tiny_model(cfg, path)
     return VLMFeedbackAdvisor(advisor_config(cfg), TransformersBackend(model, proc))
 
 
@@ -163,63 +159,18 @@ def train(
     advisor: VLMFeedbackAdvisor, steps: Steps, reqs: Sequence[Request], cfg: FBTrainConfig,
     out: Path | None = None, log: bool = False,
 ) -> dict[str, Any]:
-    """AdamW on the critique tokens; resumes from `out/ckpt`; stops at `max_steps` or `max_minutes`."""
+    """AdamW on the critique tokens (`tiny_vlm.fit`); resumes from `out/ckpt`."""
     backend: Any = advisor.backend
-    model = backend.model
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=0.0)
-    state: dict[str, Any] = {"step": 0, "train_s": 0.0, "losses": []}
-    ckpt = out / "ckpt" if out is not None else None
-    if ckpt is not None and (ckpt / "state.json").is_file():
-        state = json.loads((ckpt / "state.json").read_text())
-        opt.load_state_dict(torch.load(ckpt / "optimizer.pt", weights_only=True))
-        if log:
-            print(json.dumps({"resumed_at_step": state["step"]}), flush=True)
-    t0, done0 = time.perf_counter(), state["train_s"]
-    while state["step"] < cfg.max_steps and state["train_s"] < 60 * cfg.max_minutes:
-        rng = np.random.default_rng([cfg.seed, state["step"]])
-        batch = [reqs[i] for i in rng.choice(len(reqs), size=min(cfg.batch, len(reqs)), replace=False)]
-        for g in opt.param_groups:
-            g["lr"] = cfg.lr * min(1.0, (state["step"] + 1) / 20)
-        loss = model(**lm_inputs(advisor, steps, batch)).loss
-        opt.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-        opt.step()
-        state["step"] += 1
-        state["losses"].append(round(float(loss.detach()), 5))
-        state["train_s"] = done0 + time.perf_counter() - t0
-        if log and state["step"] % 10 == 0:
-            print(json.dumps({"step": state["step"], "loss": round(float(np.mean(state["losses"][-10:])), 4),
-                              "train_s": round(state["train_s"], 1)}), flush=True)
-        if ckpt is not None and state["step"] % cfg.ckpt_every == 0:
-            _checkpoint(advisor, opt, state, ckpt)
-    if ckpt is not None:
-        _checkpoint(advisor, opt, state, ckpt)
-    return state
-
-
-def _checkpoint(advisor: VLMFeedbackAdvisor, opt: torch.optim.Optimizer, state: dict[str, Any], ckpt: Path) -> None:
-    from etts.models.tiny import save_tiny
-
-    backend: Any = advisor.backend
-    save_tiny(backend.model, backend.processor, ckpt / "model")
-    torch.save(opt.state_dict(), ckpt / "optimizer.pt")
-    (ckpt / "state.json").write_text(json.dumps(state))
+    return fit(backend, reqs, lambda batch: backend.model(**lm_inputs(advisor, steps, batch)).loss, cfg, out, log)
 
 
 def main(argv: list[str]) -> int:
     """`etts train feedback`."""
-    ap = argparse.ArgumentParser(prog="etts train feedback", description=__doc__.splitlines()[0])
-    ap.add_argument("--demos", required=True, help="directory of LIBERO HDF5 demos with E-CoT labels")
-    ap.add_argument("--policy", default="", help="embedded policy checkpoint for sampled traces (empty: none)")
-    ap.add_argument("--out", required=True, help="run folder (resumed when it holds a checkpoint)")
-    ap.add_argument("--cache", default="", help="npz cache of the loaded demo steps (default: <out>/steps128.npz)")
+    ap = trainer_parser("etts train feedback", __doc__.splitlines()[0],
+                        "embedded policy checkpoint for sampled traces (empty: none)", FBTrainConfig())
     ap.add_argument("--examples-from", default="", help="reuse examples_{train,test}.jsonl of a verifier run folder")
-    defaults = FBTrainConfig()
-    for name, value in asdict(defaults).items():
-        ap.add_argument("--" + name.replace("_", "-"), type=type(value), default=value)
     args = ap.parse_args(argv)
-    cfg = FBTrainConfig(**{k: getattr(args, k) for k in asdict(defaults)})
+    cfg = config_from_args(FBTrainConfig, args)
     torch.set_num_threads(1)
     torch.manual_seed(cfg.seed)
     out = Path(args.out)

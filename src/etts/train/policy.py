@@ -135,7 +135,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     else:
         st = train_steps.state
         cfg = ReasoningVLAConfig(image_size=args.image_size, channels=args.channels, hidden=args.hidden,
-                                 obs_bottleneck=getattr(args, "obs_bottleneck", 128),
+                                 obs_bottleneck=args.obs_bottleneck,
                                  state_mean=st.mean(0).tolist(), state_std=(st.std(0) + 1e-3).tolist())
         torch.manual_seed(args.seed)
         model = ReasoningVLA(cfg, Vocab.from_labels(train_steps.labels)).train()
@@ -178,7 +178,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     }
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    if getattr(args, "export", ""):
+    if args.export:
         save_model(model, args.export, half=True)
     return summary
 

@@ -15,7 +15,6 @@ The run folder holds `examples_*.jsonl`, `ckpt/` (model + optimiser, resumed on 
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from collections.abc import Sequence
@@ -28,6 +27,7 @@ import torch
 
 from etts.models.data import Steps, split_episodes
 from etts.train import verifier_data as D
+from etts.train.tiny_vlm import config_from_args, fit, save_fp16, tiny_model, trainer_parser
 from etts.verifiers.vlm import VLMReasoningVerifier, VLMReasoningVerifierConfig
 
 
@@ -143,88 +143,25 @@ def prepare(demos: str, policy_ckpt: str, out: Path, cfg: RVTrainConfig, cache: 
 def build_verifier(cfg: RVTrainConfig, path: Path | None = None) -> VLMReasoningVerifier:
     """A verifier around a fresh tiny model, or the one saved at `path`."""
     from etts.backends.transformers import TransformersBackend
-    from etts.models.tiny import build_tiny_vlm, load_tiny
 
-    if path is not None and path.is_dir():
-        model, proc = load_tiny(path)
-    else:
-        model, proc = build_tiny_vlm(hidden=cfg.hidden, layers=cfg.layers, seed=cfg.seed, max_pixels=cfg.max_pixels)
+    model, proc = tiny_model(cfg, path)
     return VLMReasoningVerifier(verifier_config(cfg), TransformersBackend(model, proc, prefix_cache=True))
-
-
-def save_fp16(model: Any, processor: Any, path: Path) -> None:
-    """The model in float16 (the engine loads it back as float32 on CPU)."""
-    import copy
-
-    from etts.models.tiny import save_tiny
-
-    save_tiny(copy.deepcopy(model).half(), processor, path)
 
 
 def train(
     verifier: VLMReasoningVerifier, steps: Steps, examples: Sequence[D.Example], cfg: RVTrainConfig,
     out: Path | None = None, log: bool = False,
 ) -> dict[str, Any]:
-    """AdamW on the answer-token cross-entropy; resumes from `out/ckpt` when present.
-
-    Stops after `cfg.max_steps` steps or `cfg.max_minutes` of training (counted over resumes).
-    Returns the state: step, wall seconds, losses.
-    """
-    backend: Any = verifier.backend
-    model = backend.model
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=0.0)
-    state: dict[str, Any] = {"step": 0, "train_s": 0.0, "losses": []}
-    ckpt = out / "ckpt" if out is not None else None
-    if ckpt is not None and (ckpt / "state.json").is_file():
-        state = json.loads((ckpt / "state.json").read_text())
-        opt.load_state_dict(torch.load(ckpt / "optimizer.pt", weights_only=True))
-        if log:
-            print(json.dumps({"resumed_at_step": state["step"]}), flush=True)
-    t0, done0 = time.perf_counter(), state["train_s"]
-    while state["step"] < cfg.max_steps and state["train_s"] < 60 * cfg.max_minutes:
-        rng = np.random.default_rng([cfg.seed, state["step"]])
-        batch = [examples[i] for i in rng.choice(len(examples), size=min(cfg.batch, len(examples)), replace=False)]
-        for g in opt.param_groups:  # linear warm-up, then constant
-            g["lr"] = cfg.lr * min(1.0, (state["step"] + 1) / 20)
-        loss = loss_on(verifier, steps, batch, cfg.history)
-        opt.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-        opt.step()
-        state["step"] += 1
-        state["losses"].append(round(float(loss.detach()), 5))
-        state["train_s"] = done0 + time.perf_counter() - t0
-        if log and state["step"] % 10 == 0:
-            recent = float(np.mean(state["losses"][-10:]))
-            print(json.dumps({"step": state["step"], "loss": round(recent, 4), "train_s": round(state["train_s"], 1)}), flush=True)
-        if ckpt is not None and (state["step"] % cfg.ckpt_every == 0):
-            _checkpoint(verifier, opt, state, ckpt)
-    if ckpt is not None:
-        _checkpoint(verifier, opt, state, ckpt)
-    return state
-
-
-def _checkpoint(verifier: VLMReasoningVerifier, opt: torch.optim.Optimizer, state: dict[str, Any], ckpt: Path) -> None:
-    from etts.models.tiny import save_tiny
-
-    backend: Any = verifier.backend
-    save_tiny(backend.model, backend.processor, ckpt / "model")
-    torch.save(opt.state_dict(), ckpt / "optimizer.pt")
-    (ckpt / "state.json").write_text(json.dumps(state))
+    """AdamW on the answer-token cross-entropy (`tiny_vlm.fit`); resumes from `out/ckpt`."""
+    return fit(verifier.backend, examples, lambda batch: loss_on(verifier, steps, batch, cfg.history), cfg, out, log)
 
 
 def main(argv: list[str]) -> int:
     """`etts train reasoning-verifier`."""
-    ap = argparse.ArgumentParser(prog="etts train reasoning-verifier", description=__doc__.splitlines()[0])
-    ap.add_argument("--demos", required=True, help="directory of LIBERO HDF5 demos with E-CoT labels")
-    ap.add_argument("--policy", default="", help="embedded policy checkpoint for policy negatives (empty: none)")
-    ap.add_argument("--out", required=True, help="run folder (resumed when it holds a checkpoint)")
-    ap.add_argument("--cache", default="", help="npz cache of the loaded demo steps (default: <out>/steps128.npz)")
-    defaults = RVTrainConfig()
-    for name, value in asdict(defaults).items():
-        ap.add_argument("--" + name.replace("_", "-"), type=type(value), default=value)
+    ap = trainer_parser("etts train reasoning-verifier", __doc__.splitlines()[0],
+                        "embedded policy checkpoint for policy negatives (empty: none)", RVTrainConfig())
     args = ap.parse_args(argv)
-    cfg = RVTrainConfig(**{k: getattr(args, k) for k in asdict(defaults)})
+    cfg = config_from_args(RVTrainConfig, args)
     torch.set_num_threads(1)
     torch.manual_seed(cfg.seed)
     out = Path(args.out)

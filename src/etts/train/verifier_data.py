@@ -18,12 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from etts.models.data import Steps
+from etts.models.data import Steps, episode_start
+from etts.models.data import step_observation as observation
 from etts.reasoning.ecot import ECOT
-from etts.types import HistoryEntry, JointPair, Observation, Prompt, Reasoning
+from etts.types import HistoryEntry, JointPair, Prompt, Reasoning
 
 Fields = dict[str, Any]
-CAMERAS = ("agentview", "wrist")
 
 
 @dataclass
@@ -46,24 +46,6 @@ class Example:
 def to_reasoning(fields: Mapping[str, Any]) -> Reasoning:
     """E-CoT fields -> `Reasoning`, through the format's text (as the embedded policy does)."""
     return ECOT.parse(ECOT.format(fields))
-
-
-def episode_start(steps: Steps, i: int) -> int:
-    """Index of the first step of step `i`'s episode."""
-    j = i
-    while j > 0 and steps.episode[j - 1] == steps.episode[i]:
-        j -= 1
-    return j
-
-
-def observation(steps: Steps, i: int) -> Observation:
-    """The observation at step `i` (agentview first: it is the primary camera)."""
-    return Observation(
-        images={c: steps.agentview[i] if c == "agentview" else steps.wrist[i] for c in CAMERAS},
-        state=steps.state[i],
-        instruction=steps.instructions[i],
-        step=i - episode_start(steps, i),
-    )
 
 
 def history(steps: Steps, i: int, k: int) -> list[HistoryEntry]:

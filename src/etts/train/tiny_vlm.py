@@ -1,0 +1,127 @@
+"""What the tiny-VLM trainers share (`etts train reasoning-verifier`, `etts train feedback`).
+
+The model (fresh or resumed), the resumable AdamW loop with warm-up, gradient clipping and a
+wall-time budget counted over resumes, checkpoints (`<out>/ckpt`: model, optimiser, state), the
+float16 export, and the CLI flags generated from a trainer's config dataclass.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, fields
+from pathlib import Path
+from typing import Any, Protocol, TypeVar
+
+import numpy as np
+import torch
+
+T = TypeVar("T")
+C = TypeVar("C")
+
+
+class LoopConfig(Protocol):
+    """The knobs `fit` reads (both trainers' configs have them)."""
+
+    hidden: int
+    layers: int
+    max_pixels: int
+    lr: float
+    batch: int
+    max_steps: int
+    max_minutes: float
+    ckpt_every: int
+    seed: int
+
+
+def tiny_model(cfg: LoopConfig, path: Path | None = None) -> tuple[Any, Any]:
+    """(model, processor): the one saved at `path` when it exists, else a fresh tiny Qwen2.5-VL."""
+    from etts.models.tiny import build_tiny_vlm, load_tiny
+
+    if path is not None and path.is_dir():
+        return load_tiny(path)
+    return build_tiny_vlm(hidden=cfg.hidden, layers=cfg.layers, seed=cfg.seed, max_pixels=cfg.max_pixels)
+
+
+def save_fp16(model: Any, processor: Any, path: Path) -> None:
+    """The model in float16 (the engine loads it back as float32 on CPU)."""
+    from etts.models.tiny import save_tiny
+
+    save_tiny(copy.deepcopy(model).half(), processor, path)
+
+
+def fit(
+    backend: Any, items: Sequence[T], loss_of: Callable[[list[T]], torch.Tensor], cfg: LoopConfig,
+    out: Path | None = None, log: bool = False,
+) -> dict[str, Any]:
+    """AdamW over random batches of `items`; resumes from `out/ckpt` when present.
+
+    `backend` holds `.model` and `.processor` (the transformers engine). Stops after
+    `cfg.max_steps` steps or `cfg.max_minutes` of training (counted over resumes). Returns the
+    state: step, wall seconds, losses.
+    """
+    model = backend.model
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=0.0)
+    state: dict[str, Any] = {"step": 0, "train_s": 0.0, "losses": []}
+    ckpt = out / "ckpt" if out is not None else None
+    if ckpt is not None and (ckpt / "state.json").is_file():
+        state = json.loads((ckpt / "state.json").read_text())
+        opt.load_state_dict(torch.load(ckpt / "optimizer.pt", weights_only=True))
+        if log:
+            print(json.dumps({"resumed_at_step": state["step"]}), flush=True)
+    t0, done0 = time.perf_counter(), state["train_s"]
+    while state["step"] < cfg.max_steps and state["train_s"] < 60 * cfg.max_minutes:
+        rng = np.random.default_rng([cfg.seed, state["step"]])
+        batch = [items[i] for i in rng.choice(len(items), size=min(cfg.batch, len(items)), replace=False)]
+        for g in opt.param_groups:  # linear warm-up, then constant
+            g["lr"] = cfg.lr * min(1.0, (state["step"] + 1) / 20)
+        loss = loss_of(batch)
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+        state["step"] += 1
+        state["losses"].append(round(float(loss.detach()), 5))
+        state["train_s"] = done0 + time.perf_counter() - t0
+        if log and state["step"] % 10 == 0:
+            recent = float(np.mean(state["losses"][-10:]))
+            print(json.dumps({"step": state["step"], "loss": round(recent, 4), "train_s": round(state["train_s"], 1)}), flush=True)
+        if ckpt is not None and state["step"] % cfg.ckpt_every == 0:
+            _checkpoint(backend, opt, state, ckpt)
+    if ckpt is not None:
+        _checkpoint(backend, opt, state, ckpt)
+    return state
+
+
+def _checkpoint(backend: Any, opt: torch.optim.Optimizer, state: dict[str, Any], ckpt: Path) -> None:
+    from etts.models.tiny import save_tiny
+
+    save_tiny(backend.model, backend.processor, ckpt / "model")
+    torch.save(opt.state_dict(), ckpt / "optimizer.pt")
+    (ckpt / "state.json").write_text(json.dumps(state))
+
+
+def trainer_parser(prog: str, description: str, policy_help: str, defaults: Any) -> argparse.ArgumentParser:
+    """The flags both trainers take (demos, policy, run folder, cache) plus `defaults`' fields."""
+    ap = argparse.ArgumentParser(prog=prog, description=description)
+    ap.add_argument("--demos", required=True, help="directory of LIBERO HDF5 demos with E-CoT labels")
+    ap.add_argument("--policy", default="", help=policy_help)
+    ap.add_argument("--out", required=True, help="run folder (resumed when it holds a checkpoint)")
+    ap.add_argument("--cache", default="", help="npz cache of the loaded demo steps (default: <out>/steps128.npz)")
+    add_config_flags(ap, defaults)
+    return ap
+
+
+def add_config_flags(ap: argparse.ArgumentParser, defaults: Any) -> None:
+    """One `--flag-name` per field of the config dataclass instance `defaults`."""
+    for name, value in asdict(defaults).items():
+        ap.add_argument("--" + name.replace("_", "-"), type=type(value), default=value)
+
+
+def config_from_args(cls: type[C], args: argparse.Namespace) -> C:
+    """The config dataclass `cls` filled from the flags `add_config_flags` declared."""
+    names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
+    return cls(**{k: getattr(args, k) for k in names})
