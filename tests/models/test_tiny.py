@@ -82,3 +82,14 @@ def test_seed_controls_weights():
     c, _ = build_tiny_vlm(hidden=32, seed=2)
     wa, wb, wc = (m.get_input_embeddings().weight for m in (a, b, c))
     assert torch.equal(wa, wb) and not torch.equal(wa, wc)
+
+
+def test_a_domain_corpus_makes_domain_text_shorter_and_keeps_answers_single_tokens():
+    text = "VISIBLE OBJECTS: alphabet soup [54, 109, 77, 138], basket [171, 102, 238, 167] MOVE: move right"
+    corpus = [text.replace("54", str(n)).replace("109", str(n + 7)) for n in range(40, 200)]
+    plain, domain = build_tiny_tokenizer(), build_tiny_tokenizer(2048, corpus)
+    assert len(domain.encode(text, add_special_tokens=False)) < 0.7 * len(plain.encode(text, add_special_tokens=False))
+    assert domain.decode(domain.encode(text, add_special_tokens=False)) == text
+    assert build_tiny_tokenizer(2048, corpus).get_vocab() == domain.get_vocab()  # deterministic
+    for w in ("yes", "no"):
+        assert len(domain.encode(w, add_special_tokens=False)) == 1

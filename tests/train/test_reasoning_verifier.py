@@ -74,3 +74,34 @@ def test_cli_writes_summary_and_resumes(tmp_path, steps, capsys):
     assert RV.main([*common, "--max-steps", "3"]) == 0
     assert '"resumed_at_step": 2' in capsys.readouterr().out
     assert json.loads((out / "summary.json").read_text())["steps"] == 3
+
+
+def test_the_language_model_loss_covers_only_the_judged_trace_of_sound_examples(steps):
+    import torch
+
+    from etts.backends.hf_forward import hidden_states_plain
+
+    v = RV.build_verifier(CFG)
+    ex = _toy(steps, [3, 5])
+    encs = RV.encode(v, steps, ex, CFG.history)
+    hidden, ids = hidden_states_plain(v.backend.model, encs, v.backend.pad_id)
+    assert hidden.shape[:2] == ids.shape
+    start, nxt = RV.trace_targets(encs, ids)
+    for b, e in enumerate(encs):
+        trace = len(e.ids) - e.spans[-1][1] - 1  # tokens after the last image, predicted from the one before
+        assert int((nxt[b] != -100).sum()) == trace
+        assert nxt[b][nxt[b] != -100].tolist() == e.ids[e.spans[-1][1] + 1 :]
+    torch.manual_seed(0)
+    base = RV.loss_on(v, steps, ex, CFG.history, 0.0)
+    with_lm = RV.loss_on(v, steps, ex, CFG.history, 1.0)
+    assert float(with_lm.detach()) > float(base.detach()) > 0
+    only_bad = [e for e in ex if not e.label]
+    assert torch.isfinite(RV.loss_on(v, steps, only_bad, CFG.history, 1.0))  # nothing to predict: no NaN
+
+
+def test_a_fresh_verifier_tokenizer_is_trained_on_the_examples_prompts(steps):
+    ex = _toy(steps, range(1, 16, 2))
+    plain = RV.build_verifier(CFG)
+    domain = RV.build_verifier(CFG, None, steps, ex)
+    lens = [sum(len(e.ids) for e in RV.encode(v, steps, ex[:4], CFG.history)) for v in (plain, domain)]
+    assert lens[1] < lens[0]

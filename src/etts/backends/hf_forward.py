@@ -190,6 +190,16 @@ def _embed_with_cached_vision(model: Any, ids: torch.Tensor, encs: list[Encoded]
 def _last_hidden_plain(model: Any, encs: list[Encoded], pad_id: int, vision_cache: dict | None = None) -> torch.Tensor:
     """Plain left-padded forward; `vision_cache` (key -> features) reuses a frozen vision tower's
     outputs across calls (training with a frozen tower)."""
+    return hidden_states_plain(model, encs, pad_id, vision_cache)[0][:, -1]
+
+
+def hidden_states_plain(
+    model: Any, encs: list[Encoded], pad_id: int, vision_cache: dict | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Final hidden states at every position of one left-padded batch -> ((B, T, H), ids (B, T)).
+
+    Padding sits on the left, so every sequence ends at position T-1; `ids` holds `pad_id` on
+    the padding (training losses over the whole sequence mask it out)."""
     device, dtype = model.device, _model_dtype(model)
     width = max(len(e.ids) for e in encs)
     ids = torch.full((len(encs), width), pad_id, dtype=torch.long)
@@ -209,7 +219,7 @@ def _last_hidden_plain(model: Any, encs: list[Encoded], pad_id: int, vision_cach
             position_ids=pos.to(device),
             use_cache=False,
         )
-        return out.last_hidden_state[:, -1]
+        return out.last_hidden_state, ids
     out = inner(
         input_ids=ids.to(device),
         attention_mask=mask.to(device),
@@ -218,7 +228,7 @@ def _last_hidden_plain(model: Any, encs: list[Encoded], pad_id: int, vision_cach
         use_cache=False,
         **_vision_kwargs(images, device, dtype),
     )
-    return out.last_hidden_state[:, -1]
+    return out.last_hidden_state, ids
 
 
 def shared_prefix_length(encs: list[Encoded]) -> int:

@@ -15,6 +15,7 @@ drops the video slot and otherwise behaves like the stock processor.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -74,19 +75,21 @@ _CORPUS_WORDS = (
 )
 
 
-def _corpus() -> list[str]:
+def _corpus(extra: Sequence[str] = ()) -> list[str]:
     from etts.verifiers import prompts  # the prompts are the text this model will see most
 
     texts = [_CORPUS_WORDS] * 40 + ["yes", "Yes", "no", "No"] * 200  # answers start a turn: no space
     texts += [v for k, v in vars(prompts).items() if k.isupper() and isinstance(v, str)] * 4
-    return texts
+    return texts + list(extra)
 
 
-def build_tiny_tokenizer(vocab_size: int = 1024) -> PreTrainedTokenizerFast:
+def build_tiny_tokenizer(vocab_size: int = 1024, corpus: Sequence[str] = ()) -> PreTrainedTokenizerFast:
     """A byte-level BPE tokenizer with the Qwen special tokens, trained on a built-in corpus.
 
     Deterministic: the same call gives the same vocabulary. "yes", "Yes", "no" and "No" are
-    single tokens, as they are in real Qwen tokenizers.
+    single tokens, as they are in real Qwen tokenizers. `corpus` adds texts of the domain (a
+    trainer passes its training reasoning, so that object names, field headers and pixel
+    coordinates become single tokens and prompts get several times shorter).
     """
     tok = Tokenizer(models.BPE())
     tok.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
@@ -97,7 +100,7 @@ def build_tiny_tokenizer(vocab_size: int = 1024) -> PreTrainedTokenizerFast:
         initial_alphabet=pre_tokenizers.ByteLevel.alphabet(),
         show_progress=False,
     )
-    tok.train_from_iterator(_corpus(), trainer)
+    tok.train_from_iterator(_corpus(corpus), trainer)
     fast = PreTrainedTokenizerFast(
         tokenizer_object=tok,
         eos_token="<|im_end|>",
@@ -120,15 +123,18 @@ class TinyQwenVLProcessor(Qwen2_5_VLProcessor):
         super().__init__(image_processor=image_processor, tokenizer=tokenizer, chat_template=chat_template, **kwargs)
 
 
-def build_tiny_processor(max_pixels: int = 112 * 112, vocab_size: int = 1024) -> TinyQwenVLProcessor:
+def build_tiny_processor(
+    max_pixels: int = 112 * 112, vocab_size: int = 1024, corpus: Sequence[str] = ()
+) -> TinyQwenVLProcessor:
     """The processor: tiny tokenizer + PIL Qwen2-VL image processor (patch 14, merge 2).
 
     Args:
         max_pixels: images are resized to at most this many pixels (112x112 -> 16 image tokens).
         vocab_size: BPE vocabulary size.
+        corpus: domain texts the tokenizer is also trained on (`build_tiny_tokenizer`).
     """
     image_processor = Qwen2VLImageProcessorPil(min_pixels=56 * 56, max_pixels=max_pixels)
-    tokenizer = build_tiny_tokenizer(vocab_size)
+    tokenizer = build_tiny_tokenizer(vocab_size, corpus)
     return TinyQwenVLProcessor(image_processor=image_processor, tokenizer=tokenizer, chat_template=CHAT_TEMPLATE)
 
 
@@ -185,7 +191,8 @@ def tiny_config(tokenizer: PreTrainedTokenizerFast, hidden: int = 64, layers: in
 
 
 def build_tiny_vlm(
-    hidden: int = 64, layers: int = 2, seed: int = 0, max_pixels: int = 112 * 112
+    hidden: int = 64, layers: int = 2, seed: int = 0, max_pixels: int = 112 * 112,
+    vocab_size: int = 1024, corpus: Sequence[str] = (),
 ) -> tuple[Qwen2_5_VLForConditionalGeneration, TinyQwenVLProcessor]:
     """Builds a random-initialised tiny Qwen2.5-VL and its processor (offline, deterministic).
 
@@ -194,8 +201,10 @@ def build_tiny_vlm(
         layers: decoder and vision blocks.
         seed: torch seed for the initial weights.
         max_pixels: image budget of the processor.
+        vocab_size: BPE vocabulary size.
+        corpus: domain texts for the tokenizer (`build_tiny_tokenizer`).
     """
-    processor = build_tiny_processor(max_pixels=max_pixels)
+    processor = build_tiny_processor(max_pixels=max_pixels, vocab_size=vocab_size, corpus=corpus)
     config = tiny_config(processor.tokenizer, hidden=hidden, layers=layers)
     gen = torch.random.fork_rng(devices=[])
     with gen:

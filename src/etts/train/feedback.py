@@ -30,7 +30,7 @@ from etts.models.critique import critique
 from etts.models.data import Steps
 from etts.train import verifier_data as D
 from etts.train.reasoning_verifier import RVTrainConfig, prepare
-from etts.train.tiny_vlm import config_from_args, fit, save_fp16, tiny_model, trainer_parser
+from etts.train.tiny_vlm import config_from_args, fit, prompt_texts, save_fp16, tiny_model, trainer_parser
 from etts.types import JointPair
 from etts.verifiers.vlm import VLMAdvisorConfig, VLMFeedbackAdvisor
 
@@ -42,6 +42,7 @@ class FBTrainConfig:
     hidden: int = 64
     layers: int = 2
     max_pixels: int = 112 * 112
+    vocab: int = 2048
     lr: float = 2e-3
     batch: int = 8
     max_steps: int = 400
@@ -147,11 +148,20 @@ def advisor_config(cfg: FBTrainConfig, model: str = "") -> VLMAdvisorConfig:
     )
 
 
-def build_advisor(cfg: FBTrainConfig, path: Path | None = None) -> VLMFeedbackAdvisor:
-    """An advisor around a fresh tiny model, or the one saved at `path`."""
+def build_advisor(
+    cfg: FBTrainConfig, path: Path | None = None, steps: Steps | None = None, reqs: Sequence[Request] = ()
+) -> VLMFeedbackAdvisor:
+    """An advisor around the model saved at `path`, or a fresh tiny one whose tokenizer is also
+    trained on the prompts and critiques of `reqs` (at `steps`)."""
     from etts.backends.transformers import TransformersBackend
 
-    model, proc = tiny_model(cfg, path)
+    corpus: list[str] = []
+    if (path is None or not path.is_dir()) and steps is not None and reqs:
+        bare = VLMFeedbackAdvisor(advisor_config(cfg), backend=None)  # type: ignore[arg-type]
+        pick = np.random.default_rng(cfg.seed).permutation(len(reqs))[:400]
+        corpus = prompt_texts([[advisor_prompt(bare, steps, reqs[i])] for i in pick])
+        corpus += [r.target for r in reqs][:2000]
+    model, proc = tiny_model(cfg, path, corpus)
     return VLMFeedbackAdvisor(advisor_config(cfg), TransformersBackend(model, proc))
 
 
@@ -189,7 +199,7 @@ def main(argv: list[str]) -> int:
     test_req = [test_all[i] for i in sorted(pick)]
     data_s = time.perf_counter() - t_start
     print(json.dumps({"train_requests": len(train_req), "test_requests": len(test_req), "data_s": round(data_s, 1)}), flush=True)
-    advisor = build_advisor(cfg, out / "ckpt" / "model")
+    advisor = build_advisor(cfg, out / "ckpt" / "model", train_steps, train_req)
     state = train(advisor, train_steps, train_req, cfg, out, log=True)
     backend: Any = advisor.backend
     save_fp16(backend.model, backend.processor, out / "model")

@@ -27,7 +27,7 @@ import torch
 
 from etts.models.data import Steps, split_episodes
 from etts.train import verifier_data as D
-from etts.train.tiny_vlm import config_from_args, fit, save_fp16, tiny_model, trainer_parser
+from etts.train.tiny_vlm import config_from_args, fit, prompt_texts, save_fp16, tiny_model, trainer_parser
 from etts.verifiers.vlm import VLMReasoningVerifier, VLMReasoningVerifierConfig
 
 
@@ -38,10 +38,12 @@ class RVTrainConfig:
     hidden: int = 96
     layers: int = 2
     max_pixels: int = 112 * 112
+    vocab: int = 2048
+    lm_weight: float = 0.5
     history: int = 2
     camera: str = "agentview"
     lr: float = 2e-3
-    batch: int = 16
+    batch: int = 2  # demo steps per batch: all traces of a step go in together
     max_steps: int = 600
     max_minutes: float = 10.0
     stride: int = 8
@@ -74,23 +76,60 @@ def auroc(scores: Sequence[float] | np.ndarray, labels: Sequence[int] | np.ndarr
     return float(greater + 0.5 * ties)
 
 
-def encode(verifier: VLMReasoningVerifier, steps: Steps, examples: Sequence[D.Example], k: int) -> list[Any]:
-    """The engine's encodings of the verifier prompts of `examples`."""
-    convs = [
+def conversations(verifier: VLMReasoningVerifier, steps: Steps, examples: Sequence[D.Example], k: int) -> list[Any]:
+    """The verifier conversations of `examples` (one user message each)."""
+    return [
         [verifier.prompt(D.observation(steps, e.index), steps.instructions[e.index], e.reasoning, D.history(steps, e.index, k))]
         for e in examples
     ]
-    return verifier.backend.encode(convs)  # type: ignore[attr-defined]
 
 
-def loss_on(verifier: VLMReasoningVerifier, steps: Steps, batch: Sequence[D.Example], k: int) -> torch.Tensor:
-    """Cross-entropy of the answer token ("yes" for sound traces, else "no")."""
+def encode(verifier: VLMReasoningVerifier, steps: Steps, examples: Sequence[D.Example], k: int) -> list[Any]:
+    """The engine's encodings of the verifier prompts of `examples`."""
+    return verifier.backend.encode(conversations(verifier, steps, examples, k))  # type: ignore[attr-defined]
+
+
+def trace_targets(encs: Sequence[Any], ids: torch.Tensor) -> tuple[int, torch.Tensor]:
+    """Next-token targets over the judged trace (the text after each prompt's last image).
+
+    `ids` is the left-padded batch (B, T). Returns (start, targets): targets (B, T-1-start) are
+    the ids at positions start+1.. with -100 before each sequence's trace.
+    """
+    width = ids.shape[1]
+    first = [width - len(e.ids) + (e.spans[-1][1] if e.spans else 0) for e in encs]
+    start = min(first)
+    nxt = ids[:, start + 1 :].clone()
+    for b, f in enumerate(first):
+        nxt[b, : f - start] = -100
+    return start, nxt
+
+
+def loss_on(
+    verifier: VLMReasoningVerifier, steps: Steps, batch: Sequence[D.Example], k: int, lm_weight: float = 0.0
+) -> torch.Tensor:
+    """Cross-entropy of the answer token ("yes" for sound traces, else "no"), plus `lm_weight`
+    times the next-token loss over the sound traces.
+
+    The auxiliary language-model loss is what lets a model trained from scratch learn to read
+    the prompt: predicting a sound trace means copying most of it from the history and reading
+    the rest from the image, and the heads that do so are the ones that notice where an
+    unsound trace departs from what they predict.
+    """
+    from etts.backends.hf_forward import hidden_states_plain
+
     backend: Any = verifier.backend
-    hidden = backend.last_hidden(encode(verifier, steps, batch, k), grad=True)
-    logits = backend.model.get_output_embeddings()(hidden).float()
+    encs = encode(verifier, steps, batch, k)
+    hidden, ids = hidden_states_plain(backend.model, encs, backend.pad_id)
+    head = backend.model.get_output_embeddings()
     yes, no = backend.tokenizer.encode("yes")[0], backend.tokenizer.encode("no")[0]
     target = torch.tensor([yes if e.label else no for e in batch])
-    return torch.nn.functional.cross_entropy(logits, target)
+    loss = torch.nn.functional.cross_entropy(head(hidden[:, -1]).float(), target)
+    start, nxt = trace_targets(encs, ids)
+    nxt[torch.tensor([not e.label for e in batch])] = -100
+    if lm_weight > 0 and bool((nxt != -100).any()):
+        logits = head(hidden[:, start:-1]).float()
+        loss = loss + lm_weight * torch.nn.functional.cross_entropy(logits.flatten(0, 1), nxt.flatten(), ignore_index=-100)
+    return loss
 
 
 def evaluate(verifier: VLMReasoningVerifier, steps: Steps, examples: Sequence[D.Example], k: int) -> dict[str, Any]:
@@ -140,11 +179,19 @@ def prepare(demos: str, policy_ckpt: str, out: Path, cfg: RVTrainConfig, cache: 
     return train, test, _examples(out, "train", train, cfg.stride, cfg, policy), _examples(out, "test", test, cfg.test_stride, cfg, policy)
 
 
-def build_verifier(cfg: RVTrainConfig, path: Path | None = None) -> VLMReasoningVerifier:
-    """A verifier around a fresh tiny model, or the one saved at `path`."""
+def build_verifier(
+    cfg: RVTrainConfig, path: Path | None = None, steps: Steps | None = None, examples: Sequence[D.Example] = ()
+) -> VLMReasoningVerifier:
+    """A verifier around the model saved at `path`, or a fresh tiny one whose tokenizer is also
+    trained on the prompts of `examples` (at `steps`)."""
     from etts.backends.transformers import TransformersBackend
 
-    model, proc = tiny_model(cfg, path)
+    corpus: list[str] = []
+    if (path is None or not path.is_dir()) and steps is not None and examples:
+        bare = VLMReasoningVerifier(verifier_config(cfg), backend=None)  # type: ignore[arg-type]
+        pick = np.random.default_rng(cfg.seed).permutation(len(examples))[:400]
+        corpus = prompt_texts(conversations(bare, steps, [examples[i] for i in pick], cfg.history))
+    model, proc = tiny_model(cfg, path, corpus)
     return VLMReasoningVerifier(verifier_config(cfg), TransformersBackend(model, proc, prefix_cache=True))
 
 
@@ -152,8 +199,19 @@ def train(
     verifier: VLMReasoningVerifier, steps: Steps, examples: Sequence[D.Example], cfg: RVTrainConfig,
     out: Path | None = None, log: bool = False,
 ) -> dict[str, Any]:
-    """AdamW on the answer-token cross-entropy (`tiny_vlm.fit`); resumes from `out/ckpt`."""
-    return fit(verifier.backend, examples, lambda batch: loss_on(verifier, steps, batch, cfg.history), cfg, out, log)
+    """AdamW on the answer-token cross-entropy (`tiny_vlm.fit`); resumes from `out/ckpt`.
+
+    A batch is `cfg.batch` demo steps with all their traces: sound and unsound traces of the
+    same scene and history side by side, so the gradient sees what separates them.
+    """
+    by_step: dict[int, list[D.Example]] = {}
+    for e in examples:
+        by_step.setdefault(e.index, []).append(e)
+    groups = list(by_step.values())
+    return fit(
+        verifier.backend, groups,
+        lambda batch: loss_on(verifier, steps, [e for g in batch for e in g], cfg.history, cfg.lm_weight), cfg, out, log,
+    )
 
 
 def main(argv: list[str]) -> int:
@@ -170,7 +228,7 @@ def main(argv: list[str]) -> int:
     train_steps, test_steps, train_ex, test_ex = prepare(args.demos, args.policy, out, cfg, args.cache or str(out / "steps128.npz"))
     data_s = time.perf_counter() - t_start
     print(json.dumps({"train_examples": len(train_ex), "test_examples": len(test_ex), "data_s": round(data_s, 1)}), flush=True)
-    verifier = build_verifier(cfg, out / "ckpt" / "model")
+    verifier = build_verifier(cfg, out / "ckpt" / "model", train_steps, train_ex)
     state = train(verifier, train_steps, train_ex, cfg, out, log=True)
     backend: Any = verifier.backend
     save_fp16(backend.model, backend.processor, out / "model")

@@ -29,6 +29,7 @@ class LoopConfig(Protocol):
     hidden: int
     layers: int
     max_pixels: int
+    vocab: int
     lr: float
     batch: int
     max_steps: int
@@ -37,13 +38,26 @@ class LoopConfig(Protocol):
     seed: int
 
 
-def tiny_model(cfg: LoopConfig, path: Path | None = None) -> tuple[Any, Any]:
-    """(model, processor): the one saved at `path` when it exists, else a fresh tiny Qwen2.5-VL."""
+def tiny_model(cfg: LoopConfig, path: Path | None = None, corpus: Sequence[str] = ()) -> tuple[Any, Any]:
+    """(model, processor): the one saved at `path` when it exists, else a fresh tiny Qwen2.5-VL
+    whose `cfg.vocab`-token BPE is also trained on `corpus` (the trainer's domain text)."""
     from etts.models.tiny import build_tiny_vlm, load_tiny
 
     if path is not None and path.is_dir():
         return load_tiny(path)
-    return build_tiny_vlm(hidden=cfg.hidden, layers=cfg.layers, seed=cfg.seed, max_pixels=cfg.max_pixels)
+    return build_tiny_vlm(
+        hidden=cfg.hidden, layers=cfg.layers, seed=cfg.seed, max_pixels=cfg.max_pixels, vocab_size=cfg.vocab, corpus=corpus
+    )
+
+
+def prompt_texts(convs: Sequence[Any], limit: int = 400) -> list[str]:
+    """The text parts of the first `limit` conversations (a tokenizer corpus)."""
+    out = []
+    for conv in list(convs)[:limit]:
+        for msg in conv:
+            content = msg.content if isinstance(msg.content, (list, tuple)) else [msg.content]
+            out += [c for c in content if isinstance(c, str)]
+    return out
 
 
 def save_fp16(model: Any, processor: Any, path: Path) -> None:
