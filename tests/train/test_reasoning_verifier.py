@@ -105,3 +105,13 @@ def test_a_fresh_verifier_tokenizer_is_trained_on_the_examples_prompts(steps):
     domain = RV.build_verifier(CFG, None, steps, ex)
     lens = [sum(len(e.ids) for e in RV.encode(v, steps, ex[:4], CFG.history)) for v in (plain, domain)]
     assert lens[1] < lens[0]
+
+
+def test_evaluation_reports_auroc_among_the_policy_samples(steps):
+    ex = _toy(steps, [3, 5, 7])
+    kinds = {"label": "policy_pos", "wrong_subtask": "policy"}
+    sampled = [D.Example(e.index, e.reasoning, e.label, kinds[e.kind]) for e in ex]
+    m = RV.evaluate(RV.build_verifier(CFG), steps, ex + sampled, CFG.history)
+    assert m["n_policy_samples"] == len(sampled) and 0 <= m["auroc_policy_samples"] <= 1
+    only = RV.evaluate(RV.build_verifier(CFG), steps, sampled, CFG.history)
+    assert only["auroc_policy_samples"] == only["auroc"]

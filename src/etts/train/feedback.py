@@ -1,7 +1,7 @@
 """`etts train feedback`: a tiny Qwen2.5-VL trained to write the critique of a rejected trace.
 
     etts train feedback --demos /work/data/embedded/demos_v3 \
-        --policy /work/data/embedded/run_c/model --out /work/data/embedded/fb_run
+        --examples-from /work/data/embedded/rv2/run --out /work/data/embedded/fb2/run
 
 The request is the advisor's own prompt (`VLMFeedbackAdvisor.prompt`: the paper's feedback
 prompt with the trace drawn on the observation, a low verifier score and, for half of the
@@ -45,10 +45,10 @@ class FBTrainConfig:
     vocab: int = 2048
     lr: float = 2e-3
     batch: int = 8
-    max_steps: int = 400
-    max_minutes: float = 10.0
+    max_steps: int = 600
+    max_minutes: float = 30.0
     max_new_tokens: int = 64
-    eval_examples: int = 60
+    eval_examples: int = 40
     ckpt_every: int = 25
     stride: int = 16
     test_stride: int = 32

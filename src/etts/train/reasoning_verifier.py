@@ -1,7 +1,7 @@
 """`etts train reasoning-verifier`: a tiny Qwen2.5-VL trained to answer the verifier's question.
 
     etts train reasoning-verifier --demos /work/data/embedded/demos_v3 \
-        --policy /work/data/embedded/run_c/model --out /work/data/embedded/rv_run
+        --policy src/etts/weights/policy --out /work/data/embedded/rv2/run
 
 Examples come from `etts.train.verifier_data` (label traces and agreeing policy samples are
 "yes", corrupted labels and disagreeing policy samples "no"). Each prompt is built by
@@ -33,9 +33,12 @@ from etts.verifiers.vlm import VLMReasoningVerifier, VLMReasoningVerifierConfig
 
 @dataclass
 class RVTrainConfig:
-    """Trainer knobs (the verifier prompt settings are the inference config's)."""
+    """Trainer knobs (the verifier prompt settings are the inference config's).
 
-    hidden: int = 96
+    The defaults are the recipe of the shipped verifier (docs/embedded-default.md).
+    """
+
+    hidden: int = 64
     layers: int = 2
     max_pixels: int = 112 * 112
     vocab: int = 2048
@@ -44,10 +47,10 @@ class RVTrainConfig:
     camera: str = "agentview"
     lr: float = 2e-3
     batch: int = 2  # demo steps per batch: all traces of a step go in together
-    max_steps: int = 600
-    max_minutes: float = 10.0
-    stride: int = 8
-    test_stride: int = 16
+    max_steps: int = 1800
+    max_minutes: float = 150.0
+    stride: int = 6
+    test_stride: int = 32
     held_out: float = 0.2
     n_policy: int = 8
     n_corrupt: int = 2
@@ -133,7 +136,8 @@ def loss_on(
 
 
 def evaluate(verifier: VLMReasoningVerifier, steps: Steps, examples: Sequence[D.Example], k: int) -> dict[str, Any]:
-    """Scores every example through `verifier.score` (one call per step) -> AUROC and ms per trace."""
+    """Scores every example through `verifier.score` (one call per step) -> AUROC (overall, per
+    negative kind, and among the policy's own samples: what E-TTS ranks) and ms per trace."""
     by_step: dict[int, list[D.Example]] = {}
     for e in examples:
         by_step.setdefault(e.index, []).append(e)
@@ -149,8 +153,10 @@ def evaluate(verifier: VLMReasoningVerifier, steps: Steps, examples: Sequence[D.
     pos = y == 1
     negatives = sorted({str(c) for c in kd[~pos]})
     per_kind = {c: auroc(np.r_[s[pos], s[kd == c]], np.r_[y[pos], y[kd == c]]) for c in negatives}
+    sampled = np.isin(kd, ["policy", "policy_pos"])  # what E-TTS ranks at test time
     return {
         "auroc": auroc(s, y), "auroc_per_negative": per_kind, "ms_per_trace": ms, "n": len(scores),
+        "auroc_policy_samples": auroc(s[sampled], y[sampled]), "n_policy_samples": int(sampled.sum()),
         "mean_p_yes": {str(c): float(s[kd == c].mean()) for c in sorted(set(kinds))},
         "accuracy@0.5": float(((s > 0.5) == pos).mean()) if len(s) else float("nan"),
     }
@@ -242,5 +248,8 @@ def main(argv: list[str]) -> int:
         "params": sum(p.numel() for p in backend.model.parameters()),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    print(json.dumps({"auroc": metrics["auroc"], "per_negative": metrics["auroc_per_negative"], "ms_per_trace": metrics["ms_per_trace"]}))
+    print(json.dumps({
+        "auroc": metrics["auroc"], "auroc_policy_samples": metrics["auroc_policy_samples"],
+        "per_negative": metrics["auroc_per_negative"], "ms_per_trace": metrics["ms_per_trace"],
+    }))
     return 0
