@@ -1,10 +1,11 @@
 """Regenerates the README's results table from a real run (never typed by hand).
 
 Usage: python scripts/readme_results.py [--config default] [--episodes N] [--out runs/readme]
-                                      [--runner ray --workers 2]
+                                      [--runner ray --workers 2] [--marker results]
 
 Runs (or, with the store already there, resumes) the config and pastes its `summary.md` into
-the README between the `results` markers, with the command that produced it.
+the README between the `<marker>:start` / `<marker>:end` comments, with the command that
+produced it (`--config default_ablations --marker ablations` fills the ablation table).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ def main() -> int:
     p.add_argument("--out", default="runs/readme")
     p.add_argument("--runner", default="local", choices=["local", "ray"])
     p.add_argument("--workers", type=int, default=0)
+    p.add_argument("--marker", default="results", help="README block to fill: <!-- MARKER:start --> ... <!-- MARKER:end -->")
     args = p.parse_args()
     cmd = ["etts", "run", args.config, "--out", args.out, "--no-progress"]
     if args.episodes:
@@ -37,11 +39,16 @@ def main() -> int:
     subprocess.run(cmd, check=True, cwd=ROOT)
     table = (ROOT / out / "summary.md").read_text().strip()
     shown = " ".join(c for c in cmd if c != "--no-progress" and c != "--resume")
-    block = f"<!-- results:start -->\nProduced by `{shown}` (regenerate: `python scripts/readme_results.py`):\n\n{table}\n<!-- results:end -->"
+    regen = " ".join(["python scripts/readme_results.py", *sys.argv[1:]])
+    m = args.marker
+    block = f"<!-- {m}:start -->\nProduced by `{shown}` (regenerate: `{regen}`):\n\n{table}\n<!-- {m}:end -->"
     readme = ROOT / "README.md"
     text = readme.read_text()
-    new = re.sub(r"<!-- results:start -->.*?<!-- results:end -->", block, text, flags=re.S)
-    readme.write_text(new)
+    pattern = rf"<!-- {re.escape(m)}:start -->.*?<!-- {re.escape(m)}:end -->"
+    if not re.search(pattern, text, flags=re.S):
+        print(f"README.md has no <!-- {m}:start --> ... <!-- {m}:end --> block", file=sys.stderr)
+        return 2
+    readme.write_text(re.sub(pattern, lambda _: block, text, flags=re.S))
     print(table)
     return 0
 

@@ -154,3 +154,16 @@ def test_full_preset_ablation_rows_change_exactly_one_knob_of_etts():
         assert diff == {key: value}, name
     paper = p.arms["etts_paper"].strategy
     assert (paper.interval, paper.reasoning_samples, paper.action_samples) == (10, 20, 20)
+
+
+def test_default_ablations_are_the_full_presets_rows_on_the_default_episodes():
+    from etts.config import to_dict
+
+    full, small, default = load_plan("libero_object_full"), load_plan("default_ablations"), load_plan("default")
+    rows = [n for n in full.arms if n.startswith("wo_")]
+    assert list(small.arms) == ["etts", *rows] and small.baseline == "etts"
+    for name in small.arms:
+        assert to_dict(small.arms[name].strategy) == to_dict(full.arms[name].strategy), name
+    assert small.base.episodes == default.base.episodes and small.base.tasks == default.base.tasks
+    a, b = to_dict(small.arms["etts"]), to_dict(default.arms["etts"])
+    assert {k for k in a if a[k] != b.get(k)} <= {"name", "out", "baseline"}

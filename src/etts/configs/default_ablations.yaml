@@ -1,0 +1,14 @@
+# The paper's ablation rows on the default's episodes (LIBERO-Object tasks 0-1, init states 0-5):
+# each arm is the default's `etts` arm with one module switched off (the same rows as
+# libero_object_full, which runs them on 50 init states). ~20 min on 2 Ray workers.
+include: default.yaml
+name: default_ablations
+baseline: etts
+arms:
+  - {name: etts, include: [strategies/etts_embedded.yaml]}
+  - {name: wo_feedback, include: [strategies/etts_embedded.yaml], set: {strategy.feedback: false}}
+  - {name: wo_reasoning_scaling, include: [strategies/etts_embedded.yaml], set: {strategy.reasoning_samples: 1}}
+  - {name: wo_action_scaling, include: [strategies/etts_embedded.yaml], set: {strategy.action_samples: 1}}
+  - {name: wo_joint_scoring, include: [strategies/etts_embedded.yaml], set: {strategy.joint_scoring: false}}
+  - {name: wo_history, include: [strategies/etts_embedded.yaml], set: {strategy.history: 0}}
+  - {name: wo_epsilon_greedy, include: [strategies/etts_embedded.yaml], set: {strategy.epsilon: 0.0}}
