@@ -168,3 +168,41 @@ def test_plan_opens_a_drawer_once_when_the_goal_asks_twice():
     skills = plan_for(priv)
     assert [type(s) for s in skills] == [OpenDrawer, PickPlace]
     assert skills[0].name == "open the top drawer" and skills[1].name.endswith("in the top drawer")
+
+
+def test_open_drawer_approaches_the_bar_from_the_front_level():
+    from etts.envs.libero.skills_goal import OpenDrawer, _angle, _down_from_front
+
+    bar = _box_object(np.array([0.03, -0.14, 1.015]), np.eye(3), np.array([0.044, 0.008, 0.008]))
+    face = _box_object(np.array([0.02, -0.165, 1.02]), np.eye(3), np.array([0.109, 0.003, 0.034]))
+    joint = {"axis": np.array([0.0, -1.0, 0.0]), "qpos": 0.0, "corners": np.concatenate([face["corners"], bar["corners"]])}
+    down = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # LIBERO's start: pointing down
+    priv = {"joints": {"top_level": joint}, "eef_pos": np.array([-0.2, 0.0, 1.17]), "eef_mat": down}
+    priv["gripper_qpos"] = np.array([0.04, -0.04])  # wide open
+    skill = OpenDrawer("top_level", "open the top drawer", open_sign=-1.0)
+    cmd = skill.step(priv)
+    assert cmd.phase == "approach" and cmd.gripper == 1.0  # closes to half open: clear of the other handles
+    priv["gripper_qpos"] = np.array([0.022, -0.022])
+    assert skill.step(priv).gripper == 0.0  # then holds
+    np.testing.assert_allclose(cmd.pos, [0.03, -0.14 - 0.005 + 0.09, 1.015], atol=1e-9)  # in front of the bar (+y)
+    m = cmd.mat
+    np.testing.assert_allclose(m @ m.T, np.eye(3), atol=1e-9)
+    assert np.linalg.det(m) > 0.99
+    np.testing.assert_allclose(m[:, 2], [0.0, -1.0, 0.0], atol=1e-9)  # pointing into the drawer, level
+    assert abs(m[2, 0]) > 0.999  # fingers close above and below the bar
+    back = _down_from_front(m)
+    np.testing.assert_allclose(back[:, 2], [0.0, 0.0, -1.0], atol=1e-9)
+    assert np.linalg.det(back) > 0.99 and abs(_angle(back @ m.T) - np.pi / 2) < 1e-6  # a quarter turn about the bar
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_expert_opens_the_middle_drawer():
+    from etts.envs.libero.expert import run_episode
+
+    env = LiberoConfig(suite="libero_goal", cameras=()).build()
+    try:
+        out = run_episode(env, "libero_goal/0", 0, 0)  # the middle handle is under the top drawer's
+    finally:
+        env.close()
+    assert out["success"] and out["steps"] < 200
