@@ -30,7 +30,15 @@ from etts.models.critique import critique
 from etts.models.data import Steps
 from etts.train import verifier_data as D
 from etts.train.reasoning_verifier import RVTrainConfig, prepare
-from etts.train.tiny_vlm import config_from_args, fit, prompt_texts, save_fp16, tiny_model, trainer_parser
+from etts.train.tiny_vlm import (
+    config_from_args,
+    corpus_sample,
+    fit,
+    prompt_texts,
+    save_fp16,
+    tiny_model,
+    trainer_parser,
+)
 from etts.types import JointPair
 from etts.verifiers.vlm import VLMAdvisorConfig, VLMFeedbackAdvisor
 
@@ -155,13 +163,13 @@ def build_advisor(
     trained on the prompts and critiques of `reqs` (at `steps`)."""
     from etts.backends.transformers import TransformersBackend
 
-    corpus: list[str] = []
-    if (path is None or not path.is_dir()) and steps is not None and reqs:
+    def corpus() -> list[str]:
+        assert steps is not None
         bare = VLMFeedbackAdvisor(advisor_config(cfg), backend=None)  # type: ignore[arg-type]
-        pick = np.random.default_rng(cfg.seed).permutation(len(reqs))[:400]
-        corpus = prompt_texts([[advisor_prompt(bare, steps, reqs[i])] for i in pick])
-        corpus += [r.target for r in reqs][:2000]
-    model, proc = tiny_model(cfg, path, corpus)
+        texts = prompt_texts([[advisor_prompt(bare, steps, r)] for r in corpus_sample(reqs, cfg.seed)])
+        return texts + [r.target for r in reqs[:2000]]
+
+    model, proc = tiny_model(cfg, path, corpus if steps is not None and reqs else None)
     return VLMFeedbackAdvisor(advisor_config(cfg), TransformersBackend(model, proc))
 
 

@@ -27,7 +27,15 @@ import torch
 
 from etts.models.data import Steps, split_episodes
 from etts.train import verifier_data as D
-from etts.train.tiny_vlm import config_from_args, fit, prompt_texts, save_fp16, tiny_model, trainer_parser
+from etts.train.tiny_vlm import (
+    config_from_args,
+    corpus_sample,
+    fit,
+    prompt_texts,
+    save_fp16,
+    tiny_model,
+    trainer_parser,
+)
 from etts.verifiers.vlm import VLMReasoningVerifier, VLMReasoningVerifierConfig
 
 
@@ -127,23 +135,30 @@ def loss_on(
     yes, no = backend.tokenizer.encode("yes")[0], backend.tokenizer.encode("no")[0]
     target = torch.tensor([yes if e.label else no for e in batch])
     loss = torch.nn.functional.cross_entropy(head(hidden[:, -1]).float(), target)
+    if lm_weight <= 0:
+        return loss
     start, nxt = trace_targets(encs, ids)
     nxt[torch.tensor([not e.label for e in batch])] = -100
-    if lm_weight > 0 and bool((nxt != -100).any()):
+    if bool((nxt != -100).any()):
         logits = head(hidden[:, start:-1]).float()
         loss = loss + lm_weight * torch.nn.functional.cross_entropy(logits.flatten(0, 1), nxt.flatten(), ignore_index=-100)
     return loss
 
 
+def by_step(examples: Sequence[D.Example]) -> dict[int, list[D.Example]]:
+    """`examples` grouped by demo step, in first-seen order."""
+    out: dict[int, list[D.Example]] = {}
+    for e in examples:
+        out.setdefault(e.index, []).append(e)
+    return out
+
+
 def evaluate(verifier: VLMReasoningVerifier, steps: Steps, examples: Sequence[D.Example], k: int) -> dict[str, Any]:
     """Scores every example through `verifier.score` (one call per step) -> AUROC (overall, per
     negative kind, and among the policy's own samples: what E-TTS ranks) and ms per trace."""
-    by_step: dict[int, list[D.Example]] = {}
-    for e in examples:
-        by_step.setdefault(e.index, []).append(e)
     scores, labels, kinds = [], [], []
     t0 = time.perf_counter()
-    for i, group in by_step.items():
+    for i, group in by_step(examples).items():
         p = verifier.score(D.observation(steps, i), steps.instructions[i], [e.reasoning for e in group], D.history(steps, i, k))
         scores += p.tolist()
         labels += [e.label for e in group]
@@ -192,12 +207,12 @@ def build_verifier(
     trained on the prompts of `examples` (at `steps`)."""
     from etts.backends.transformers import TransformersBackend
 
-    corpus: list[str] = []
-    if (path is None or not path.is_dir()) and steps is not None and examples:
+    def corpus() -> list[str]:
+        assert steps is not None
         bare = VLMReasoningVerifier(verifier_config(cfg), backend=None)  # type: ignore[arg-type]
-        pick = np.random.default_rng(cfg.seed).permutation(len(examples))[:400]
-        corpus = prompt_texts(conversations(bare, steps, [examples[i] for i in pick], cfg.history))
-    model, proc = tiny_model(cfg, path, corpus)
+        return prompt_texts(conversations(bare, steps, corpus_sample(examples, cfg.seed), cfg.history))
+
+    model, proc = tiny_model(cfg, path, corpus if steps is not None and examples else None)
     return VLMReasoningVerifier(verifier_config(cfg), TransformersBackend(model, proc, prefix_cache=True))
 
 
@@ -210,10 +225,7 @@ def train(
     A batch is `cfg.batch` demo steps with all their traces: sound and unsound traces of the
     same scene and history side by side, so the gradient sees what separates them.
     """
-    by_step: dict[int, list[D.Example]] = {}
-    for e in examples:
-        by_step.setdefault(e.index, []).append(e)
-    groups = list(by_step.values())
+    groups = list(by_step(examples).values())
     return fit(
         verifier.backend, groups,
         lambda batch: loss_on(verifier, steps, [e for g in batch for e in g], cfg.history, cfg.lm_weight), cfg, out, log,

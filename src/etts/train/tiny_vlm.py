@@ -38,22 +38,31 @@ class LoopConfig(Protocol):
     seed: int
 
 
-def tiny_model(cfg: LoopConfig, path: Path | None = None, corpus: Sequence[str] = ()) -> tuple[Any, Any]:
+def tiny_model(
+    cfg: LoopConfig, path: Path | None = None, corpus: Callable[[], Sequence[str]] | None = None
+) -> tuple[Any, Any]:
     """(model, processor): the one saved at `path` when it exists, else a fresh tiny Qwen2.5-VL
-    whose `cfg.vocab`-token BPE is also trained on `corpus` (the trainer's domain text)."""
+    whose `cfg.vocab`-token BPE is also trained on `corpus()` (the trainer's domain text; only
+    built for a fresh model)."""
     from etts.models.tiny import build_tiny_vlm, load_tiny
 
     if path is not None and path.is_dir():
         return load_tiny(path)
     return build_tiny_vlm(
-        hidden=cfg.hidden, layers=cfg.layers, seed=cfg.seed, max_pixels=cfg.max_pixels, vocab_size=cfg.vocab, corpus=corpus
+        hidden=cfg.hidden, layers=cfg.layers, seed=cfg.seed, max_pixels=cfg.max_pixels, vocab_size=cfg.vocab,
+        corpus=corpus() if corpus is not None else (),
     )
 
 
-def prompt_texts(convs: Sequence[Any], limit: int = 400) -> list[str]:
-    """The text parts of the first `limit` conversations (a tokenizer corpus)."""
+def corpus_sample(items: Sequence[T], seed: int, n: int = 400) -> list[T]:
+    """`n` of `items` in a seeded random order: the examples whose prompts train a tokenizer."""
+    return [items[i] for i in np.random.default_rng(seed).permutation(len(items))[:n]]
+
+
+def prompt_texts(convs: Sequence[Any]) -> list[str]:
+    """The text parts of the conversations `convs` (a tokenizer corpus)."""
     out = []
-    for conv in list(convs)[:limit]:
+    for conv in convs:
         for msg in conv:
             content = msg.content if isinstance(msg.content, (list, tuple)) else [msg.content]
             out += [c for c in content if isinstance(c, str)]
