@@ -171,7 +171,8 @@ def test_plan_opens_a_drawer_once_when_the_goal_asks_twice():
 
 
 def test_open_drawer_approaches_the_bar_from_the_front_level():
-    from etts.envs.libero.skills_goal import OpenDrawer, _angle, _down_from_front
+    from etts.envs.libero.skills import rot_angle
+    from etts.envs.libero.skills_goal import OpenDrawer, _down_from_front
 
     bar = _box_object(np.array([0.03, -0.14, 1.015]), np.eye(3), np.array([0.044, 0.008, 0.008]))
     face = _box_object(np.array([0.02, -0.165, 1.02]), np.eye(3), np.array([0.109, 0.003, 0.034]))
@@ -192,7 +193,7 @@ def test_open_drawer_approaches_the_bar_from_the_front_level():
     assert abs(m[2, 0]) > 0.999  # fingers close above and below the bar
     back = _down_from_front(m)
     np.testing.assert_allclose(back[:, 2], [0.0, 0.0, -1.0], atol=1e-9)
-    assert np.linalg.det(back) > 0.99 and abs(_angle(back @ m.T) - np.pi / 2) < 1e-6  # a quarter turn about the bar
+    assert np.linalg.det(back) > 0.99 and abs(rot_angle(back @ m.T) - np.pi / 2) < 1e-6  # a quarter turn about the bar
 
 
 @pytest.mark.sim

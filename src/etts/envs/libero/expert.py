@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from etts.envs.libero.plan import plan_for
-from etts.envs.libero.skills import Command, Skill
+from etts.envs.libero.skills import Command, Skill, rot_angle
 from etts.types import Observation
 
 POS_SCALE = 0.05  # metres per unit of action (OSC_POSE output_max)
@@ -24,8 +24,7 @@ OPEN, CLOSE = -1.0, 1.0
 
 def rot_log(r: np.ndarray) -> np.ndarray:
     """Axis-angle vector of rotation matrix `r`."""
-    cos = np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0)
-    angle = np.arccos(cos)
+    angle = rot_angle(r)
     if angle < 1e-6:
         return np.zeros(3)
     axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])

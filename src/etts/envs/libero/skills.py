@@ -45,6 +45,11 @@ class Skill:
         return [self.name]
 
 
+def rot_angle(r: np.ndarray) -> float:
+    """Rotation angle of rotation matrix `r` (radians, in [0, pi])."""
+    return float(np.arccos(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0)))
+
+
 def _extent(o: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     return o["aabb"][0], o["aabb"][1]
 

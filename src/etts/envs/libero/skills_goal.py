@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from etts.envs.libero.scene import display_name
-from etts.envs.libero.skills import CLOSE, OPEN, Command, Skill, _boxes
+from etts.envs.libero.skills import CLOSE, OPEN, Command, Skill, _boxes, rot_angle
 
 
 def _rz(angle: float) -> np.ndarray:
@@ -29,11 +29,6 @@ class _Phased(Skill):
 
     def subtasks(self) -> list[str]:
         return [self.name]
-
-
-def _angle(r: np.ndarray) -> float:
-    """Rotation angle of rotation matrix `r` (radians)."""
-    return float(np.arccos(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0)))
 
 
 def _front_frame(out: np.ndarray, current: np.ndarray) -> np.ndarray:
@@ -105,7 +100,7 @@ class OpenDrawer(_Phased):
         opened = self.open_sign * float(priv["joints"][self.joint]["qpos"])
         if self.phase == "approach":
             front = g + self.dir * 0.09
-            aligned = _angle(mat @ np.asarray(priv["eef_mat"]).T) < 0.15
+            aligned = rot_angle(mat @ np.asarray(priv["eef_mat"]).T) < 0.15
             if (np.linalg.norm(front - eef) < 0.015 and aligned) or self.t > 80:
                 self._to("reach")
             return Command(front, _half_open(priv), "approach", mat=mat)
@@ -134,7 +129,7 @@ class OpenDrawer(_Phased):
             return Command(off, OPEN, "retreat", mat=mat)
         down = _down_from_front(mat)
         up = off + np.array([0.0, 0.0, 0.12])
-        if (np.linalg.norm(up - eef) < 0.03 and _angle(down @ np.asarray(priv["eef_mat"]).T) < 0.2) or self.t > 40:
+        if (np.linalg.norm(up - eef) < 0.03 and rot_angle(down @ np.asarray(priv["eef_mat"]).T) < 0.2) or self.t > 40:
             self.done = True
         return Command(up, OPEN, "retreat", mat=down)
 
