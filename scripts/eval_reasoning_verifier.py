@@ -1,0 +1,41 @@
+"""Held-out AUROC of a reasoning-verifier folder (default: the shipped one) on a trainer run's
+held-out examples, through `etts.train.reasoning_verifier.evaluate`.
+
+Usage: python scripts/eval_reasoning_verifier.py --demos DIR --cache steps128.npz \
+           --examples RUN/examples_test.jsonl [--model etts:weights/reasoning_verifier]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from etts.models.data import split_episodes
+from etts.train import reasoning_verifier as R
+from etts.train import verifier_data as D
+from etts.weights import resolve
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--demos", required=True)
+    p.add_argument("--cache", default="")
+    p.add_argument("--examples", required=True, help="examples_test.jsonl of the trainer's run folder")
+    p.add_argument("--model", default="etts:weights/reasoning_verifier")
+    args = p.parse_args()
+    torch.set_num_threads(1)
+    cfg = R.RVTrainConfig()
+    steps = D.load_steps_cached(args.demos, args.cache or None)
+    _, test = split_episodes(steps, cfg.held_out, np.random.default_rng(cfg.seed))
+    verifier = R.build_verifier(cfg, Path(resolve(args.model)))
+    m = R.evaluate(verifier, test, D.load_examples(args.examples), cfg.history)
+    print(json.dumps({k: m[k] for k in ("auroc", "auroc_policy_samples", "auroc_per_negative", "n", "n_policy_samples")}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
