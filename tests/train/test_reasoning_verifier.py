@@ -76,6 +76,31 @@ def test_cli_writes_summary_and_resumes(tmp_path, steps, capsys):
     assert json.loads((out / "summary.json").read_text())["steps"] == 3
 
 
+def test_cli_init_fine_tunes_a_model_folder_and_a_resume_ignores_it(tmp_path, steps, capsys):
+    import torch
+
+    cache = tmp_path / "steps.npz"
+    np.savez(cache, agentview=steps.agentview, wrist=steps.wrist, state=steps.state, actions=steps.actions,
+             episode=steps.episode, instructions=np.array(steps.instructions),
+             labels=np.array([json.dumps(x) for x in steps.labels]))
+    common = ["--demos", "unused", "--cache", str(cache), "--hidden", "32", "--layers", "1", "--history", "1",
+              "--stride", "4", "--test-stride", "4", "--held-out", "0.5", "--batch", "4"]
+    assert RV.main([*common, "--out", str(tmp_path / "a"), "--max-steps", "2"]) == 0
+    init = tmp_path / "a" / "model"
+    # a different hidden size on the command line: the init folder's architecture and tokenizer win
+    assert RV.main([*common, "--out", str(tmp_path / "b"), "--init", str(init), "--hidden", "48", "--max-steps", "0"]) == 0
+    a = RV.build_verifier(CFG, init).backend
+    b = RV.build_verifier(CFG, tmp_path / "b" / "model").backend
+    assert b.model.config.to_dict()["text_config"]["hidden_size"] == 32
+    assert a.processor.tokenizer.get_vocab() == b.processor.tokenizer.get_vocab()
+    for (name, pa), pb in zip(a.model.state_dict().items(), b.model.state_dict().values(), strict=True):
+        torch.testing.assert_close(pa, pb, msg=name)
+    assert RV.main([*common, "--out", str(tmp_path / "b"), "--init", str(tmp_path / "missing"), "--max-steps", "1"]) == 0
+    assert '"resumed_at_step": 0' in capsys.readouterr().out  # its own checkpoint, not --init
+    with pytest.raises(FileNotFoundError, match="not a model folder"):
+        RV.main([*common, "--out", str(tmp_path / "c"), "--init", str(tmp_path / "missing")])
+
+
 def test_the_language_model_loss_covers_only_the_judged_trace_of_sound_examples(steps):
     import torch
 

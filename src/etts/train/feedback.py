@@ -36,6 +36,7 @@ from etts.train.tiny_vlm import (
     fit,
     prompt_texts,
     save_fp16,
+    start_from,
     tiny_model,
     trainer_parser,
 )
@@ -207,7 +208,7 @@ def main(argv: list[str]) -> int:
     test_req = [test_all[i] for i in sorted(pick)]
     data_s = time.perf_counter() - t_start
     print(json.dumps({"train_requests": len(train_req), "test_requests": len(test_req), "data_s": round(data_s, 1)}), flush=True)
-    advisor = build_advisor(cfg, out / "ckpt" / "model", train_steps, train_req)
+    advisor = build_advisor(cfg, start_from(out, args.init), train_steps, train_req)
     state = train(advisor, train_steps, train_req, cfg, out, log=True)
     backend: Any = advisor.backend
     save_fp16(backend.model, backend.processor, out / "model")

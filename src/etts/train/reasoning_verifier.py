@@ -33,6 +33,7 @@ from etts.train.tiny_vlm import (
     fit,
     prompt_texts,
     save_fp16,
+    start_from,
     tiny_model,
     trainer_parser,
 )
@@ -246,7 +247,7 @@ def main(argv: list[str]) -> int:
     train_steps, test_steps, train_ex, test_ex = prepare(args.demos, args.policy, out, cfg, args.cache or str(out / "steps128.npz"))
     data_s = time.perf_counter() - t_start
     print(json.dumps({"train_examples": len(train_ex), "test_examples": len(test_ex), "data_s": round(data_s, 1)}), flush=True)
-    verifier = build_verifier(cfg, out / "ckpt" / "model", train_steps, train_ex)
+    verifier = build_verifier(cfg, start_from(out, args.init), train_steps, train_ex)
     state = train(verifier, train_steps, train_ex, cfg, out, log=True)
     backend: Any = verifier.backend
     save_fp16(backend.model, backend.processor, out / "model")

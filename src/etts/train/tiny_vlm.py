@@ -54,6 +54,21 @@ def tiny_model(
     )
 
 
+def start_from(out: Path, init: str = "") -> Path:
+    """The model folder a trainer starts from: its own checkpoint when resuming, else `init`
+    (a model folder or an `etts:` path, fine-tuned), else `out/ckpt/model`, which does not
+    exist yet, so a fresh model is built."""
+    from etts.weights import resolve
+
+    ckpt = out / "ckpt" / "model"
+    if ckpt.is_dir() or not init:
+        return ckpt
+    path = Path(resolve(init))
+    if not (path / "config.json").is_file():
+        raise FileNotFoundError(f"--init {init}: not a model folder (no config.json in {path})")
+    return path
+
+
 def corpus_sample(items: Sequence[T], seed: int, n: int = 400) -> list[T]:
     """`n` of `items` in a seeded random order: the examples whose prompts train a tokenizer."""
     return [items[i] for i in np.random.default_rng(seed).permutation(len(items))[:n]]
@@ -134,6 +149,8 @@ def trainer_parser(prog: str, description: str, policy_help: str, defaults: Any)
     ap.add_argument("--policy", default="", help=policy_help)
     ap.add_argument("--out", required=True, help="run folder (resumed when it holds a checkpoint)")
     ap.add_argument("--cache", default="", help="npz cache of the loaded demo steps (default: <out>/steps128.npz)")
+    ap.add_argument("--init", default="", help="fine-tune this model folder (e.g. etts:weights/reasoning_verifier) "
+                    "instead of a fresh tiny model; its tokenizer is kept (ignored when the run folder has a checkpoint)")
     add_config_flags(ap, defaults)
     return ap
 
