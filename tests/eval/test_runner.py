@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from etts.cli import main
+from etts.config import ConfigError
 from etts.eval.runner import EpisodeWorker, run_local
 from etts.eval.spec import load_plan
 from etts.eval.store import ResultsStore
@@ -185,6 +186,17 @@ def test_jobs_run_episode_major_and_skip_done(tmp_path):
     assert len(jobs) == 10 * 2 * 2 - 1
     assert [j.episode for j in jobs[:19]] == [0] * 19 and jobs[0].arm == "best_of_n"
     assert [(j.arm, j.spec.name) for j in jobs[9:11]] == [("base", "tabletop/1"), ("best_of_n", "tabletop/1")]
+
+
+def test_first_episode_offsets_the_init_states_and_the_videos_follow(tmp_path):
+    from etts.eval.runner import plan_jobs
+
+    plan = load_plan("tabletop_table", ["tasks=[tabletop/0]", "first_episode=40", "videos=1"], episodes=2)
+    jobs = plan_jobs(plan, EpisodeWorker(plan.arms).tasks, set())
+    assert sorted({j.episode for j in jobs}) == [40, 41]
+    assert {j.episode for j in jobs if j.record_video} == {40}
+    with pytest.raises(ConfigError, match="first_episode"):
+        load_plan("tabletop_table", ["first_episode=-1"])
 
 
 def test_progress_line_shows_running_success_per_arm():

@@ -197,8 +197,9 @@ def plan_jobs(
     jobs = []
     for arm, cfg in plan.arms.items():
         for ti, spec in tasks(arm):
-            for ep in range(cfg.episodes):
-                job = Job(arm, ti, spec, ep, cfg.seed, ep < cfg.videos, cfg.video_fps)
+            for k in range(cfg.episodes):
+                ep = cfg.first_episode + k
+                job = Job(arm, ti, spec, ep, cfg.seed, k < cfg.videos, cfg.video_fps)
                 if job.key not in done:
                     jobs.append(job)
     order = {a: i for i, a in enumerate(plan.arms)}

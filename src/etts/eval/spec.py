@@ -85,6 +85,8 @@ class RunConfig:
         name: run name (default output directory `runs/<name>`).
         tasks: task names to run; empty means every task of the env.
         episodes: episodes per task (episode k uses init state / layout k).
+        first_episode: index of the first episode, so a run can use init states that another
+            never does (tune on 40-49, report on 0-9).
         seed: master seed; per-episode env and policy seeds derive from (seed, task, episode).
         max_steps: overrides the env's per-task step limit when set.
         out: output directory (default `runs/<name>`).
@@ -108,6 +110,7 @@ class RunConfig:
     strategy: StrategyConfig = field(default_factory=EttsConfig)
     tasks: list[str] = field(default_factory=list)
     episodes: int = knob(5, ge=1)
+    first_episode: int = knob(0, ge=0, doc="episodes first_episode .. first_episode + episodes - 1 (init state indices)")
     seed: int = 42
     max_steps: int | None = knob(None, ge=1)
     out: str | None = None
