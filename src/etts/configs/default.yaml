@@ -4,7 +4,7 @@
 # `etts run libero_object_full` is the larger preset (50 init states, every ablation row).
 include: libero_object.yaml
 name: default
-episodes: 6
+episodes: 2
 baseline: base
 arms:
   - {name: base, include: [strategies/base.yaml]}

@@ -1,4 +1,4 @@
-# The paper's ablation rows on the default's episodes (LIBERO-Object tasks 0-1, init states 0-5):
+# The paper's ablation rows on the default's episodes (the 10 LIBERO-Object tasks, init states 0-1):
 # each arm is the default's `etts` arm with one module switched off (the same rows as
 # libero_object_full, which runs them on 50 init states). ~20 min on 2 Ray workers.
 include: default.yaml

@@ -30,6 +30,7 @@ action_verifier:
   type: reward_model
   path: etts:weights/action_verifier
   use_reasoning: false  # trained on (image, instruction, action) only
-# the policy was trained on these two tasks (see docs/embedded-default.md)
-tasks: [libero_object/0, libero_object/1]
+# All 10 tasks (the policy was trained on all of them; the verifiers and the advisor on the demos of
+# tasks 0, 1, 2, 4, 7 and 9: docs/embedded-default.md).
+tasks: []
 include: strategies/etts_embedded.yaml

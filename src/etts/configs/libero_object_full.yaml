@@ -1,8 +1,6 @@
 # The larger preset: the default's models on 50 bundled init states per task, with every strategy
 # and every ablation row of the paper's table (each = etts with the one knob of ablations/<row>.yaml) (E-TTS at the embedded budget; `etts_paper` = the
 # paper's M=N=20, Δ=10). Hours on 2 cores; use `--runner ray --workers N` on a bigger machine.
-# Tasks 0 and 1 (the shipped policy was trained on those); `--set 'tasks=[]'` runs all 10 tasks
-# once the policy is retrained on all of them (docs/embedded-default.md).
 include: libero_object.yaml
 name: libero_object_full
 episodes: 50
