@@ -199,6 +199,17 @@ def test_first_episode_offsets_the_init_states_and_the_videos_follow(tmp_path):
         load_plan("tabletop_table", ["first_episode=-1"])
 
 
+def test_a_set_that_an_arms_presets_replace_is_reported_with_those_arms(capsys):
+    from etts.eval.spec import shadowed_warnings
+
+    plan = load_plan("default", ["strategy.threshold=0.8", "first_episode=3"])
+    assert plan.shadowed == {"strategy.threshold": ["base", "base_greedy", "best_of_n", "robomonkey", "etts"]}
+    assert "does not reach any arm" in shadowed_warnings(plan)[0]
+    assert load_plan("default", ["all_arms.max_steps=100", "first_episode=3"]).shadowed == {}
+    assert main(["config", "default", "--set", "strategy.threshold=0.8"]) == 0
+    assert "etts: warning: --set strategy.threshold does not reach any arm" in capsys.readouterr().err
+
+
 def test_progress_line_shows_running_success_per_arm():
     from etts.eval.progress import Progress
     from etts.eval.store import EpisodeKey, EpisodeResult

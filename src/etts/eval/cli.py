@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import Any
 
 import yaml
 
@@ -34,6 +35,13 @@ def _fail(e: Exception) -> int:
     return 2
 
 
+def _warn_shadowed(plan: Any) -> None:
+    from etts.eval.spec import shadowed_warnings
+
+    for line in shadowed_warnings(plan):
+        print(f"etts: warning: {line}", file=sys.stderr)
+
+
 def run_main(argv: list[str]) -> int:
     """`etts run [CONFIG] [--set K=V]... [--out DIR] [--episodes N] [--runner local|ray] [--workers N] [--resume]`."""
     p = argparse.ArgumentParser(prog="etts run", description="Run every arm of a config, print the table, write the report.")
@@ -58,6 +66,7 @@ def run_main(argv: list[str]) -> int:
         plan = load_plan(args.config, overrides, episodes=args.episodes, out=args.out)
     except (ConfigError, RegistryError) as e:
         return _fail(e)
+    _warn_shadowed(plan)
     out = plan.base.out_dir()
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.yaml").write_text(yaml.safe_dump(resolved_dict(plan), sort_keys=False))
@@ -120,6 +129,7 @@ def config_main(argv: list[str]) -> int:
         plan = load_plan(args.config, args.overrides)
     except (ConfigError, RegistryError) as e:
         return _fail(e)
+    _warn_shadowed(plan)
     data = resolved_dict(plan)
     print(json.dumps(data, indent=2) if args.json else yaml.safe_dump(data, sort_keys=False), end="")
     return 0

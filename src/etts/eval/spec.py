@@ -134,6 +134,9 @@ class RunPlan:
     arms: dict[str, RunConfig]
     raw: dict[str, Any]
     meta: dict[str, ArmMeta] = field(default_factory=dict)
+    #: `--set` keys that some arms do not get (their presets replace the value, or their strategy
+    #: has no such knob), with those arms: `etts run` and `etts config` warn about them.
+    shadowed: dict[str, list[str]] = field(default_factory=dict)
 
     @property
     def baseline(self) -> str:
@@ -166,9 +169,11 @@ def load_plan(config: str | Path, overrides: list[str] | None = None, episodes: 
     """Loads a YAML config, applies `--set` overrides, expands sweeps, validates the base and every arm."""
     raw = load_yaml(config)
     config_dir = resolve_config_path(config).resolve().parent
+    given: dict[str, Any] = {}
     for ov in overrides or []:
         key, value = parse_override(ov)
         raw = set_dotted(raw, key, value)
+        given[key] = value
     if episodes is not None:
         raw["episodes"] = episodes
     if out is not None:
@@ -178,6 +183,7 @@ def load_plan(config: str | Path, overrides: list[str] | None = None, episodes: 
     common = expand_dotted(base.all_arms)
     arms: dict[str, RunConfig] = {}
     meta: dict[str, ArmMeta] = {}
+    shadowed: dict[str, list[str]] = {}
     for arm in base.arms or [ArmConfig(name=base.strategy.type)]:
         try:
             merged = base_raw
@@ -185,6 +191,9 @@ def load_plan(config: str | Path, overrides: list[str] | None = None, episodes: 
                 merged = deep_merge(merged, load_yaml(inc, config_dir))
             merged = deep_merge(merged, common)
             merged = deep_merge(merged, expand_dotted(arm.set))
+            for key, value in given.items():
+                if key.split(".")[0] not in ("arms", "all_arms", "sweep") and _get_dotted(merged, key) != value:
+                    shadowed.setdefault(key, []).append(arm.name)
             grid = {**base.sweep, **arm.sweep}
             group = arm.group or ("sweep" if grid else _infer_group(arm.include))
             for point in expand_sweep(grid):
@@ -195,12 +204,35 @@ def load_plan(config: str | Path, overrides: list[str] | None = None, episodes: 
                 meta[name] = ArmMeta(group=group, family=arm.name, sweep=dict(point.values))
         except ConfigError as e:
             raise ConfigError(f"arm {arm.name!r}: {e}") from None
-    plan = RunPlan(base=base, arms=arms, raw=raw, meta=meta)
+    plan = RunPlan(base=base, arms=arms, raw=raw, meta=meta, shadowed=shadowed)
     for key in ("baseline", "reference"):
         name = getattr(base, key)
         if name is not None and name not in arms:
             raise ConfigError(f"{key}: no arm named {name!r} (arms: {', '.join(arms)})")
     return plan
+
+
+_MISSING = object()
+
+
+def _get_dotted(data: Any, dotted: str) -> Any:
+    for part in dotted.split("."):
+        if not isinstance(data, dict) or part not in data:
+            return _MISSING
+        data = data[part]
+    return data
+
+
+def shadowed_warnings(plan: RunPlan) -> list[str]:
+    """One line per `--set` key that some arms do not get, naming them and the way to reach them."""
+    out = []
+    for key, names in plan.shadowed.items():
+        everyone = len(names) == len(plan.base.arms or [None])
+        who = "any arm" if everyone else "arm" + ("s " if len(names) > 1 else " ") + ", ".join(names)
+        out.append(f"--set {key} does not reach {who} (a preset of the arm sets it, or its strategy has no "
+                   f"such knob); set it in the arm's `set:` in the config, or pass --set all_arms.{key}=... "
+                   "to set it after every arm's presets")
+    return out
 
 
 def _infer_group(include: list[str]) -> str:
