@@ -167,3 +167,14 @@ def test_default_ablations_are_the_full_presets_rows_on_the_default_episodes():
     assert small.base.episodes == default.base.episodes and small.base.tasks == default.base.tasks
     a, b = to_dict(small.arms["etts"]), to_dict(default.arms["etts"])
     assert {k for k in a if a[k] != b.get(k)} <= {"name", "out", "baseline"}
+
+
+def test_default_tune_runs_the_default_etts_on_init_states_the_default_never_uses():
+    from etts.config import to_dict
+
+    tune, default = load_plan("default_tune"), load_plan("default")
+    first, last = tune.base.first_episode, tune.base.first_episode + tune.base.episodes
+    assert default.base.first_episode + default.base.episodes <= first < last
+    a, b = to_dict(tune.arms["etts"]), to_dict(default.arms["etts"])
+    assert {k for k in a if a[k] != b.get(k)} <= {"name", "out", "baseline", "first_episode"}
+    assert tune.arms["etts_eta08"].strategy.threshold == 0.8 and tune.arms["etts_eps0"].strategy.epsilon == 0.0
