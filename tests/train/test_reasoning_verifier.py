@@ -59,11 +59,12 @@ def test_training_on_a_separable_set_raises_auroc_and_the_saved_folder_scores_th
     np.testing.assert_allclose(loaded.score(*args), v.score(*args), atol=0.02)
 
 
+def _cache(tmp_path, steps):
+    return D.save_steps_cache(steps, tmp_path / "steps.npz")
+
+
 def test_cli_writes_summary_and_resumes(tmp_path, steps, capsys):
-    cache = tmp_path / "steps.npz"
-    np.savez(cache, agentview=steps.agentview, wrist=steps.wrist, state=steps.state, actions=steps.actions,
-             episode=steps.episode, instructions=np.array(steps.instructions),
-             labels=np.array([json.dumps(x) for x in steps.labels]))
+    cache = _cache(tmp_path, steps)
     out = tmp_path / "run"
     common = ["--demos", "unused", "--out", str(out), "--cache", str(cache), "--hidden", "32", "--layers", "1",
               "--history", "1", "--stride", "4", "--test-stride", "4", "--held-out", "0.5", "--batch", "4"]
@@ -79,10 +80,7 @@ def test_cli_writes_summary_and_resumes(tmp_path, steps, capsys):
 def test_cli_init_fine_tunes_a_model_folder_and_a_resume_ignores_it(tmp_path, steps, capsys):
     import torch
 
-    cache = tmp_path / "steps.npz"
-    np.savez(cache, agentview=steps.agentview, wrist=steps.wrist, state=steps.state, actions=steps.actions,
-             episode=steps.episode, instructions=np.array(steps.instructions),
-             labels=np.array([json.dumps(x) for x in steps.labels]))
+    cache = _cache(tmp_path, steps)
     common = ["--demos", "unused", "--cache", str(cache), "--hidden", "32", "--layers", "1", "--history", "1",
               "--stride", "4", "--test-stride", "4", "--held-out", "0.5", "--batch", "4"]
     assert RV.main([*common, "--out", str(tmp_path / "a"), "--max-steps", "2"]) == 0

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
 from etts.types import Observation
 
@@ -103,7 +104,8 @@ def load_steps(paths: Sequence[str] | str, image_size: int = 64, max_demos: int 
     instructions: list[str] = []
     labels: list[dict[str, Any]] = []
     ep = 0
-    for path in _progress(paths):
+    # a bar on stderr when there are several files (reading 1,000 demos takes minutes)
+    for path in tqdm(paths, desc="loading demos", unit="file", disable=len(paths) < 2):
         for k, demo in enumerate(read_demos(path)):
             if max_demos is not None and k >= max_demos:
                 break
@@ -121,17 +123,6 @@ def load_steps(paths: Sequence[str] | str, image_size: int = 64, max_demos: int 
             ep += 1
     arrays = {k: np.concatenate(v) for k, v in cols.items()}
     return Steps(instructions=instructions, labels=labels, meta={"files": list(paths), "episodes": ep}, **arrays)
-
-
-def _progress(paths: Sequence[str]) -> Any:
-    """`paths` with a progress bar on stderr when there are several (reading 1,000 demos takes minutes)."""
-    if len(paths) < 2:
-        return paths
-    try:
-        from tqdm import tqdm
-    except ImportError:  # pragma: no cover - tqdm comes with the hf extra
-        return paths
-    return tqdm(paths, desc="loading demos", unit="file")
 
 
 def split_episodes(steps: Steps, held_out: float, rng: np.random.Generator) -> tuple[Steps, Steps]:

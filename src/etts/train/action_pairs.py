@@ -22,6 +22,7 @@ import time
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
 from etts.models.data import Steps, step_observation
 from etts.train.pairs import PreferenceData, candidates_around, make_pairs, normalized_rmse
@@ -66,7 +67,7 @@ def build_action_pairs(
     high = np.ones(dim) if high is None else np.asarray(high, np.float64)
     states = pick_states(steps.episode, steps_per_episode, rng)
     cands, errs, texts, pairs = [], [], [], []
-    for s, i in enumerate(_progress(states, progress)):
+    for s, i in enumerate(tqdm(states, desc="action pairs", unit="state", disable=not progress)):
         if hasattr(policy, "reset"):
             policy.reset()
         expert = steps.actions[i].astype(np.float64)
@@ -86,16 +87,6 @@ def build_action_pairs(
         sources=np.tile(np.r_[np.full(samples, POLICY), np.full(expert_samples, EXPERT)], (len(states), 1)),
         reasoning=np.asarray(texts, dtype=str),
     )
-
-
-def _progress(items: np.ndarray, on: bool) -> Any:
-    if not on:
-        return items
-    try:
-        from tqdm import tqdm
-    except ImportError:  # pragma: no cover - tqdm comes with the hf extra
-        return items
-    return tqdm(items, desc="action pairs", unit="state")
 
 
 def main(argv: list[str]) -> int:

@@ -269,12 +269,18 @@ def load_steps_cached(demos: str, cache: str | Path | None, image_size: int = 12
             )
     s = load_steps(demos, image_size=image_size)
     if cache is not None:
-        Path(cache).parent.mkdir(parents=True, exist_ok=True)
-        np.savez(
-            cache, agentview=s.agentview, wrist=s.wrist, state=s.state, actions=s.actions, episode=s.episode,
-            instructions=np.array(s.instructions), labels=np.array([json.dumps(lab) for lab in s.labels]),
-        )
+        save_steps_cache(s, cache)
     return s
+
+
+def save_steps_cache(s: Steps, cache: str | Path) -> Path:
+    """Writes `s` as the `.npz` that `load_steps_cached` reads back."""
+    Path(cache).parent.mkdir(parents=True, exist_ok=True)
+    np.savez(
+        cache, agentview=s.agentview, wrist=s.wrist, state=s.state, actions=s.actions, episode=s.episode,
+        instructions=np.array(s.instructions), labels=np.array([json.dumps(lab) for lab in s.labels]),
+    )
+    return Path(cache)
 
 
 def sample_indices(steps: Steps, stride: int, rng: np.random.Generator) -> np.ndarray:
