@@ -101,7 +101,7 @@ def test_train_resumes_from_checkpoint(tmp_path, monkeypatch):
     args = argparse.Namespace(
         demos="unused", out=str(tmp_path / "run"), epochs=2, max_minutes=1e9, batch=16, lr=1e-3,
         image_size=16, channels=8, hidden=32, p_feedback=0.25, shift=1, held_out=0.25, eval_every=1,
-        threads=1, seed=0, obs_bottleneck=128, export="",
+        threads=1, seed=0, obs_bottleneck=128, export="", init="",
     )
     first = train_policy.train(args)
     assert first["epochs"] == 2 and (tmp_path / "run" / "model" / "model.safetensors").is_file()
@@ -109,6 +109,38 @@ def test_train_resumes_from_checkpoint(tmp_path, monkeypatch):
     second = train_policy.train(args)
     state = torch.load(tmp_path / "run" / "trainer_state.pt", weights_only=False)
     assert second["epochs"] == 3 and [r["epoch"] for r in state["history"]] == [1, 2, 3]
+
+
+def test_train_init_fine_tunes_a_checkpoint_and_rejects_labels_outside_its_vocabulary(tmp_path, monkeypatch):
+    from etts.train import policy as train_policy
+
+    s = synthetic.steps(n=40)
+    init = random_model(Vocab.from_labels(s.labels), seed=5, image_size=16, channels=8, hidden=32)
+    save_model(init, tmp_path / "init")
+    sizes = []
+    monkeypatch.setattr(train_policy, "load_steps", lambda *a, **k: sizes.append(k["image_size"]) or s)
+    args = argparse.Namespace(
+        demos="unused", out=str(tmp_path / "ft"), epochs=1, max_minutes=1e9, batch=16, lr=0.0,
+        image_size=64, channels=4, hidden=16, p_feedback=0.0, shift=0, held_out=0.25, eval_every=1,
+        threads=1, seed=0, obs_bottleneck=128, export="", init=str(tmp_path / "init"),
+    )
+    train_policy.train(args)  # lr 0: the weights stay the checkpoint's; its sizes win over the flags
+    tuned = load_model(tmp_path / "ft" / "model")
+    assert sizes == [16] and tuned.config == init.config and tuned.vocab == init.vocab
+    for (k, a), (_, b) in zip(init.state_dict().items(), tuned.state_dict().items(), strict=True):
+        assert torch.allclose(a, b), k
+    state = torch.load(tmp_path / "ft" / "trainer_state.pt", weights_only=False)
+    assert state["init"] == str(tmp_path / "init")
+
+    narrow = Vocab.from_labels(s.labels)
+    narrow.fields["subtask"] = narrow.fields["subtask"][:2]
+    save_model(random_model(narrow, seed=5, image_size=16, channels=8, hidden=32), tmp_path / "narrow")
+    args.out, args.init = str(tmp_path / "ft2"), str(tmp_path / "narrow")
+    with pytest.raises(ValueError, match="vocabulary lacks.*subtask="):
+        train_policy.train(args)
+    args.out, args.init = str(tmp_path / "ft3"), str(tmp_path / "missing")
+    with pytest.raises(FileNotFoundError, match="not a reasoning-VLA checkpoint"):
+        train_policy.train(args)
 
 
 def test_directive_drops_negated_clauses_so_bag_of_words_keeps_the_direction():

@@ -26,6 +26,7 @@ from etts.models.critique import critique
 from etts.models.data import Steps, load_steps, split_episodes
 from etts.models.reasoning_vla import ReasoningVLA, ReasoningVLAConfig
 from etts.models.vocab import REASONING_FIELDS, Vocab, encode_labels
+from etts.weights import resolve
 
 
 class Batches:
@@ -121,17 +122,34 @@ def evaluate(model: ReasoningVLA, data: Batches, batch: int = 256, seed: int = 0
     return {k: round(v / max(n, 1), 5) for k, v in sums.items()}
 
 
+def check_vocab(vocab: Vocab, labels: list[dict[str, Any]], init: str) -> None:
+    """Fine-tuning keeps the checkpoint's heads, so every label value must already be in its vocabulary."""
+    missing = sorted({f"{f}={lab.get(f)!r}" for lab in labels for f in REASONING_FIELDS if vocab.index(f, lab.get(f)) == 0})
+    objects = sorted({name for lab in labels for name in lab.get("boxes", {})} - set(vocab.objects))
+    if missing or objects:
+        raise ValueError(f"--init {init}: the demos have reasoning labels its vocabulary lacks "
+                         f"({', '.join([*missing[:5], *(f'object {o!r}' for o in objects[:5])])}"
+                         f"{' ...' if len(missing) + len(objects) > 10 else ''}); train from scratch instead")
+
+
 def train(args: argparse.Namespace) -> dict[str, Any]:
     """Trains (or resumes) and returns the summary written to `<out>/summary.json`."""
     torch.set_num_threads(args.threads)
     out = Path(args.out)
     rng = np.random.default_rng(args.seed)
-    steps = load_steps(args.demos, image_size=args.image_size)
-    train_steps, test_steps = split_episodes(steps, args.held_out, np.random.default_rng(args.seed))
     state_file = out / "trainer_state.pt"
-    if state_file.is_file():
+    resuming = state_file.is_file()
+    # fine-tuning keeps the checkpoint's architecture, vocabulary and state normalisation
+    init = None if resuming or not args.init else load_model(resolve(args.init)).train()
+    image_size = init.config.image_size if init is not None else args.image_size
+    steps = load_steps(args.demos, image_size=image_size)
+    train_steps, test_steps = split_episodes(steps, args.held_out, np.random.default_rng(args.seed))
+    if resuming:
         model = load_model(out / "model").train()
         ts = torch.load(state_file, weights_only=False)
+    elif init is not None:
+        check_vocab(init.vocab, train_steps.labels, args.init)
+        model, ts = init, {"epoch": 0, "history": [], "wall_s": 0.0, "init": args.init}
     else:
         st = train_steps.state
         cfg = ReasoningVLAConfig(image_size=args.image_size, channels=args.channels, hidden=args.hidden,
@@ -203,6 +221,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--eval-every", type=int, default=1)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--init", default="", help="fine-tune this policy folder (e.g. etts:weights/policy) instead of a "
+                   "fresh model; its architecture flags win; ignored when --out holds a checkpoint to resume")
     p.add_argument("--export", default="", help="also write the final model here in float16 (e.g. src/etts/weights/policy)")
     summary = train(p.parse_args(argv))
     print(json.dumps(summary))
