@@ -39,6 +39,11 @@ def test_vocab_round_trips_labels_to_ecot_text():
 def test_downsample_block_average_and_episode_split():
     img = np.arange(4 * 4 * 3, dtype=np.uint8).reshape(1, 4, 4, 3)
     assert downsample(img, 2)[0, 0, 0, 0] == round(img[0, :2, :2, 0].mean())
+    rgb = np.random.default_rng(0).integers(0, 256, size=(3, 24, 24, 3), dtype=np.uint8)[:, ::-1]  # a flipped view
+    for size in (12, 8, 6, 1):  # the same pixels as rounding the float block mean (half to even)
+        f = 24 // size
+        want = np.round(rgb.reshape(3, size, f, size, f, 3).mean(axis=(2, 4))).astype(np.uint8)
+        assert np.array_equal(downsample(rgb, size), want), size
     s = synthetic.steps(episodes=4)
     tr, te = split_episodes(s, 0.25, np.random.default_rng(0))
     assert len(set(tr.episode) & set(te.episode)) == 0 and len(np.unique(te.episode)) == 1
