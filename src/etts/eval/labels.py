@@ -2,12 +2,14 @@
 
 A labeler maps (observation, reasoning) to True/False, or None when it cannot judge. Labels are
 recorded per candidate on decision steps, so the report can check the reasoning verifier's S_c
-against label correctness, not only against episode success. Only scripted envs with privileged
-state have labelers; real policies' formats get None.
+against label correctness, not only against episode success. The scripted tabletop env labels
+from privileged state; E-CoT traces get a partial label from the instruction alone (do the plan and
+the subtask name the instruction's objects?); other formats get None.
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 
 from etts.types import Observation, Reasoning
@@ -29,7 +31,31 @@ def _tabletop(obs: Observation, reasoning: Reasoning) -> bool | None:
     return bool(right)
 
 
-LABELERS: dict[str, Labeler] = {"tabletop": _tabletop}
+# "the <object>" up to the next preposition, comma or the end: "place the milk in the basket" ->
+# milk, basket (LIBERO's and E-CoT's phrasing of plan steps and subtasks)
+_THE = re.compile(r"\bthe ([a-z][a-z ]*?)(?= (?:in|on|into|onto|to|from|of|at|and|next|inside|under|over)\b|,|\.|$)")
+
+
+def named_objects(text: str) -> list[str]:
+    """The objects a plan step or subtask names ("the X"), in order."""
+    return [m.strip() for m in _THE.findall(text.lower())]
+
+
+def _ecot(obs: Observation, reasoning: Reasoning) -> bool | None:
+    """Whether the plan and the subtask head for the instruction's objects: False when they name a
+    scene object (one of the trace's own visible objects) that the instruction does not mention,
+    True when every scene object they name is in the instruction, None when they name none.
+    A partial label: it says nothing about the subtask's phase, the move or the boxes."""
+    f = reasoning.fields
+    scene = {re.sub(r" \d+$", "", str(n)).lower() for n in (f.get("boxes") or {})}
+    names = [n for n in named_objects(f"{f.get('plan', '')}, {f.get('subtask', '')}") if n in scene]
+    if not names:
+        return None
+    instruction = obs.instruction.lower()
+    return all(re.search(rf"\b{re.escape(n)}\b", instruction) for n in names)
+
+
+LABELERS: dict[str, Labeler] = {"tabletop": _tabletop, "ecot": _ecot}
 
 
 def reasoning_label(obs: Observation, reasoning: Reasoning) -> bool | None:

@@ -1,0 +1,34 @@
+import numpy as np
+
+from etts.eval.labels import named_objects, reasoning_label
+from etts.reasoning.ecot import ECOT
+from etts.types import Observation, Reasoning
+
+TRACE = (
+    "TASK: pick up the milk and place it in the basket PLAN: move to the {o}, pick up the {o}, move to the basket, "
+    "place the {o} in the basket VISIBLE OBJECTS: basket [174, 98, 238, 162], milk [50, 98, 70, 138], "
+    "tomato sauce [138, 106, 158, 134], black bowl 2 [1, 2, 3, 4] SUBTASK REASONING: The gripper is above it. "
+    "SUBTASK: pick up the {s} MOVE REASONING: To pick it up, the gripper should move down. MOVE: move down "
+    "GRIPPER POSITION: [54, 110, 62, 114]"
+)
+OBS = Observation(images={}, state=np.zeros(3), instruction="pick up the milk and place it in the basket")
+
+
+def test_named_objects_stop_at_prepositions():
+    assert named_objects("place the tomato sauce in the basket") == ["tomato sauce", "basket"]
+    assert named_objects("put the black bowl on the plate, open the top drawer of the cabinet") == [
+        "black bowl", "plate", "top drawer", "cabinet"]
+    assert named_objects("done") == []
+
+
+def test_ecot_traces_are_labelled_by_the_objects_their_plan_and_subtask_name():
+    assert reasoning_label(OBS, ECOT.parse(TRACE.format(o="milk", s="milk"))) is True
+    assert reasoning_label(OBS, ECOT.parse(TRACE.format(o="tomato sauce", s="tomato sauce"))) is False
+    assert reasoning_label(OBS, ECOT.parse(TRACE.format(o="milk", s="tomato sauce"))) is False  # the subtask strays
+    # names that are not scene objects (regions, parts) or a plan with no objects: no label
+    drawer = {"plan": "open the top drawer of the cabinet", "subtask": "open the top drawer", "boxes": {"milk": [1, 2, 3, 4]}}
+    assert reasoning_label(OBS, Reasoning(text="", fields=drawer, format="ecot")) is None
+    assert reasoning_label(OBS, Reasoning(text="garbage", fields={}, format="ecot")) is None
+    # numbered duplicates ("black bowl 2") count as the object they name
+    bowl = Observation(images={}, state=np.zeros(3), instruction="put the black bowl in the basket")
+    assert reasoning_label(bowl, ECOT.parse(TRACE.format(o="black bowl", s="black bowl"))) is True
