@@ -33,7 +33,8 @@ def main() -> int:
     _, test = split_episodes(steps, cfg.held_out, np.random.default_rng(cfg.seed))
     verifier = R.build_verifier(cfg, Path(resolve(args.model)))
     m = R.evaluate(verifier, test, D.load_examples(args.examples), cfg.history)
-    print(json.dumps({k: m[k] for k in ("auroc", "auroc_policy_samples", "auroc_per_negative", "n", "n_policy_samples")}))
+    print(json.dumps({k: m[k] for k in ("auroc", "auroc_policy_samples", "auroc_policy_objects", "auroc_per_negative", "n",
+                                        "n_policy_samples", "n_policy_wrong_object")}))
     return 0
 
 

@@ -138,3 +138,8 @@ def test_evaluation_reports_auroc_among_the_policy_samples(steps):
     assert m["n_policy_samples"] == len(sampled) and 0 <= m["auroc_policy_samples"] <= 1
     only = RV.evaluate(RV.build_verifier(CFG), steps, sampled, CFG.history)
     assert only["auroc_policy_samples"] == only["auroc"]
+    # policy samples heading for another object: counted, and ranked against those that are not
+    stray = [D.Example(i, D.to_reasoning(D.wrong_object(dict(steps.labels[i]), np.random.default_rng(i), {})), 0, "policy")
+             for i in (3, 5, 7)]
+    m = RV.evaluate(RV.build_verifier(CFG), steps, sampled + stray, CFG.history)
+    assert m["n_policy_wrong_object"] == 3 and 0 <= m["auroc_policy_objects"] <= 1

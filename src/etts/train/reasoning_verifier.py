@@ -157,22 +157,32 @@ def by_step(examples: Sequence[D.Example]) -> dict[int, list[D.Example]]:
 def evaluate(verifier: VLMReasoningVerifier, steps: Steps, examples: Sequence[D.Example], k: int) -> dict[str, Any]:
     """Scores every example through `verifier.score` (one call per step) -> AUROC (overall, per
     negative kind, and among the policy's own samples: what E-TTS ranks) and ms per trace."""
-    scores, labels, kinds = [], [], []
+    from etts.eval.labels import reasoning_label
+
+    scores, labels, kinds, objects = [], [], [], []
     t0 = time.perf_counter()
     for i, group in by_step(examples).items():
-        p = verifier.score(D.observation(steps, i), steps.instructions[i], [e.reasoning for e in group], D.history(steps, i, k))
+        obs = D.observation(steps, i)
+        p = verifier.score(obs, steps.instructions[i], [e.reasoning for e in group], D.history(steps, i, k))
         scores += p.tolist()
         labels += [e.label for e in group]
         kinds += [e.kind for e in group]
+        objects += [reasoning_label(obs, e.reasoning) if e.kind in ("policy", "policy_pos") else None for e in group]
     ms = 1000 * (time.perf_counter() - t0) / max(1, len(scores))
     s, y, kd = np.array(scores), np.array(labels), np.array(kinds)
     pos = y == 1
     negatives = sorted({str(c) for c in kd[~pos]})
     per_kind = {c: auroc(np.r_[s[pos], s[kd == c]], np.r_[y[pos], y[kd == c]]) for c in negatives}
     sampled = np.isin(kd, ["policy", "policy_pos"])  # what E-TTS ranks at test time
+    # among the policy's samples: those heading for the instruction's objects vs those that are not
+    # (`etts.eval.labels`, the label the run report checks S_c against in closed loop)
+    right_object = np.array([o is True for o in objects])
+    has_object = np.array([o is not None for o in objects])
     return {
         "auroc": auroc(s, y), "auroc_per_negative": per_kind, "ms_per_trace": ms, "n": len(scores),
         "auroc_policy_samples": auroc(s[sampled], y[sampled]), "n_policy_samples": int(sampled.sum()),
+        "auroc_policy_objects": auroc(s[has_object], right_object[has_object]),
+        "n_policy_wrong_object": int((has_object & ~right_object).sum()),
         "mean_p_yes": {str(c): float(s[kd == c].mean()) for c in sorted(set(kinds))},
         "accuracy@0.5": float(((s > 0.5) == pos).mean()) if len(s) else float("nan"),
     }
