@@ -55,6 +55,24 @@ def test_each_corruption_changes_the_field_it_claims(seed):
     assert np.abs(np.subtract(pts["points"], lab["points"])).max() >= 12
 
 
+def test_wrong_task_is_a_consistent_trace_for_another_object_of_the_scene():
+    from etts.eval.labels import reasoning_label
+    from etts.types import Observation
+
+    lab = _lab()  # pick up the alphabet soup; butter is the only object the task does not name
+    bad = D.wrong_task(lab, np.random.default_rng(0), VOCAB)
+    assert _changed(lab, bad) == {"plan", "subtask", "move_reasoning", "points"}
+    assert bad["plan"].startswith("move to the butter, pick up the butter") and bad["subtask"] == "pick up the butter"
+    assert bad["task"] == lab["task"] and bad["boxes"] == lab["boxes"]
+    # the path moves from the soup's box to the butter's (centres 120 px apart)
+    np.testing.assert_array_equal(np.subtract(bad["points"], lab["points"]), [[120, 0]] * len(lab["points"]))
+    obs = Observation(images={}, state=np.zeros(1), instruction=lab["task"])
+    assert reasoning_label(obs, D.to_reasoning(bad)) is False and reasoning_label(obs, D.to_reasoning(lab)) is True
+    later = D.wrong_task(_lab(5), np.random.default_rng(0), VOCAB)  # heading for the basket: the path stays
+    assert later["points"] == _lab(5)["points"] and "butter" in later["plan"]
+    assert D.wrong_task({**lab, "boxes": {"alphabet soup": [0, 0, 1, 1]}}, np.random.default_rng(0), VOCAB) is None
+
+
 def test_history_is_the_previous_steps_of_the_same_episode(steps):
     first_of_ep1 = int(np.flatnonzero(steps.episode == 1)[0])
     assert D.history(steps, first_of_ep1, 2) == []

@@ -86,6 +86,34 @@ def wrong_object(fields: Fields, rng: np.random.Generator, vocab: Mapping[str, S
     return out
 
 
+def wrong_task(fields: Fields, rng: np.random.Generator, vocab: Mapping[str, Sequence[str]]) -> Fields | None:
+    """A sound trace for another task in the same scene: the plan's object (the one the instruction
+    names) replaced by another visible object throughout, and while the subtask heads for it the
+    gripper path moves with it. Only the instruction says it is wrong — in closed loop this is how
+    the policy fails (it heads for the wrong object with a self-consistent trace), which
+    `wrong_object` (text replaced, path still at the right object) does not teach."""
+    boxes = fields.get("boxes", {})
+    names = list(boxes)
+    task = str(fields.get("task", ""))
+    plan = str(fields.get("plan", ""))
+    src = sorted((n for n in _names_in(plan, names) if n in task), key=plan.find)  # the first one it moves to
+    if not src:
+        return None
+    old = src[0]
+    others = [n for n in names if n not in task and old not in n and n not in old]
+    if not others:
+        return None
+    new = str(rng.choice(others))
+    out = dict(fields)
+    for key in ("plan", "subtask_reasoning", "subtask", "move_reasoning"):
+        out[key] = str(fields.get(key, "")).replace(old, new)
+    pts = np.asarray(fields.get("points", []), dtype=np.float64)
+    if old in str(fields.get("subtask", "")) and old in boxes and new in boxes and pts.ndim == 2 and len(pts):
+        shift = np.subtract(boxes[new], boxes[old]).reshape(2, 2).mean(0)  # box centre to box centre
+        out["points"] = np.clip(np.round(pts + shift), 0, 255).astype(int).tolist()
+    return out
+
+
 def shift_boxes(fields: Fields, rng: np.random.Generator, vocab: Mapping[str, Sequence[str]]) -> Fields | None:
     """One or two boxes (the subtask's object first) moved 24-64 px in a random direction."""
     boxes = {n: list(b) for n, b in fields.get("boxes", {}).items()}
@@ -156,6 +184,7 @@ def move_points(fields: Fields, rng: np.random.Generator, vocab: Mapping[str, Se
 Corruption = Callable[[Fields, np.random.Generator, Mapping[str, Sequence[str]]], "Fields | None"]
 CORRUPTIONS: dict[str, Corruption] = {
     "wrong_object": wrong_object,
+    "wrong_task": wrong_task,
     "shift_boxes": shift_boxes,
     "swap_boxes": swap_boxes,
     "wrong_subtask": wrong_subtask,
