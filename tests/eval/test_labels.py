@@ -25,9 +25,15 @@ def test_ecot_traces_are_labelled_by_the_objects_their_plan_and_subtask_name():
     assert reasoning_label(OBS, ECOT.parse(TRACE.format(o="milk", s="milk"))) is True
     assert reasoning_label(OBS, ECOT.parse(TRACE.format(o="tomato sauce", s="tomato sauce"))) is False
     assert reasoning_label(OBS, ECOT.parse(TRACE.format(o="milk", s="tomato sauce"))) is False  # the subtask strays
-    # names that are not scene objects (regions, parts) or a plan with no objects: no label
-    drawer = {"plan": "open the top drawer of the cabinet", "subtask": "open the top drawer", "boxes": {"milk": [1, 2, 3, 4]}}
-    assert reasoning_label(OBS, Reasoning(text="", fields=drawer, format="ecot")) is None
+    # no object named at all: no label
+    assert reasoning_label(OBS, Reasoning(text="", fields={"plan": "done", "subtask": "done"}, format="ecot")) is None
+    # the object the plan heads for first counts even when the trace's box list misses it; other
+    # names outside the box list (regions, parts) do not
+    unseen = {"plan": "move to the cream cheese, place it in the basket", "subtask": "pick up the cream cheese", "boxes": {}}
+    assert reasoning_label(OBS, Reasoning(text="", fields=unseen, format="ecot")) is False
+    region = {"plan": "move to the milk, place it in the cook region of the basket", "subtask": "pick up the milk",
+              "boxes": {"milk": [1, 2, 3, 4]}}
+    assert reasoning_label(OBS, Reasoning(text="", fields=region, format="ecot")) is True
     assert reasoning_label(OBS, Reasoning(text="garbage", fields={}, format="ecot")) is None
     # numbered duplicates ("black bowl 2") count as the object they name
     bowl = Observation(images={}, state=np.zeros(3), instruction="put the black bowl in the basket")

@@ -42,13 +42,15 @@ def named_objects(text: str) -> list[str]:
 
 
 def _ecot(obs: Observation, reasoning: Reasoning) -> bool | None:
-    """Whether the plan and the subtask head for the instruction's objects: False when they name a
-    scene object (one of the trace's own visible objects) that the instruction does not mention,
-    True when every scene object they name is in the instruction, None when they name none.
+    """Whether the plan and the subtask head for the instruction's objects: False when the first
+    object either names, or any scene object (one of the trace's own visible objects) they name,
+    is not in the instruction; True when all are; None when they name none.
     A partial label: it says nothing about the subtask's phase, the move or the boxes."""
     f = reasoning.fields
     scene = {re.sub(r" \d+$", "", str(n)).lower() for n in (f.get("boxes") or {})}
-    names = [n for n in named_objects(f"{f.get('plan', '')}, {f.get('subtask', '')}") if n in scene]
+    plan, subtask = named_objects(str(f.get("plan", ""))), named_objects(str(f.get("subtask", "")))
+    # the first object each heads for counts even when the trace's own box list misses it
+    names = [n for n in plan + subtask if n in scene] + plan[:1] + subtask[:1]
     if not names:
         return None
     instruction = obs.instruction.lower()
