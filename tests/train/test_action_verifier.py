@@ -87,3 +87,18 @@ def test_cli_trains_from_a_demo_file(tmp_path, capsys):
     assert json.loads((out / "train_metrics.json").read_text())["config"]["finetune"] == "head"
     v = parse_component(ActionVerifierConfig, {"type": "reward_model", "path": str(out)}, "av").build()
     assert v.net.bins.low == (-1.0, -1.0, -1.0)
+
+
+@pytest.mark.parametrize("finetune", ["full", "lora"])
+def test_a_killed_run_resumes_where_it_stopped_with_the_same_batches(tmp_path, finetune):
+    data = _pool()
+    cfg = TrainConfig(backbone="tiny:32", epochs=2, lr=5e-3, finetune=finetune, lora_impl="inhouse",
+                      batch_pairs=8, val_fraction=0.3, seed=0)
+    whole, res_whole = train_reward_model(data, cfg, tmp_path / "whole")
+    first = TrainConfig(**{**cfg.__dict__, "epochs": 1})
+    train_reward_model(data, first, tmp_path / "split")  # "killed" after epoch 1
+    resumed, res = train_reward_model(data, cfg, tmp_path / "split", log=True)
+    assert res.losses == pytest.approx(res_whole.losses) and res.val_acc == pytest.approx(res_whole.val_acc)
+    assert len(res.val_acc) == 3  # before training, after epochs 1 and 2: nothing redone
+    for (k, a), (_, b) in zip(whole.state_dict().items(), resumed.state_dict().items(), strict=True):
+        assert torch.allclose(a, b, atol=1e-6), k

@@ -168,18 +168,37 @@ def _save(net: RewardNet, lora: object | None, path: Path) -> None:
 def train_reward_model(
     data: PreferenceData, cfg: TrainConfig, out: str | Path | None = None, net: RewardNet | None = None, log: bool = False
 ) -> tuple[RewardNet, TrainResult]:
-    """Trains (a fresh or given) reward net on `data`; writes checkpoints under `out` if given."""
+    """Trains (a fresh or given) reward net on `data`; writes checkpoints under `out` if given.
+
+    With `out`, the state after every epoch (weights, optimiser, RNGs, metrics, elapsed time) is
+    in `out/trainer_state.pt`, and a rerun continues from it: the same batches as an
+    uninterrupted run, `max_seconds`/`max_steps` counted over both.
+    """
     rng = np.random.default_rng(cfg.seed)
     torch.manual_seed(cfg.seed)
     net = net or RewardNet.create(cfg.backbone, data.low, data.high, device=cfg.device)
     train_idx, val_idx = data.split(cfg.val_fraction, rng)
     opt, lora = _optimizer(net, cfg)
     res = TrainResult()
-    t0 = time.perf_counter()
-    res.train_acc.append(pair_accuracy(net, data, train_idx) if cfg.eval_train else float("nan"))
-    res.val_acc.append(pair_accuracy(net, data, val_idx))
-    step = 0
-    for epoch in range(1, cfg.epochs + 1):
+    state_file = Path(out) / "trainer_state.pt" if out is not None else None
+    done_epochs, step, elapsed = 0, 0, 0.0
+    if state_file is not None and state_file.is_file():
+        ts = torch.load(state_file, weights_only=False)
+        net.load_state_dict(ts["net"])
+        opt.load_state_dict(ts["optim"])
+        rng.bit_generator.state = ts["rng"]
+        torch.set_rng_state(ts["torch_rng"])
+        res = TrainResult(**ts["result"])
+        done_epochs, step, elapsed = ts["epoch"], ts["step"], ts["seconds"]
+        if log:
+            print(json.dumps({"resumed_at_epoch": done_epochs, "step": step}), flush=True)
+    t0 = time.perf_counter() - elapsed
+    if not done_epochs:
+        res.train_acc.append(pair_accuracy(net, data, train_idx) if cfg.eval_train else float("nan"))
+        res.val_acc.append(pair_accuracy(net, data, val_idx))
+    for epoch in range(done_epochs + 1, cfg.epochs + 1):
+        if _out_of_budget(cfg, step, t0):
+            break
         net.train()
         first = len(res.losses)
         for batch in _batches(data, train_idx, cfg, rng):
@@ -200,6 +219,10 @@ def train_reward_model(
                               "val_acc": res.val_acc[-1]}), flush=True)
         if out is not None:
             _save(net, lora, Path(out) / f"ckpt-{epoch}")
+            assert state_file is not None
+            torch.save({"net": net.state_dict(), "optim": opt.state_dict(), "rng": rng.bit_generator.state,
+                        "torch_rng": torch.get_rng_state(), "result": asdict(res), "epoch": epoch, "step": step,
+                        "seconds": time.perf_counter() - t0}, state_file)
         if _out_of_budget(cfg, step, t0):
             break
     if lora is not None:
