@@ -177,4 +177,4 @@ def test_default_tune_runs_the_default_etts_on_init_states_the_default_never_use
     assert default.base.first_episode + default.base.episodes <= first < last
     a, b = to_dict(tune.arms["etts"]), to_dict(default.arms["etts"])
     assert {k for k in a if a[k] != b.get(k)} <= {"name", "out", "baseline", "first_episode"}
-    assert tune.arms["etts_eta06"].strategy.threshold == 0.6 and tune.arms["etts_eta08"].strategy.threshold == 0.8
+    assert tune.arms["etts_eta02"].strategy.threshold == 0.2 and tune.arms["etts_eta06"].strategy.threshold == 0.6

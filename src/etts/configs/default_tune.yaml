@@ -1,6 +1,6 @@
 # Tuning the embedded E-TTS on init states the default never evaluates: the default's 10 tasks on
-# bundled init states 40-41 (the default reports 0-1), E-TTS as shipped (η = 0.4) against η = 0.6
-# and η = 0.8. ~12 min on 2 Ray workers. Measured: docs/embedded-default.md ("Measured and dropped").
+# bundled init states 40-41 (the default reports 0-1), E-TTS as shipped (η = 0.4) against η = 0.2
+# and η = 0.6. ~12 min on 2 Ray workers. Measured: docs/embedded-default.md ("Measured and dropped").
 include: default.yaml
 name: default_tune
 first_episode: 40
@@ -8,4 +8,4 @@ baseline: etts
 arms:
   - {name: etts, include: [strategies/etts_embedded.yaml]}
   - {name: etts_eta06, include: [strategies/etts_embedded.yaml], set: {strategy.threshold: 0.6}}
-  - {name: etts_eta08, include: [strategies/etts_embedded.yaml], set: {strategy.threshold: 0.8}}
+  - {name: etts_eta02, include: [strategies/etts_embedded.yaml], set: {strategy.threshold: 0.2}}
