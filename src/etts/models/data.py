@@ -95,8 +95,8 @@ def downsample(images: np.ndarray, size: int) -> np.ndarray:
         for dx in range(fx):
             total += images[:, dy::fy, dx::fx]
     q, r = np.divmod(total, n)
-    q += (2 * r > n) | ((2 * r == n) & (q % 2 == 1))
-    return q.astype(np.uint8)
+    up = (2 * r > n) | ((2 * r == n) & (q % 2 == 1))
+    return (q + up).astype(np.uint8)
 
 
 def load_steps(paths: Sequence[str] | str, image_size: int = 64, max_demos: int | None = None) -> Steps:
