@@ -93,7 +93,7 @@ def downsample(images: np.ndarray, size: int) -> np.ndarray:
     total = np.zeros((t, size, size, c), np.uint16 if n <= 257 else np.uint32)
     for dy in range(fy):
         for dx in range(fx):
-            total += images[:, dy::fy, dx::fx]
+            np.add(total, images[:, dy::fy, dx::fx], out=total)
     q, r = np.divmod(total, n)
     up = (2 * r > n) | ((2 * r == n) & (q % 2 == 1))
     return (q + up).astype(np.uint8)
