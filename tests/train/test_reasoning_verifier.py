@@ -142,4 +142,5 @@ def test_evaluation_reports_auroc_among_the_policy_samples(steps):
     stray = [D.Example(i, D.to_reasoning(D.wrong_object(dict(steps.labels[i]), np.random.default_rng(i), {})), 0, "policy")
              for i in (3, 5, 7)]
     m = RV.evaluate(RV.build_verifier(CFG), steps, sampled + stray, CFG.history)
-    assert m["n_policy_wrong_object"] == 3 and 0 <= m["auroc_policy_objects"] <= 1
+    # (the toy negatives' subtask, "open the drawer", heads for an object the instruction lacks too)
+    assert m["n_policy_wrong_object"] == only["n_policy_wrong_object"] + 3 and 0 <= m["auroc_policy_objects"] <= 1
