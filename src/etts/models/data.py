@@ -88,8 +88,8 @@ def downsample(images: np.ndarray, size: int) -> np.ndarray:
         raise ValueError(f"image size {h}x{w} is not a multiple of {size}")
     fy, fx = h // size, w // size
     n = fy * fx
-    # integer block sums over strided views: ~5x faster than a float mean over a reshape (the
-    # policy trainer downsamples ~10^5 images), rounded half to even exactly as np.round(mean)
+    # integer block sums over strided views: ~4x faster than a float mean over a reshape (the
+    # policy trainer downsamples ~10^5 images; benchmarks/bench_downsample.py), rounded half to even as np.round(mean)
     total = np.zeros((t, size, size, c), np.uint16 if n <= 257 else np.uint32)
     for dy in range(fy):
         for dx in range(fx):
