@@ -136,6 +136,10 @@ def test_train_init_fine_tunes_a_checkpoint_and_rejects_labels_outside_its_vocab
         assert torch.allclose(a, b), k
     state = torch.load(tmp_path / "ft" / "trainer_state.pt", weights_only=False)
     assert state["init"] == str(tmp_path / "init")
+    args.epochs = 2
+    train_policy.train(args)  # resumed: the run's own image size again, not the flag's
+    assert sizes == [16, 16] and torch.load(tmp_path / "ft" / "trainer_state.pt", weights_only=False)["epoch"] == 2
+    args.epochs = 1
 
     narrow = Vocab.from_labels(s.labels)
     narrow.fields["subtask"] = narrow.fields["subtask"][:2]

@@ -139,17 +139,18 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     rng = np.random.default_rng(args.seed)
     state_file = out / "trainer_state.pt"
     resuming = state_file.is_file()
-    # fine-tuning keeps the checkpoint's architecture, vocabulary and state normalisation
-    init = None if resuming or not args.init else load_model(resolve(args.init)).train()
-    image_size = init.config.image_size if init is not None else args.image_size
-    steps = load_steps(args.demos, image_size=image_size)
+    # a resumed run's or a fine-tuned checkpoint's architecture (image size included), vocabulary
+    # and state normalisation win over the size flags
+    start = load_model(out / "model") if resuming else load_model(resolve(args.init)) if args.init else None
+    steps = load_steps(args.demos, image_size=start.config.image_size if start is not None else args.image_size)
     train_steps, test_steps = split_episodes(steps, args.held_out, np.random.default_rng(args.seed))
     if resuming:
-        model = load_model(out / "model").train()
+        assert start is not None
+        model = start.train()
         ts = torch.load(state_file, weights_only=False)
-    elif init is not None:
-        check_vocab(init.vocab, train_steps.labels, args.init)
-        model, ts = init, {"epoch": 0, "history": [], "wall_s": 0.0, "init": args.init}
+    elif start is not None:
+        check_vocab(start.vocab, steps.labels, args.init)
+        model, ts = start.train(), {"epoch": 0, "history": [], "wall_s": 0.0, "init": args.init}
     else:
         st = train_steps.state
         cfg = ReasoningVLAConfig(image_size=args.image_size, channels=args.channels, hidden=args.hidden,
@@ -222,7 +223,7 @@ def main(argv: list[str]) -> int:
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--init", default="", help="fine-tune this policy folder (e.g. etts:weights/policy) instead of a "
-                   "fresh model; its architecture flags win; ignored when --out holds a checkpoint to resume")
+                   "fresh model; its architecture wins over the size flags; ignored when --out holds a checkpoint to resume")
     p.add_argument("--export", default="", help="also write the final model here in float16 (e.g. src/etts/weights/policy)")
     summary = train(p.parse_args(argv))
     print(json.dumps(summary))
