@@ -80,6 +80,11 @@ def wrong_object(fields: Fields, rng: np.random.Generator, vocab: Mapping[str, S
     if not src or not others:
         return None
     old, new = src[0], str(rng.choice([n for n in others if n not in src[0] and src[0] not in n] or others))
+    return _rename(fields, old, new)
+
+
+def _rename(fields: Fields, old: str, new: str) -> dict[str, Any]:
+    """`fields` with object `old` renamed `new` in the plan, the subtask and both reasonings."""
     out = dict(fields)
     for key in ("plan", "subtask_reasoning", "subtask", "move_reasoning"):
         out[key] = str(fields.get(key, "")).replace(old, new)
@@ -104,9 +109,7 @@ def wrong_task(fields: Fields, rng: np.random.Generator, vocab: Mapping[str, Seq
     if not others:
         return None
     new = str(rng.choice(others))
-    out = dict(fields)
-    for key in ("plan", "subtask_reasoning", "subtask", "move_reasoning"):
-        out[key] = str(fields.get(key, "")).replace(old, new)
+    out = _rename(fields, old, new)
     pts = np.asarray(fields.get("points", []), dtype=np.float64)
     if old in str(fields.get("subtask", "")) and old in boxes and new in boxes and pts.ndim == 2 and len(pts):
         shift = np.subtract(boxes[new], boxes[old]).reshape(2, 2).mean(0)  # box centre to box centre
