@@ -170,6 +170,22 @@ def test_plan_opens_a_drawer_once_when_the_goal_asks_twice():
     assert skills[0].name == "open the top drawer" and skills[1].name.endswith("in the top drawer")
 
 
+def test_plan_opens_no_drawer_to_place_on_top_of_the_cabinet():
+    from etts.envs.libero.plan import plan_for
+    from etts.envs.libero.skills import PickPlace
+
+    top = "wooden_cabinet_1_top_side"  # libero_goal/4: put the bowl on top of the cabinet
+    priv = {
+        "goal": [["On", "akita_black_bowl_1", top]],
+        "objects": {"akita_black_bowl_1": {"fixture": False}, "wooden_cabinet_1": {"fixture": True}},
+        "sites": {top: {}},
+        "joints": {"wooden_cabinet_1_top_level": {"object": "wooden_cabinet_1", "type": "slide", "qpos": 0.0, "range": [-0.16, 0.01]}},
+    }
+    skills = plan_for(priv)
+    assert [type(s) for s in skills] == [PickPlace]  # it used to open the top drawer first (130 steps)
+    assert "drawer" not in skills[0].name
+
+
 def test_open_drawer_approaches_the_bar_from_the_front_level():
     from etts.envs.libero.skills import rot_angle
     from etts.envs.libero.skills_goal import OpenDrawer, _down_from_front

@@ -14,11 +14,15 @@ def _owner(priv: dict[str, Any], site: str) -> str | None:
 
 
 def _drawer_joint(priv: dict[str, Any], region: str) -> str | None:
-    """The slide joint of the drawer holding `region` (`<cabinet>_<level>_region` -> `<cabinet>_<level>_level`)."""
+    """The slide joint of the drawer holding `region` (`<cabinet>_<level>_region` -> `<cabinet>_<level>_level`);
+    None for other sites, such as the cabinet's top surface (`<cabinet>_top_side`)."""
     owner = _owner(priv, region)
     if owner is None:
         return None
-    level = region[len(owner) + 1 :].split("_")[0]
+    parts = region[len(owner) + 1 :].split("_")
+    if len(parts) != 2 or parts[1] != "region":
+        return None
+    level = parts[0]
     for name, j in priv["joints"].items():
         if j["object"] == owner and j["type"] == "slide" and level in name:
             return name
