@@ -32,10 +32,9 @@ def main() -> int:
     cfg = F.FBTrainConfig()
     steps = D.load_steps_cached(args.demos, args.cache or None)
     _, test = split_episodes(steps, F.RVTrainConfig().held_out, np.random.default_rng(cfg.seed))
-    every = F.requests(test, [e for e in D.load_examples(args.examples) if e.label == 0], cfg.seed + 1)
-    pick = np.random.default_rng(cfg.seed).permutation(len(every))[: args.n]
+    reqs = F.held_out_requests(test, D.load_examples(args.examples), cfg.seed, args.n)
     advisor = F.advisor_config(cfg, resolve(args.model)).build()
-    m = F.evaluate(advisor, test, [every[i] for i in sorted(pick)])
+    m = F.evaluate(advisor, test, reqs)
     print(json.dumps({k: m[k] for k in ("exact", "subtask", "move", "n")}))
     return 0
 

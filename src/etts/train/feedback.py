@@ -84,6 +84,13 @@ def requests(steps: Steps, examples: Sequence[D.Example], seed: int) -> list[Req
     return out
 
 
+def held_out_requests(steps: Steps, examples: Sequence[D.Example], seed: int, n: int) -> list[Request]:
+    """The held-out requests an advisor is scored on: `n` of the rejected examples, drawn by `seed`."""
+    every = requests(steps, [e for e in examples if e.label == 0], seed + 1)
+    pick = np.random.default_rng(seed).permutation(len(every))[:n]
+    return [every[i] for i in sorted(pick)]
+
+
 def advisor_prompt(advisor: VLMFeedbackAdvisor, steps: Steps, r: Request) -> Any:
     """The advisor's user message for `r` (the executed action shown is the expert's)."""
     i = r.example.index
@@ -203,9 +210,7 @@ def main(argv: list[str]) -> int:
     train_steps, test_steps, train_ex, test_ex = prepare(args.demos, args.policy, out, rv, args.cache or str(out / "steps128.npz"))
     # The advisor is asked about rejected traces: the negatives, plus a few sound ones.
     train_req = requests(train_steps, [e for e in train_ex if e.label == 0 or e.kind == "policy_pos"], cfg.seed)
-    test_all = requests(test_steps, [e for e in test_ex if e.label == 0], cfg.seed + 1)
-    pick = np.random.default_rng(cfg.seed).permutation(len(test_all))[: cfg.eval_examples]
-    test_req = [test_all[i] for i in sorted(pick)]
+    test_req = held_out_requests(test_steps, test_ex, cfg.seed, cfg.eval_examples)
     data_s = time.perf_counter() - t_start
     print(json.dumps({"train_requests": len(train_req), "test_requests": len(test_req), "data_s": round(data_s, 1)}), flush=True)
     advisor = build_advisor(cfg, start_from(out, args.init), train_steps, train_req)

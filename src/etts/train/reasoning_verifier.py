@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from etts.eval.labels import reasoning_label
 from etts.models.data import Steps, split_episodes
 from etts.train import verifier_data as D
 from etts.train.tiny_vlm import (
@@ -157,8 +158,6 @@ def by_step(examples: Sequence[D.Example]) -> dict[int, list[D.Example]]:
 def evaluate(verifier: VLMReasoningVerifier, steps: Steps, examples: Sequence[D.Example], k: int) -> dict[str, Any]:
     """Scores every example through `verifier.score` (one call per step) -> AUROC (overall, per
     negative kind, and among the policy's own samples: what E-TTS ranks) and ms per trace."""
-    from etts.eval.labels import reasoning_label
-
     scores, labels, kinds, objects = [], [], [], []
     t0 = time.perf_counter()
     for i, group in by_step(examples).items():
