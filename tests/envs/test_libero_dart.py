@@ -46,3 +46,30 @@ def test_takeover_records_only_the_experts_recovery_after_the_policy_drove(tmp_p
     assert r["success"]
     assert np.linalg.norm(first.privileged["eef_pos"] - start) > 1e-3  # recording starts where the policy left it
     assert r["infos"][0].phase == "approach"  # a fresh expert took over
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_record_steps_keeps_the_first_expert_steps_after_a_takeover_finished_or_not(tmp_path):
+    import h5py
+
+    from etts.envs.libero.demos import LABEL_FUTURE, _write, read_demos, record_attempt
+    from etts.models.checkpoint import random_model, save_model
+    from etts.models.vocab import Vocab
+    from tests.models import synthetic
+    save_model(random_model(Vocab.from_labels(synthetic.steps().labels), seed=0, **synthetic.SMALL), tmp_path / "m")
+    env = LiberoConfig(suite="libero_object", image_size=64).build()
+    try:
+        res = record_attempt(env, "libero_object/0", 0, 0, takeover=str(tmp_path / "m"), takeover_steps=12,
+                             takeover_min=10, record_steps=6)
+    finally:
+        env.close()
+    assert not res["success"]  # 6 (+LABEL_FUTURE) expert steps cannot finish a pick and place
+    assert res["partial"] and res["steps"] == 6 + LABEL_FUTURE
+    assert len(res["arrays"]["actions"]) == len(res["reasoning"]) == 6
+    assert res["arrays"]["rewards"].sum() == 0 and res["arrays"]["dones"].sum() == 0
+    with h5py.File(tmp_path / "d_demo.hdf5", "a") as f:
+        _write(f, res, 64)
+        assert f["data/demo_0"].attrs["partial"] == 1
+    (demo,) = read_demos(str(tmp_path / "d_demo.hdf5"))
+    assert demo.actions.shape == (6, 7) and demo.reasoning[0]["subtask_reasoning"].startswith("The gripper is empty")

@@ -105,7 +105,10 @@ def demos_main(argv: list[str]) -> int:
     p.add_argument("--noise", type=float, default=0.0,
                    help="DART: std of correlated noise added to executed translations (recorded actions stay clean)")
     p.add_argument("--takeover", default="", help="embedded-policy checkpoint that drives first; the expert's recovery is recorded")
-    p.add_argument("--takeover-steps", type=int, default=80, help="the policy drives a random 0..N steps")
+    p.add_argument("--takeover-steps", type=int, default=80, help="the policy drives a random MIN..N steps")
+    p.add_argument("--takeover-min", type=int, default=0, help="the fewest steps the policy drives (MIN)")
+    p.add_argument("--record-steps", type=int, default=0,
+                   help="keep only the first N expert steps after a takeover, finished or not (labelled on-policy states)")
     args = p.parse_args(argv)
 
     from etts.envs.libero.demos import collect_demos
@@ -122,6 +125,8 @@ def demos_main(argv: list[str]) -> int:
         noise=args.noise,
         takeover=args.takeover,
         takeover_steps=args.takeover_steps,
+        record_steps=args.record_steps,
+        takeover_min=args.takeover_min,
     )
     print(json.dumps(summary))
     return 0

@@ -54,8 +54,8 @@ def _h5py() -> Any:
 _PREFIX_POLICIES: dict[str, Any] = {}
 
 
-def policy_prefix(checkpoint: str, max_steps: int, attempt: int, seed: int) -> Any:
-    """A `run_episode` prefix: the embedded policy (sampling) drives for 0..max_steps steps."""
+def policy_prefix(checkpoint: str, max_steps: int, attempt: int, seed: int, min_steps: int = 0) -> Any:
+    """A `run_episode` prefix: the embedded policy (sampling) drives for min_steps..max_steps steps."""
     from etts.policies.embedded import EmbeddedECoTConfig
     from etts.types import Prompt
 
@@ -63,7 +63,7 @@ def policy_prefix(checkpoint: str, max_steps: int, attempt: int, seed: int) -> A
         _PREFIX_POLICIES[checkpoint] = EmbeddedECoTConfig(checkpoint=checkpoint).build()
     policy = _PREFIX_POLICIES[checkpoint]
     rng = np.random.default_rng([seed, attempt, 11])
-    steps = int(rng.integers(0, max_steps + 1))
+    steps = int(rng.integers(min(min_steps, max_steps), max_steps + 1))
 
     def run(env: Any, obs: Any) -> tuple[Any, bool]:
         policy.reset()
@@ -79,31 +79,44 @@ def policy_prefix(checkpoint: str, max_steps: int, attempt: int, seed: int) -> A
     return run
 
 
+LABEL_FUTURE = 4  # gripper points a label looks ahead (labels.label_step's `future`)
+
+
 def record_attempt(
-    env: Any, task: str, attempt: int, seed: int, noise: float = 0.0, takeover: str = "", takeover_steps: int = 0
+    env: Any, task: str, attempt: int, seed: int, noise: float = 0.0, takeover: str = "", takeover_steps: int = 0,
+    record_steps: int = 0, takeover_min: int = 0,
 ) -> dict[str, Any]:
     """Worker side: one expert episode from a random reset; arrays ready to write (or a failure).
 
-    With `takeover` (an embedded-policy checkpoint), that policy drives for a random 0..`takeover_steps`
-    steps first and the expert's recovery from there is what gets recorded.
+    With `takeover` (an embedded-policy checkpoint), that policy drives for a random
+    `takeover_min`..`takeover_steps` steps first and the expert's recovery from there is what gets
+    recorded. `record_steps` > 0 keeps only the first that many expert steps, whether or not the
+    expert would have finished: labelled states where the policy went, not whole demonstrations
+    (their labels still look `LABEL_FUTURE` steps ahead along the expert's own path).
     """
     from etts.envs.libero.expert import run_episode
     from etts.envs.libero.labels import label_episode
 
-    prefix = policy_prefix(takeover, takeover_steps, attempt, seed) if takeover else None
-    r = run_episode(env, task, attempt, seed, record=True, noise=noise, prefix=prefix)
+    prefix = policy_prefix(takeover, takeover_steps, attempt, seed, takeover_min) if takeover else None
+    horizon = record_steps + LABEL_FUTURE if record_steps else 0
+    r = run_episode(env, task, attempt, seed, record=True, noise=noise, prefix=prefix, max_steps=horizon)
     out: dict[str, Any] = {"task": task, "attempt": attempt, "seed": seed, "noise": noise, "takeover": takeover,
                            "success": r["success"], "steps": r["steps"]}
-    if not r["success"]:
+    keep = bool(r["success"]) or (record_steps > 0 and r["steps"] > 0)
+    if not keep:
         return out
     obs, raw = r["observations"], env.raw
-    labels = label_episode(obs, r["actions"], r["infos"])
+    labels = label_episode(obs, r["actions"], r["infos"], future=LABEL_FUTURE)
+    if record_steps:
+        n = min(record_steps, len(obs))
+        obs, labels, r["actions"] = obs[:n], labels[:n], r["actions"][:n]
+        out["partial"] = True
     state = np.stack([o.state for o in obs])
     out["arrays"] = {
         "actions": r["actions"],
         "states": np.stack([o.privileged["sim_state"] for o in obs]),
-        "rewards": np.r_[np.zeros(len(obs) - 1), 1.0],
-        "dones": np.r_[np.zeros(len(obs) - 1, np.uint8), 1].astype(np.uint8),
+        "rewards": np.r_[np.zeros(len(obs) - 1), float(not out.get("partial"))],
+        "dones": np.r_[np.zeros(len(obs) - 1, np.uint8), int(not out.get("partial"))].astype(np.uint8),
         "robot_states": np.stack([np.r_[o.privileged["gripper_qpos"], o.privileged["eef_pos"], o.privileged["eef_quat"]] for o in obs]),
         "obs/agentview_rgb": np.stack([o.images["agentview"] for o in obs]),
         "obs/eye_in_hand_rgb": np.stack([o.images["wrist"] for o in obs]),
@@ -128,7 +141,8 @@ def _write(f: Any, result: dict[str, Any], image_size: int) -> str:
         g.create_dataset(key, data=arr, **kw)
     g.create_dataset("reasoning", data=np.array(result["reasoning"], dtype=object), dtype=h5py.string_dtype())
     g.attrs.update(num_samples=len(result["arrays"]["actions"]), attempt=result["attempt"], seed=result["seed"], init="random",
-                   noise=result.get("noise", 0.0), takeover=result.get("takeover", ""))
+                   noise=result.get("noise", 0.0), takeover=result.get("takeover", ""),
+                   partial=int(bool(result.get("partial"))))
     data.attrs["total_demos"] = i + 1
     data.attrs["total"] = int(data.attrs.get("total", 0)) + len(result["arrays"]["actions"])
     data.attrs["problem_info"] = result["problem_info"]
@@ -162,12 +176,15 @@ def collect_demos(
     noise: float = 0.0,
     takeover: str = "",
     takeover_steps: int = 80,
+    record_steps: int = 0,
+    takeover_min: int = 0,
 ) -> dict[str, Any]:
     """Writes `episodes` successful expert demos per task; resumes files already there.
 
     `noise` > 0 perturbs the executed actions (DART, see `expert.run_episode`); recorded actions
     are the expert's. `takeover` (a policy checkpoint) records the expert's recovery after that
-    policy drove for a random number of steps (see `record_attempt`).
+    policy drove for a random number of steps; with `record_steps` only the first steps of each
+    recovery are kept, finished or not (see `record_attempt`).
     """
     from tqdm import tqdm
 
@@ -189,9 +206,9 @@ def collect_demos(
                 for chunk in _chunks(todo, max(1, episodes - have), workers):
                     if have >= episodes:
                         break
-                    for _, res in vec.map(record_attempt, [(name, a, seed, noise, takeover, takeover_steps) for a in chunk]):
+                    for _, res in vec.map(record_attempt, [(name, a, seed, noise, takeover, takeover_steps, record_steps, takeover_min) for a in chunk]):
                         tried.add(res["attempt"])
-                        if res["success"] and have < episodes:
+                        if "arrays" in res and have < episodes:
                             _write(f, res, image_size)
                             have += 1
                             bar.update(1)

@@ -108,7 +108,8 @@ class LiberoExpert:
 
 
 def run_episode(
-    env: Any, task: str, episode: int, seed: int, record: bool = False, noise: float = 0.0, prefix: Any = None
+    env: Any, task: str, episode: int, seed: int, record: bool = False, noise: float = 0.0, prefix: Any = None,
+    max_steps: int = 0,
 ) -> dict[str, Any]:
     """Runs the expert for one episode of `task` in `env`; returns success, steps and (optionally) the trace.
 
@@ -118,7 +119,8 @@ def run_episode(
     demonstrations then show how the expert recovers from the small errors a learned policy makes.
     With `prefix(env, obs) -> (obs, done)`, another controller (a learned policy) drives first and the
     expert takes over from wherever it left the robot; only the expert's part is recorded (recovery
-    demonstrations from the states that policy visits, DAgger-style).
+    demonstrations from the states that policy visits, DAgger-style). `max_steps` > 0 stops the
+    expert after that many steps (`success` stays False unless the task finished by then).
     """
     expert = LiberoExpert()
     obs = env.reset(task, episode, seed)
@@ -145,6 +147,8 @@ def run_episode(
         obs = result.observation
         if result.done:
             success = result.success
+            break
+        if max_steps and steps >= max_steps:
             break
     out: dict[str, Any] = {"task": task, "episode": episode, "seed": seed, "success": bool(success), "steps": steps}
     if record:
