@@ -73,3 +73,29 @@ def test_record_steps_keeps_the_first_expert_steps_after_a_takeover_finished_or_
         assert f["data/demo_0"].attrs["partial"] == 1
     (demo,) = read_demos(str(tmp_path / "d_demo.hdf5"))
     assert demo.actions.shape == (6, 7) and demo.reasoning[0]["subtask_reasoning"].startswith("The gripper is empty")
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_an_expert_taking_over_a_held_object_carries_it_on_instead_of_grasping_again():
+    from etts.envs.libero.expert import LiberoExpert, run_episode
+
+    def grasp_first(env, obs):  # another controller that got as far as lifting the object
+        driver = LiberoExpert()
+        for _ in range(400):
+            result = env.step(driver.act(obs))
+            obs = result.observation
+            if driver.info.phase == "lift" and driver.skills[0].t > 5:
+                return obs, False
+        raise AssertionError("the driver never lifted the object")
+
+    env = LiberoConfig(suite="libero_object", cameras=("agentview",), image_size=32).build()
+    try:
+        fresh = LiberoExpert(resume=True)
+        fresh.act(env.reset("libero_object/0", 0, 0))
+        assert fresh.info.phase == "approach"  # nothing held at the start
+        r = run_episode(env, "libero_object/0", 0, 0, record=True, prefix=grasp_first, max_steps=8)
+    finally:
+        env.close()
+    assert r["infos"][0].phase == "lift" and r["infos"][0].subtask == "pick up the alphabet soup"
+    assert (r["actions"][:, 6] > 0).all()  # the gripper stays closed

@@ -82,10 +82,11 @@ class LiberoExpert:
     describes the current step (the reasoning labels' source).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, resume: bool = False) -> None:
         self.skills: list[Skill] = []
         self.index = 0
         self.info = ExpertInfo()
+        self.resume = resume  # taking over mid-task: the first skill starts from the state it finds
 
     def reset(self) -> None:
         self.skills, self.index, self.info = [], 0, ExpertInfo()
@@ -95,6 +96,8 @@ class LiberoExpert:
         if not self.skills:
             self.skills = plan_for(priv)
             self.index = 0
+            if self.resume and self.skills and hasattr(self.skills[0], "resume"):
+                self.skills[0].resume(priv)
         plan = [sub for s in self.skills for sub in s.subtasks()]
         while self.index < len(self.skills) and self.skills[self.index].done:
             self.index += 1
@@ -118,11 +121,12 @@ def run_episode(
     of that standard deviation (action units) while the recorded action stays the expert's (DART):
     demonstrations then show how the expert recovers from the small errors a learned policy makes.
     With `prefix(env, obs) -> (obs, done)`, another controller (a learned policy) drives first and the
-    expert takes over from wherever it left the robot; only the expert's part is recorded (recovery
-    demonstrations from the states that policy visits, DAgger-style). `max_steps` > 0 stops the
+    expert takes over from wherever it left the robot (carrying on with an object the policy already
+    holds: `PickPlace.resume`); only the expert's part is recorded (recovery demonstrations from the
+    states that policy visits, DAgger-style). `max_steps` > 0 stops the
     expert after that many steps (`success` stays False unless the task finished by then).
     """
-    expert = LiberoExpert()
+    expert = LiberoExpert(resume=prefix is not None)
     obs = env.reset(task, episode, seed)
     if prefix is not None:
         obs, done = prefix(env, obs)

@@ -14,6 +14,7 @@ import numpy as np
 from etts.envs.libero.scene import display_name
 
 OPEN, CLOSE = -1.0, 1.0
+HELD_WIDTH = (0.01, 0.074)  # finger gap (m) of a closed grasp on an object: empty closes to ~0, open is ~0.078
 
 
 @dataclass
@@ -168,6 +169,29 @@ class PickPlace(Skill):
                 best = (score, p, flat[:2])
         assert best is not None
         return best[1], best[2]
+
+    def holding(self, priv: dict[str, Any]) -> bool:
+        """True when the object sits between partly closed fingers (a grasp someone else made)."""
+        q = np.asarray(priv["gripper_qpos"], dtype=np.float64)
+        width = float(abs(q[0] - q[-1]))
+        lo, hi = _extent(priv["objects"][self.obj])
+        eef = np.asarray(priv["eef_pos"], dtype=np.float64)
+        inside = bool(np.all(eef[:2] > lo[:2] - 0.01) and np.all(eef[:2] < hi[:2] + 0.01) and lo[2] - 0.01 < eef[2] < hi[2] + 0.02)
+        return HELD_WIDTH[0] < width < HELD_WIDTH[1] and inside
+
+    def resume(self, priv: dict[str, Any]) -> None:
+        """Takes over mid-task: with the object already in the gripper, starts at `lift` (carrying
+        it on) instead of `approach` (which would open the gripper and grasp it again)."""
+        if not self.holding(priv):
+            return
+        self._plan_grasp(priv)
+        eef, o = np.asarray(priv["eef_pos"], dtype=np.float64), priv["objects"][self.obj]
+        self.offset = eef - o["pos"]
+        place = self.place_fn(priv)
+        assert self.grasp is not None
+        self.carry_z = max(self.grasp[2] + 0.12, place.top_z + 0.04 + (eef[2] - o["aabb"][0][2]))
+        self.last_gripper = CLOSE
+        self._to("lift")
 
     def _to(self, phase: str) -> None:
         self.phase, self.t = phase, 0
