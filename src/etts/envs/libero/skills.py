@@ -188,8 +188,8 @@ class PickPlace(Skill):
         eef, o = np.asarray(priv["eef_pos"], dtype=np.float64), priv["objects"][self.obj]
         self.offset = eef - o["pos"]
         place = self.place_fn(priv)
-        assert self.grasp is not None
-        self.carry_z = max(self.grasp[2] + 0.12, place.top_z + 0.04 + (eef[2] - o["aabb"][0][2]))
+        # high enough to clear the target, as after a grasp; not 12 cm above an object already lifted
+        self.carry_z = place.top_z + 0.04 + (eef[2] - o["aabb"][0][2])
         self.last_gripper = CLOSE
         self._to("lift")
 
