@@ -32,7 +32,7 @@ def main() -> int:
     _, val_idx = data.split(args.val_fraction, np.random.default_rng(args.seed))
     net = RewardNet.load(resolve(args.model))
     val = data.held_out_samples(args.val_fraction, np.random.default_rng(args.seed))
-    print(json.dumps({"model": args.model, "val_pairs": int(len(val_idx)), "pair_accuracy": pair_accuracy(net, data, val_idx),
+    print(json.dumps({"model": args.model, "val_pairs": len(val_idx), "pair_accuracy": pair_accuracy(net, data, val_idx),
                       "best_of_n": best_of_n(net, data, val, (4, 8), seed=args.seed)}))
     return 0
 

@@ -89,3 +89,25 @@ def test_relative_gain_and_latency_against_baseline():
     assert etts.rel_latency_increase == pytest.approx(0.5)
     assert base.rel_sr_gain is None and etts.baseline == "base"
     assert relative_change(1.0, 0.0) is None
+
+
+def test_critique_stats_count_critiques_that_restate_or_change_the_trace():
+    from etts.eval.diagnostics import critique_stats
+
+    def trace(sub, move):
+        return {"text": f"TASK: t PLAN: p SUBTASK: {sub} MOVE: {move}", "format": "ecot"}
+
+    rows = [
+        {"arm": "etts", "reasonings": [trace("pick up the milk", "move down"), trace("move to the basket", "move left")],
+         "candidates": [{"batch": 1, "reasoning_id": 0}, {"batch": 2, "reasoning_id": 1}],
+         "feedback": [{"batch": 1, "text": "The robot should pick up the milk. The gripper should move down."},  # restates
+                      {"batch": 2, "text": "The subtask is wrong: the robot should place the milk in the basket, "
+                                           "not move to the basket. The gripper should move down, not move left."}]},
+        {"arm": "etts", "reasonings": [trace("a", "b")], "candidates": [{"batch": 1, "reasoning_id": 0}],
+         "feedback": [{"batch": 1, "text": "Free text from some other advisor."}]},
+        {"arm": "etts", "reasonings": [trace("a", "b")], "candidates": [{"batch": 1, "reasoning_id": 0}], "feedback": []},
+        {"arm": "base", "reasonings": [], "candidates": [], "feedback": []},
+    ]
+    (st,) = critique_stats(rows)
+    assert (st.arm, st.decisions, st.critiques, st.templated, st.restate_both, st.new_subtask) == ("etts", 2, 3, 2, 1, 1)
+    assert st.row()[-2:] == ["50%", "50%"]

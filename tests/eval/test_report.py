@@ -97,6 +97,7 @@ def test_markdown_has_paper_tables_and_files(run_dir):
         with Image.open(png) as im:
             im.verify()
     assert "AUROC" in md and "reasoning label" in md
+    assert "### Critiques" in md and "| etts |" in md.split("### Critiques")[1]
 
 
 def test_sweep_report_has_a_plot_per_axis(tmp_path):

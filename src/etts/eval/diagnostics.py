@@ -111,3 +111,51 @@ def verifier_diagnostics(store: Any) -> list[ScoreDiagnostic]:
             ys.append(r["label"])
     out = [_diag(arm, score, target, xs, ys) for (arm, score, target), (xs, ys) in series.items()]
     return sorted(out, key=lambda d: (d.arm == "all", d.target, d.arm, d.score))
+
+
+@dataclass
+class CritiqueStat:
+    """What an arm's critiques asked for, against the traces they criticised.
+
+    `templated` critiques name a subtask and a move in the phrasing of `etts.models.critique`
+    (the embedded advisor's); of those, `restate_both` ask for exactly the criticised trace's own
+    subtask and move — nothing new for the policy to sample — and `new_subtask` for another subtask.
+    """
+
+    arm: str
+    decisions: int  # decision steps with at least one critique
+    critiques: int
+    templated: int
+    restate_both: int
+    new_subtask: int
+
+    def row(self) -> list[Any]:
+        share = (lambda k: f"{100 * k / self.templated:.0f}%") if self.templated else (lambda k: "–")
+        return [self.arm, self.decisions, self.critiques, self.templated, share(self.restate_both), share(self.new_subtask)]
+
+
+def critique_stats(rows: Any) -> list[CritiqueStat]:
+    """Per arm, from decision records (`ResultsStore.decision_rows()`): critiques that restate
+    the criticised trace, and critiques that change its subtask. Arms without critiques are left out."""
+    from etts.models.critique import parse_critique
+    from etts.reasoning.base import get_format
+
+    stats: dict[str, CritiqueStat] = {}
+    for d in rows:
+        if not d.get("feedback"):
+            continue
+        st = stats.setdefault(d["arm"], CritiqueStat(d["arm"], 0, 0, 0, 0, 0))
+        st.decisions += 1
+        trace_of = {c["batch"]: c["reasoning_id"] for c in d.get("candidates", [])}
+        for fb in d["feedback"]:
+            st.critiques += 1
+            asked = parse_critique(fb.get("text") or "")
+            rid = trace_of.get(fb.get("batch"))
+            if asked["subtask"] is None or asked["move"] is None or rid is None:
+                continue
+            r = d["reasonings"][rid]
+            fields = get_format(r.get("format") or "ecot").parse(r["text"]).fields
+            st.templated += 1
+            st.restate_both += asked["subtask"] == fields.get("subtask") and asked["move"] == fields.get("move")
+            st.new_subtask += asked["subtask"] != fields.get("subtask")
+    return sorted(stats.values(), key=lambda s: s.arm)

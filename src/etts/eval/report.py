@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from etts.eval import plots, tables
-from etts.eval.diagnostics import verifier_diagnostics
+from etts.eval.diagnostics import critique_stats, verifier_diagnostics
 from etts.eval.metrics import ArmSummary, summarize_store
 from etts.eval.store import EpisodeKey, ResultsStore
 
@@ -126,8 +126,11 @@ def _diagnostic_blocks(store: ResultsStore) -> list[Block]:
     if not diags:
         return [*b, Block("p", "No verified decision steps with verifier scores.")]
     pooled = [d for d in diags if d.arm == "all"]
-    return [*b, Block("table", table=tables.diagnostics_table(diags)),
-            Block("img", "reliability", data=plots.reliability_plot(pooled), path="report_files/reliability.png")]
+    b += [Block("table", table=tables.diagnostics_table(diags)),
+          Block("img", "reliability", data=plots.reliability_plot(pooled), path="report_files/reliability.png")]
+    if stats := critique_stats(store.decision_rows()):
+        b += [Block("h3", "Critiques"), Block("table", table=tables.critique_table(stats))]
+    return b
 
 
 def _error_blocks(episodes: list[dict[str, Any]]) -> list[Block]:

@@ -7,7 +7,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from etts.eval.diagnostics import ScoreDiagnostic
+from etts.eval.diagnostics import CritiqueStat, ScoreDiagnostic
 from etts.eval.metrics import COMPONENTS, ArmSummary
 
 
@@ -126,3 +126,10 @@ def diagnostics_table(diags: Sequence[ScoreDiagnostic]) -> Table:
     rows = [[str(x) for x in d.row()] for d in diags]
     return Table(["Arm", "score", "target", "n", "positives", "AUROC", "ECE"], rows,
                  note="AUROC 0.5 = no better than chance; ECE: expected calibration error over 10 bins.")
+
+
+def critique_table(stats: Sequence[CritiqueStat]) -> Table:
+    rows = [[str(x) for x in st.row()] for st in stats]
+    return Table(["Arm", "decisions with critiques", "critiques", "templated", "restate the trace", "change the subtask"], rows,
+                 note="Templated: names a subtask and a move (the embedded advisor's phrasing). A critique that restates "
+                      "the rejected trace's own subtask and move gives the policy nothing new to sample.")

@@ -11,8 +11,12 @@ scripted fallback uses it. Pure Python (no torch).
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from typing import Any
+
+_ROBOT = re.compile(r"robot should (.+?)(?:, not |\.(?: |$))")
+_GRIPPER = re.compile(r"gripper should (.+?)(?:, not |\.(?: |$))")
 
 
 def critique(label: Mapping[str, Any], sample: Mapping[str, Any]) -> str:
@@ -33,3 +37,13 @@ def critique(label: Mapping[str, Any], sample: Mapping[str, Any]) -> str:
     else:
         parts.append(f"The gripper should {want_move}.")
     return " ".join(parts)
+
+
+def parse_critique(text: str) -> dict[str, str | None]:
+    """The subtask and move a critique in `critique`'s phrasing asks for (None where it names none).
+
+        >>> parse_critique("The robot should pick up the milk. The gripper should move down, not move left.")
+        {'subtask': 'pick up the milk', 'move': 'move down'}
+    """
+    sub, move = _ROBOT.search(text), _GRIPPER.search(text)
+    return {"subtask": sub.group(1) if sub else None, "move": move.group(1) if move else None}

@@ -15,7 +15,6 @@ examples, `ckpt/` (resumed on rerun), `model/` (fp16) and `summary.json`.
 from __future__ import annotations
 
 import json
-import re
 import shutil
 import time
 from collections.abc import Sequence
@@ -26,7 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from etts.models.critique import critique
+from etts.models.critique import critique, parse_critique
 from etts.models.data import Steps
 from etts.train import verifier_data as D
 from etts.train.reasoning_verifier import RVTrainConfig, prepare
@@ -123,17 +122,13 @@ def lm_inputs(advisor: VLMFeedbackAdvisor, steps: Steps, batch: Sequence[Request
     }
 
 
-_ROBOT = re.compile(r"robot should (.+?)(?:, not |\.(?: |$))")
-_GRIPPER = re.compile(r"gripper should (.+?)(?:, not |\.(?: |$))")
-
-
 def judge(text: str, label: dict[str, Any], target: str) -> dict[str, bool]:
     """Exact match, and whether the critique states the correct subtask and move."""
-    sub, move = _ROBOT.search(text), _GRIPPER.search(text)
+    asked = parse_critique(text)
     return {
         "exact": text.strip() == target,
-        "subtask": bool(sub) and sub.group(1) == str(label.get("subtask")),  # type: ignore[union-attr]
-        "move": bool(move) and move.group(1) == str(label.get("move")),  # type: ignore[union-attr]
+        "subtask": asked["subtask"] is not None and asked["subtask"] == str(label.get("subtask")),
+        "move": asked["move"] is not None and asked["move"] == str(label.get("move")),
     }
 
 
