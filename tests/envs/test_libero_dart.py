@@ -99,3 +99,26 @@ def test_an_expert_taking_over_a_held_object_carries_it_on_instead_of_grasping_a
         env.close()
     assert r["infos"][0].phase == "lift" and r["infos"][0].subtask == "pick up the alphabet soup"
     assert (r["actions"][:, 6] > 0).all()  # the gripper stays closed
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_an_expert_taking_over_mid_descent_keeps_descending():
+    from etts.envs.libero.expert import LiberoExpert, run_episode
+
+    def descend_first(env, obs):  # another controller that got the open gripper down over the object
+        driver = LiberoExpert()
+        for _ in range(200):
+            result = env.step(driver.act(obs))
+            obs = result.observation
+            if driver.info.phase == "descend" and driver.skills[0].t > 4:
+                return obs, False
+        raise AssertionError("the driver never descended")
+
+    env = LiberoConfig(suite="libero_object", cameras=("agentview",), image_size=32).build()
+    try:
+        r = run_episode(env, "libero_object/0", 0, 0, record=True, prefix=descend_first, max_steps=3)
+    finally:
+        env.close()
+    assert r["infos"][0].phase == "descend" and r["infos"][0].subtask == "pick up the alphabet soup"
+    assert r["actions"][0, 2] < 0  # down, not back up to the approach height

@@ -180,12 +180,20 @@ class PickPlace(Skill):
         return HELD_WIDTH[0] < width < HELD_WIDTH[1] and inside
 
     def resume(self, priv: dict[str, Any]) -> None:
-        """Takes over mid-task: with the object already in the gripper, starts at `lift` (carrying
-        it on) instead of `approach` (which would open the gripper and grasp it again)."""
-        if not self.holding(priv):
-            return
+        """Takes over mid-task from the state it finds, instead of always starting at `approach`:
+        with the object already in the gripper, at `lift` (carrying it on; `approach` would open the
+        gripper and grasp again); with the open gripper already lowered over the grasp point, at
+        `descend` (`approach` would first go back up 10 cm)."""
         self._plan_grasp(priv)
+        assert self.grasp is not None
         eef, o = np.asarray(priv["eef_pos"], dtype=np.float64), priv["objects"][self.obj]
+        if not self.holding(priv):
+            q = np.asarray(priv["gripper_qpos"], dtype=np.float64)
+            aligned = float(np.linalg.norm((self.grasp - eef)[:2])) < 0.015
+            lowered = self.grasp[2] - 0.005 < eef[2] < self.grasp[2] + 0.10 - 0.02
+            if abs(q[0] - q[-1]) >= HELD_WIDTH[1] and aligned and lowered:
+                self._to("descend")
+            return
         self.offset = eef - o["pos"]
         place = self.place_fn(priv)
         # high enough to clear the target, as after a grasp; not 12 cm above an object already lifted
