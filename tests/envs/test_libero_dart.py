@@ -25,20 +25,27 @@ def test_dart_noise_perturbs_execution_but_records_the_experts_actions():
     assert np.median(np.abs(steps)) < 0.05  # smooth, unlike the correlated noise (std 0.2 per step)
 
 
+def _random_policy(path):
+    """A small random-initialised embedded policy checkpoint at `path` (the takeover driver)."""
+    from etts.models.checkpoint import random_model, save_model
+    from etts.models.vocab import Vocab
+    from tests.models import synthetic
+
+    save_model(random_model(Vocab.from_labels(synthetic.steps().labels), seed=0, **synthetic.SMALL), path)
+    return str(path)
+
+
 @pytest.mark.sim
 @pytest.mark.slow
 def test_takeover_records_only_the_experts_recovery_after_the_policy_drove(tmp_path):
     from etts.envs.libero.demos import policy_prefix
     from etts.envs.libero.expert import run_episode
-    from etts.models.checkpoint import random_model, save_model
-    from etts.models.vocab import Vocab
-    from tests.models import synthetic
 
-    save_model(random_model(Vocab.from_labels(synthetic.steps().labels), seed=0, **synthetic.SMALL), tmp_path / "m")
+    checkpoint = _random_policy(tmp_path / "m")
     env = LiberoConfig(suite="libero_object", image_size=64).build()
     try:
         start = env.reset("libero_object/0", 0, 0).privileged["eef_pos"]
-        prefix = policy_prefix(str(tmp_path / "m"), 30, attempt=0, seed=0)
+        prefix = policy_prefix(checkpoint, 30, attempt=0, seed=0)
         r = run_episode(env, "libero_object/0", 0, 0, record=True, prefix=prefix)
     finally:
         env.close()
@@ -54,13 +61,11 @@ def test_record_steps_keeps_the_first_expert_steps_after_a_takeover_finished_or_
     import h5py
 
     from etts.envs.libero.demos import LABEL_FUTURE, _write, read_demos, record_attempt
-    from etts.models.checkpoint import random_model, save_model
-    from etts.models.vocab import Vocab
-    from tests.models import synthetic
-    save_model(random_model(Vocab.from_labels(synthetic.steps().labels), seed=0, **synthetic.SMALL), tmp_path / "m")
+
+    checkpoint = _random_policy(tmp_path / "m")
     env = LiberoConfig(suite="libero_object", image_size=64).build()
     try:
-        res = record_attempt(env, "libero_object/0", 0, 0, takeover=str(tmp_path / "m"), takeover_steps=12,
+        res = record_attempt(env, "libero_object/0", 0, 0, takeover=checkpoint, takeover_steps=12,
                              takeover_min=10, record_steps=6)
     finally:
         env.close()
