@@ -63,6 +63,29 @@ def test_pick_replans_while_the_object_settles():
     assert skill.phase == "approach"
 
 
+def _resumed(eef, gap, obj_center=(0.1, 0.0, 0.92)):
+    """A pick skill of a 4x4x8 cm box resumed with the end effector at `eef` and fingers `gap` apart."""
+    from etts.envs.libero.skills import Place, PickPlace
+
+    skill = PickPlace("milk_1", lambda priv: Place("basket", np.array([0.0, 0.3]), 0.90, 0.98), "pick", "basket")
+    box = {"milk_1": _box_object(np.array(obj_center), np.eye(3), np.array([0.02, 0.02, 0.04]))}
+    skill.resume({"objects": box, "eef_pos": np.array(eef, dtype=float), "gripper_qpos": np.array([gap / 2, -gap / 2])})
+    return skill
+
+
+def test_a_resumed_pick_starts_from_the_state_it_finds():
+    grasp_z = 0.88 + 0.6 * 0.08  # the planned grasp height on this box (60 % of its height)
+    held = _resumed([0.1, 0.0, 0.93], gap=0.04)  # fingers closed on the object
+    assert held.phase == "lift"  # carried on, not dropped to grasp again
+    assert held.carry_z >= 0.93 and held.carry_z >= 0.98 + 0.04
+    high = _resumed([0.1, 0.2, 1.30], gap=0.04, obj_center=(0.1, 0.2, 1.29))
+    assert high.phase == "lift" and high.carry_z == pytest.approx(1.30)  # never down from where it is
+    assert _resumed([0.1, 0.0, 0.93], gap=0.0).phase == "approach"  # closed on nothing: start over
+    assert _resumed([0.1, 0.0, grasp_z + 0.03], gap=0.078).phase == "descend"  # open, over the grasp point
+    assert _resumed([0.13, 0.0, grasp_z + 0.03], gap=0.078).phase == "approach"  # 3 cm off: align first
+    assert _resumed([0.1, 0.0, grasp_z + 0.12], gap=0.078).phase == "approach"  # still above the approach height
+
+
 @pytest.fixture(scope="module")
 def recorded():
     """One expert episode of libero_object/0 (init state 0) with segmentation, recorded."""

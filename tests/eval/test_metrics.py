@@ -106,8 +106,11 @@ def test_critique_stats_count_critiques_that_restate_or_change_the_trace():
         {"arm": "etts", "reasonings": [trace("a", "b")], "candidates": [{"batch": 1, "reasoning_id": 0}],
          "feedback": [{"batch": 1, "text": "Free text from some other advisor."}]},
         {"arm": "etts", "reasonings": [trace("a", "b")], "candidates": [{"batch": 1, "reasoning_id": 0}], "feedback": []},
+        {"arm": "etts", "reasonings": [trace("pick up the milk.", "move down.")],  # a VLA's full stops
+         "candidates": [{"batch": 1, "reasoning_id": 0}],
+         "feedback": [{"batch": 1, "text": "The robot should pick up the milk. The gripper should move down."}]},
         {"arm": "base", "reasonings": [], "candidates": [], "feedback": []},
     ]
     (st,) = critique_stats(rows)
-    assert (st.arm, st.decisions, st.critiques, st.templated, st.restate_both, st.new_subtask) == ("etts", 2, 3, 2, 1, 1)
-    assert st.row()[-2:] == ["50%", "50%"]
+    assert (st.arm, st.decisions, st.critiques, st.templated, st.restate_both, st.new_subtask) == ("etts", 3, 4, 3, 2, 1)
+    assert st.row()[-2:] == ["67%", "33%"]

@@ -134,6 +134,11 @@ class CritiqueStat:
         return [self.arm, self.decisions, self.critiques, self.templated, share(self.restate_both), share(self.new_subtask)]
 
 
+def _phrase(text: Any) -> str:
+    """A subtask or move for comparison: trimmed, lower case, no final full stop."""
+    return str(text or "").strip().rstrip(".").strip().lower()
+
+
 def critique_stats(rows: Any) -> list[CritiqueStat]:
     """Per arm, from decision records (`ResultsStore.decision_rows()`): critiques that restate
     the criticised trace, and critiques that change its subtask. Arms without critiques are left out."""
@@ -146,7 +151,7 @@ def critique_stats(rows: Any) -> list[CritiqueStat]:
             continue
         st = stats.setdefault(d["arm"], CritiqueStat(d["arm"], 0, 0, 0, 0, 0))
         st.decisions += 1
-        trace_of = {c["batch"]: c["reasoning_id"] for c in d.get("candidates", [])}
+        trace_of = {c.get("batch"): c.get("reasoning_id") for c in d.get("candidates", [])}
         for fb in d["feedback"]:
             st.critiques += 1
             asked = parse_critique(fb.get("text") or "")
@@ -156,6 +161,7 @@ def critique_stats(rows: Any) -> list[CritiqueStat]:
             r = d["reasonings"][rid]
             fields = get_format(r.get("format") or "ecot").parse(r["text"]).fields
             st.templated += 1
-            st.restate_both += asked["subtask"] == fields.get("subtask") and asked["move"] == fields.get("move")
-            st.new_subtask += asked["subtask"] != fields.get("subtask")
+            sub, move = _phrase(fields.get("subtask")), _phrase(fields.get("move"))
+            st.restate_both += _phrase(asked["subtask"]) == sub and _phrase(asked["move"]) == move
+            st.new_subtask += _phrase(asked["subtask"]) != sub
     return sorted(stats.values(), key=lambda s: s.arm)

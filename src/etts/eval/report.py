@@ -124,10 +124,11 @@ def _diagnostic_blocks(store: ResultsStore) -> list[Block]:
     diags = verifier_diagnostics(store)
     b = [Block("h2", "Verifier diagnostics")]
     if not diags:
-        return [*b, Block("p", "No verified decision steps with verifier scores.")]
-    pooled = [d for d in diags if d.arm == "all"]
-    b += [Block("table", table=tables.diagnostics_table(diags)),
-          Block("img", "reliability", data=plots.reliability_plot(pooled), path="report_files/reliability.png")]
+        b.append(Block("p", "No verified decision steps with verifier scores."))
+    else:
+        pooled = [d for d in diags if d.arm == "all"]
+        b += [Block("table", table=tables.diagnostics_table(diags)),
+              Block("img", "reliability", data=plots.reliability_plot(pooled), path="report_files/reliability.png")]
     if stats := critique_stats(store.decision_rows()):
         b += [Block("h3", "Critiques"), Block("table", table=tables.critique_table(stats))]
     return b

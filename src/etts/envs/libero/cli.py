@@ -110,6 +110,8 @@ def demos_main(argv: list[str]) -> int:
     p.add_argument("--record-steps", type=int, default=0,
                    help="keep only the first N expert steps after a takeover, finished or not (labelled on-policy states)")
     args = p.parse_args(argv)
+    if args.record_steps and not args.takeover:
+        p.error("--record-steps keeps the expert's first steps after a takeover: it needs --takeover CKPT")
 
     from etts.envs.libero.demos import collect_demos
 

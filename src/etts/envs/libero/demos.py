@@ -12,6 +12,8 @@ One file per task, named like LIBERO's (`<task_name>_demo.hdf5`)::
         obs/ee_pos (T, 3), obs/ee_ori (T, 3), obs/ee_states (T, 6), obs/gripper_states (T, 2),
         obs/joint_states (T, 7)
         reasoning  (T,)         JSON strings of the E-CoT fields (see labels.py)
+                                demo attrs also: noise (DART), takeover (policy checkpoint), partial
+                                (1: only the first --record-steps expert steps after a takeover)
 
 Our images are upright (`etts_upright=1`); official LIBERO files store OpenGL's bottom-up rows and
 `read_demos` flips them, so both load the same way. Demos start from random placements sampled from
@@ -109,8 +111,8 @@ def record_attempt(
     labels = label_episode(obs, r["actions"], r["infos"], future=LABEL_FUTURE)
     if record_steps:
         n = min(record_steps, len(obs))
+        out["partial"] = not r["success"] or n < len(obs)  # a recovery that finished within N steps is whole
         obs, labels, r["actions"] = obs[:n], labels[:n], r["actions"][:n]
-        out["partial"] = True
     state = np.stack([o.state for o in obs])
     out["arrays"] = {
         "actions": r["actions"],
@@ -179,7 +181,8 @@ def collect_demos(
     record_steps: int = 0,
     takeover_min: int = 0,
 ) -> dict[str, Any]:
-    """Writes `episodes` successful expert demos per task; resumes files already there.
+    """Writes `episodes` successful expert demos per task (with `record_steps`, partial ones count
+    too); resumes files already there.
 
     `noise` > 0 perturbs the executed actions (DART, see `expert.run_episode`); recorded actions
     are the expert's. `takeover` (a policy checkpoint) records the expert's recovery after that

@@ -196,8 +196,9 @@ class PickPlace(Skill):
             return
         self.offset = eef - o["pos"]
         place = self.place_fn(priv)
-        # high enough to clear the target, as after a grasp; not 12 cm above an object already lifted
-        self.carry_z = place.top_z + 0.04 + (eef[2] - o["aabb"][0][2])
+        # high enough to clear the target, as after a grasp; not 12 cm above an object already
+        # lifted, and never down from where the policy already carried it
+        self.carry_z = max(float(eef[2]), place.top_z + 0.04 + (eef[2] - o["aabb"][0][2]))
         self.last_gripper = CLOSE
         self._to("lift")
 
