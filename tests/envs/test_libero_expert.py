@@ -65,7 +65,7 @@ def test_pick_replans_while_the_object_settles():
 
 def _resumed(eef, gap, obj_center=(0.1, 0.0, 0.92)):
     """A pick skill of a 4x4x8 cm box resumed with the end effector at `eef` and fingers `gap` apart."""
-    from etts.envs.libero.skills import Place, PickPlace
+    from etts.envs.libero.skills import PickPlace, Place
 
     skill = PickPlace("milk_1", lambda priv: Place("basket", np.array([0.0, 0.3]), 0.90, 0.98), "pick", "basket")
     box = {"milk_1": _box_object(np.array(obj_center), np.eye(3), np.array([0.02, 0.02, 0.04]))}
