@@ -100,10 +100,12 @@ def test_an_expert_taking_over_a_held_object_carries_it_on_instead_of_grasping_a
         fresh.act(env.reset("libero_object/0", 0, 0))
         assert fresh.info.phase == "approach"  # nothing held at the start
         r = run_episode(env, "libero_object/0", 0, 0, record=True, prefix=grasp_first, max_steps=8)
+        whole = run_episode(env, "libero_object/0", 0, 0, prefix=grasp_first)
     finally:
         env.close()
     assert r["infos"][0].phase == "lift" and r["infos"][0].subtask == "pick up the alphabet soup"
     assert (r["actions"][:, 6] > 0).all()  # the gripper stays closed
+    assert whole["success"]  # and the resumed expert finishes the task
 
 
 @pytest.mark.sim
@@ -123,7 +125,9 @@ def test_an_expert_taking_over_mid_descent_keeps_descending():
     env = LiberoConfig(suite="libero_object", cameras=("agentview",), image_size=32).build()
     try:
         r = run_episode(env, "libero_object/0", 0, 0, record=True, prefix=descend_first, max_steps=3)
+        whole = run_episode(env, "libero_object/0", 0, 0, prefix=descend_first)
     finally:
         env.close()
     assert r["infos"][0].phase == "descend" and r["infos"][0].subtask == "pick up the alphabet soup"
     assert r["actions"][0, 2] < 0  # down, not back up to the approach height
+    assert whole["success"]
