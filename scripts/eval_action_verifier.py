@@ -26,14 +26,18 @@ def main() -> int:
     p.add_argument("--model", default="etts:weights/action_verifier")
     p.add_argument("--seed", type=int, default=TrainConfig.seed, help="the trainer's --seed")
     p.add_argument("--val-fraction", type=float, default=TrainConfig.val_fraction, help="the trainer's --val-fraction")
+    p.add_argument("--low", type=float, nargs="+", help="the trainer's --low (demo files only)")
+    p.add_argument("--high", type=float, nargs="+", help="the trainer's --high (demo files only)")
+    p.add_argument("--candidates", type=int, default=8, help="the trainer's --candidates (demo files only)")
+    p.add_argument("--best-of", type=int, nargs="*", default=[4, 8], help="the trainer's --best-of")
     args = p.parse_args()
     torch.set_num_threads(1)
-    data = load_preferences(args.data, np.random.default_rng(args.seed))
+    data = load_preferences(args.data, np.random.default_rng(args.seed), args.low, args.high, args.candidates)
     _, val_idx = data.split(args.val_fraction, np.random.default_rng(args.seed))
     net = RewardNet.load(resolve(args.model))
     val = data.held_out_samples(args.val_fraction, np.random.default_rng(args.seed))
     print(json.dumps({"model": args.model, "val_pairs": len(val_idx), "pair_accuracy": pair_accuracy(net, data, val_idx),
-                      "best_of_n": best_of_n(net, data, val, (4, 8), seed=args.seed)}))
+                      "best_of_n": best_of_n(net, data, val, tuple(args.best_of), seed=args.seed)}))
     return 0
 
 
