@@ -60,7 +60,8 @@ def test_takeover_records_only_the_experts_recovery_after_the_policy_drove(tmp_p
 def test_record_steps_keeps_the_first_expert_steps_after_a_takeover_finished_or_not(tmp_path):
     import h5py
 
-    from etts.envs.libero.demos import LABEL_FUTURE, _write, read_demos, record_attempt
+    from etts.envs.libero.demos import _write, read_demos, record_attempt
+    from etts.envs.libero.labels import FUTURE
 
     checkpoint = _random_policy(tmp_path / "m")
     env = LiberoConfig(suite="libero_object", image_size=64).build()
@@ -69,8 +70,8 @@ def test_record_steps_keeps_the_first_expert_steps_after_a_takeover_finished_or_
                              takeover_min=10, record_steps=6)
     finally:
         env.close()
-    assert not res["success"]  # 6 (+LABEL_FUTURE) expert steps cannot finish a pick and place
-    assert res["partial"] and res["steps"] == 6 + LABEL_FUTURE
+    assert not res["success"]  # 6 (+FUTURE) expert steps cannot finish a pick and place
+    assert res["partial"] and res["steps"] == 6 + FUTURE
     assert len(res["arrays"]["actions"]) == len(res["reasoning"]) == 6
     assert res["arrays"]["rewards"].sum() == 0 and res["arrays"]["dones"].sum() == 0
     with h5py.File(tmp_path / "d_demo.hdf5", "a") as f:
@@ -131,3 +132,4 @@ def test_an_expert_taking_over_mid_descent_keeps_descending():
     assert r["infos"][0].phase == "descend" and r["infos"][0].subtask == "pick up the alphabet soup"
     assert r["actions"][0, 2] < 0  # down, not back up to the approach height
     assert whole["success"]
+

@@ -142,26 +142,30 @@ def _phrase(text: Any) -> str:
 def critique_stats(rows: Any) -> list[CritiqueStat]:
     """Per arm, from decision records (`ResultsStore.decision_rows()`): critiques that restate
     the criticised trace, and critiques that change its subtask. Arms without critiques are left out."""
+    from etts.eval.records import candidate_reasoning
     from etts.models.critique import parse_critique
-    from etts.reasoning.base import get_format
+    from etts.reasoning.base import format_names, get_format
 
+    known = set(format_names())
     stats: dict[str, CritiqueStat] = {}
     for d in rows:
         if not d.get("feedback"):
             continue
         st = stats.setdefault(d["arm"], CritiqueStat(d["arm"], 0, 0, 0, 0, 0))
         st.decisions += 1
-        trace_of = {c.get("batch"): c.get("reasoning_id") for c in d.get("candidates", [])}
+        first_of: dict[Any, int] = {}  # batch -> its first candidate (all of a batch share the trace)
+        for k, c in enumerate(d.get("candidates", [])):
+            first_of.setdefault(c.get("batch"), k)
+        fmt = next((r["format"] for r in d.get("reasonings", []) if r.get("format")), "ecot")
         for fb in d["feedback"]:
             st.critiques += 1
-            asked = parse_critique(fb.get("text") or "")
-            rid = trace_of.get(fb.get("batch"))
-            if asked["subtask"] is None or asked["move"] is None or rid is None:
-                continue
-            r = d["reasonings"][rid]
-            fields = get_format(r.get("format") or "ecot").parse(r["text"]).fields
+            asked = {key: None if v is None else _phrase(v) for key, v in parse_critique(fb.get("text") or "").items()}
+            first = first_of.get(fb.get("batch"))
+            if asked["subtask"] is None or asked["move"] is None or first is None or fmt not in known:
+                continue  # not in the template, or a trace no registered format parses (tabletop's)
+            fields = get_format(fmt).parse(candidate_reasoning(d, first)).fields
             st.templated += 1
             sub, move = _phrase(fields.get("subtask")), _phrase(fields.get("move"))
-            st.restate_both += _phrase(asked["subtask"]) == sub and _phrase(asked["move"]) == move
-            st.new_subtask += _phrase(asked["subtask"]) != sub
+            st.restate_both += asked["subtask"] == sub and asked["move"] == move
+            st.new_subtask += asked["subtask"] != sub
     return sorted(stats.values(), key=lambda s: s.arm)

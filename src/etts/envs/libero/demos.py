@@ -81,9 +81,6 @@ def policy_prefix(checkpoint: str, max_steps: int, attempt: int, seed: int, min_
     return run
 
 
-LABEL_FUTURE = 4  # gripper points a label looks ahead (labels.label_step's `future`)
-
-
 def record_attempt(
     env: Any, task: str, attempt: int, seed: int, noise: float = 0.0, takeover: str = "", takeover_steps: int = 0,
     record_steps: int = 0, takeover_min: int = 0,
@@ -94,13 +91,13 @@ def record_attempt(
     `takeover_min`..`takeover_steps` steps first and the expert's recovery from there is what gets
     recorded. `record_steps` > 0 keeps only the first that many expert steps, whether or not the
     expert would have finished: labelled states where the policy went, not whole demonstrations
-    (their labels still look `LABEL_FUTURE` steps ahead along the expert's own path).
+    (their labels still look `labels.FUTURE` steps ahead along the expert's own path).
     """
     from etts.envs.libero.expert import run_episode
-    from etts.envs.libero.labels import label_episode
+    from etts.envs.libero.labels import FUTURE, label_episode
 
     prefix = policy_prefix(takeover, takeover_steps, attempt, seed, takeover_min) if takeover else None
-    horizon = record_steps + LABEL_FUTURE if record_steps else 0
+    horizon = record_steps + FUTURE if record_steps else 0
     r = run_episode(env, task, attempt, seed, record=True, noise=noise, prefix=prefix, max_steps=horizon)
     out: dict[str, Any] = {"task": task, "attempt": attempt, "seed": seed, "noise": noise, "takeover": takeover,
                            "success": r["success"], "steps": r["steps"]}
@@ -108,7 +105,7 @@ def record_attempt(
     if not keep:
         return out
     obs, raw = r["observations"], env.raw
-    labels = label_episode(obs, r["actions"], r["infos"], future=LABEL_FUTURE)
+    labels = label_episode(obs, r["actions"], r["infos"])
     if record_steps:
         n = min(record_steps, len(obs))
         out["partial"] = not r["success"] or n < len(obs)  # a recovery that finished within N steps is whole

@@ -17,6 +17,7 @@ from etts.envs.libero.expert import ExpertInfo
 from etts.envs.libero.scene import display_name
 from etts.types import Observation
 
+FUTURE = 4  # gripper positions a label looks ahead (`points`: the current one and the next FUTURE)
 AXES = (("forward", "backward"), ("left", "right"), ("up", "down"))  # robot frame: +x, +y, +z
 
 GRIPPER_PHASES = {"grasp": "close gripper", "release": "open gripper"}
@@ -78,7 +79,7 @@ def visible_boxes(obs: Observation, camera: str = "agentview", coord_size: int =
 
 
 def gripper_points(
-    observations: Sequence[Observation], t: int, future: int = 4, camera: str = "agentview", coord_size: int = 256
+    observations: Sequence[Observation], t: int, future: int = FUTURE, camera: str = "agentview", coord_size: int = 256
 ) -> list[list[int]]:
     """Pixel positions of the end effector at steps t, t+1, ..., t+future (clamped at the end)."""
     cam = observations[t].cameras[camera]
@@ -93,7 +94,7 @@ def label_step(
     actions: np.ndarray,
     infos: Sequence[ExpertInfo],
     t: int,
-    future: int = 4,
+    future: int = FUTURE,
     coord_size: int = 256,
 ) -> dict[str, Any]:
     """The E-CoT fields of step `t` of a recorded expert episode."""

@@ -51,6 +51,12 @@ def rot_angle(r: np.ndarray) -> float:
     return float(np.arccos(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0)))
 
 
+def _finger_gap(priv: dict[str, Any]) -> float:
+    """Distance between the two fingers (m), from the gripper joint positions."""
+    q = np.asarray(priv["gripper_qpos"], dtype=np.float64)
+    return float(abs(q[0] - q[-1]))
+
+
 def _extent(o: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     return o["aabb"][0], o["aabb"][1]
 
@@ -172,12 +178,10 @@ class PickPlace(Skill):
 
     def holding(self, priv: dict[str, Any]) -> bool:
         """True when the object sits between partly closed fingers (a grasp someone else made)."""
-        q = np.asarray(priv["gripper_qpos"], dtype=np.float64)
-        width = float(abs(q[0] - q[-1]))
         lo, hi = _extent(priv["objects"][self.obj])
         eef = np.asarray(priv["eef_pos"], dtype=np.float64)
         inside = bool(np.all(eef[:2] > lo[:2] - 0.01) and np.all(eef[:2] < hi[:2] + 0.01) and lo[2] - 0.01 < eef[2] < hi[2] + 0.02)
-        return HELD_WIDTH[0] < width < HELD_WIDTH[1] and inside
+        return HELD_WIDTH[0] < _finger_gap(priv) < HELD_WIDTH[1] and inside
 
     def resume(self, priv: dict[str, Any]) -> None:
         """Takes over mid-task from the state it finds, instead of always starting at `approach`:
@@ -188,10 +192,9 @@ class PickPlace(Skill):
         assert self.grasp is not None
         eef, o = np.asarray(priv["eef_pos"], dtype=np.float64), priv["objects"][self.obj]
         if not self.holding(priv):
-            q = np.asarray(priv["gripper_qpos"], dtype=np.float64)
             aligned = float(np.linalg.norm((self.grasp - eef)[:2])) < 0.015
             lowered = self.grasp[2] - 0.005 < eef[2] < self.grasp[2] + 0.10 - 0.02
-            if abs(q[0] - q[-1]) >= HELD_WIDTH[1] and aligned and lowered:
+            if _finger_gap(priv) >= HELD_WIDTH[1] and aligned and lowered:
                 self._to("descend")
             return
         self.offset = eef - o["pos"]
