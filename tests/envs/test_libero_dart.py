@@ -133,3 +133,13 @@ def test_an_expert_taking_over_mid_descent_keeps_descending():
     assert r["actions"][0, 2] < 0  # down, not back up to the approach height
     assert whole["success"]
 
+
+def test_record_steps_without_a_takeover_is_refused_with_the_reason(tmp_path, capsys):
+    from etts.envs.libero.cli import demos_main
+
+    with pytest.raises(SystemExit) as e:
+        demos_main(["--out", str(tmp_path / "d"), "--record-steps", "5"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "--record-steps" in err and "needs --takeover CKPT" in err
+    assert not (tmp_path / "d").exists()  # nothing was started
