@@ -89,6 +89,7 @@ BUILTIN_MODULES = (
     "etts.policies.openpi",
     "etts.policies.embedded",
     "etts.verifiers.scripted",
+    "etts.verifiers.libero_oracle",
     "etts.verifiers.none",
     "etts.verifiers.vlm",
     "etts.verifiers.reward_model",

@@ -13,8 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from etts.envs.libero.expert import ExpertInfo
+from etts.envs.libero.expert import CLOSE, OPEN, ExpertInfo, osc_action
+from etts.envs.libero.plan import plan_for
 from etts.envs.libero.scene import display_name
+from etts.envs.libero.skills import HELD_WIDTH, PickPlace, _finger_gap
 from etts.types import Observation
 
 FUTURE = 4  # gripper positions a label looks ahead (`points`: the current one and the next FUTURE)
@@ -131,3 +133,37 @@ def _subjects(subtask: str, obs: Observation) -> tuple[str, str]:
     obj = display_name(args[0]) if args else "object"
     target = display_name(args[1]) if len(args) > 1 else "target"
     return obj, target
+
+
+def expert_now(obs: Observation) -> dict[str, Any]:
+    """What the scripted expert would do from this state: subtask, phase, move and its 7-D action.
+
+    A fresh expert takes over at `obs` (`PickPlace.resume`) (stateless, so any worker and any resume
+    gives the same answer); phases the state has already completed (a descent that has arrived, a lift
+    that is high enough) are stepped through at once, so the answer is the phase the expert would be
+    in now, not the one it starts in. The move is the label's (`move_primitive`), with the gripper as
+    it is: a closed, empty gripper that should open reads `open gripper`. Privileged state: for
+    oracle verifiers and diagnostics, never a model input. Defined for plans of one pick-and-place
+    (LIBERO-Object, LIBERO-Spatial); raises ValueError for others, where a mid-task takeover is not.
+    """
+    priv = dict(obs.privileged)
+    skills = plan_for(priv)
+    if len(skills) != 1 or not isinstance(skills[0], PickPlace):
+        raise ValueError(
+            f"the LIBERO oracle needs a plan of one pick-and-place (LIBERO-Object, LIBERO-Spatial); "
+            f"{obs.instruction!r} plans {[sub for s in skills for sub in s.subtasks()]}"
+        )
+    skill = skills[0]
+    skill.resume(priv)
+    cmd = skill.step(priv)
+    for _ in range(6):  # phases already complete at this state: the expert would be past them now
+        if skill.phase == cmd.phase or skill.done:
+            break
+        cmd = skill.step(priv)
+    action = osc_action(priv, cmd)
+    closed = _finger_gap(priv) < HELD_WIDTH[1]
+    if cmd.phase in GRIPPER_PHASES:
+        move = GRIPPER_PHASES[cmd.phase]
+    else:
+        move = move_primitive(action, CLOSE if closed else OPEN)
+    return {"subtask": skill.subtask() if not skill.done else "done", "phase": cmd.phase, "move": move, "action": action}

@@ -1,0 +1,159 @@
+"""LIBERO oracle verifiers and advisor: the scripted expert's judgement from privileged state.
+
+They answer "how much could E-TTS gain with a perfect verifier?" for a given policy: an arm with
+`libero_oracle` in place of a trained model is the upper bound of that module, and the gap to the
+trained model is what better training could still buy. They read `Observation.privileged` (object
+poses, gripper state, the goal), so they are diagnostics, never part of a deployable configuration.
+
+At every call the expert takes over at the current state (`etts.envs.libero.labels.expert_now`: a
+fresh, resuming expert, so the answer depends on the state alone) and says which subtask, move and
+action it would take now:
+
+- `libero_oracle` reasoning verifier: P(yes) = 0.05 + 0.9 · [subtask right] · (0.3 + 0.7 · move
+  agreement), where move agreement is 1 for the same move, the overlap of the direction words for
+  two translations (`move forward left` against `move left`: 0.5) and 0 otherwise. A trace with the
+  wrong subtask scores 0.05, one with the right subtask and the wrong move 0.32 (below the default
+  η = 0.4), the right subtask and move 0.95.
+- `libero_oracle` action verifier: raw S_a = −(‖Δ translation‖ + 0.5 ‖Δ rotation‖ + [gripper
+  open/close differs]) against the expert's action, in action units.
+- `libero_oracle` advisor: the critique the embedded advisor is trained to write
+  (`etts.models.critique`), against the expert's subtask and move.
+
+Each takes `noise` (std of Gaussian noise on the score, seeded by what is scored) for a less
+reliable oracle. Defined for plans of one pick-and-place (LIBERO-Object, LIBERO-Spatial); other
+tasks raise a ValueError that names the plan.
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from etts.config import knob
+from etts.registry import ACTION_VERIFIERS, ADVISORS, REASONING_VERIFIERS
+from etts.types import HistoryEntry, JointPair, Observation, Reasoning
+from etts.verifiers.base import ActionVerifierConfig, AdvisorConfig, ReasoningVerifierConfig
+
+_GRIPPER_MOVES = ("close gripper", "open gripper")
+
+
+def _expert(obs: Observation) -> dict[str, Any]:
+    from etts.envs.libero.labels import expert_now  # mujoco-backed scene helpers: imported on use
+
+    return expert_now(obs)
+
+
+def move_agreement(got: str, want: str) -> float:
+    """1 for the same move; for two translations, the overlap (Jaccard) of their direction words; else 0.
+
+    >>> move_agreement("move forward left", "move left")
+    0.5
+    """
+    if got == want:
+        return 1.0
+    if not (got.startswith("move ") and want.startswith("move ")) or got in _GRIPPER_MOVES or want in _GRIPPER_MOVES:
+        return 0.0
+    a, b = set(got.split()[1:]), set(want.split()[1:])
+    return len(a & b) / len(a | b)
+
+
+def _rng(seed: int, step: int, payload: bytes) -> np.random.Generator:
+    """Noise that depends only on what is scored, never on call order (resume- and worker-safe)."""
+    return np.random.default_rng([seed, step, zlib.crc32(payload)])
+
+
+@REASONING_VERIFIERS.register("libero_oracle")
+@dataclass
+class LiberoReasoningOracleConfig(ReasoningVerifierConfig):
+    """P(yes) from the trace's subtask and move against the LIBERO expert's at this state (privileged).
+
+    Attributes:
+        noise: std of Gaussian noise added to P(yes) (a less reliable oracle).
+    """
+
+    noise: float = knob(0.0, ge=0.0)
+    seed: int = 0
+
+    def build(self, **context: Any) -> LiberoReasoningOracle:
+        return LiberoReasoningOracle(self.noise, self.seed)
+
+
+class LiberoReasoningOracle:
+    def __init__(self, noise: float, seed: int) -> None:
+        self.noise, self.seed = noise, seed
+
+    def score(
+        self, obs: Observation, instruction: str, reasonings: Sequence[Reasoning], history: Sequence[HistoryEntry]
+    ) -> np.ndarray:
+        want = _expert(obs)
+        out = []
+        for r in reasonings:
+            right = str(r.fields.get("subtask", "")) == want["subtask"]
+            p = 0.05 + 0.9 * right * (0.3 + 0.7 * move_agreement(str(r.fields.get("move", "")), want["move"]))
+            if self.noise > 0:
+                p += _rng(self.seed, obs.step, r.text.encode()).normal(0.0, self.noise)
+            out.append(p)
+        return np.clip(np.asarray(out, dtype=float), 0.01, 0.99)
+
+
+@ACTION_VERIFIERS.register("libero_oracle")
+@dataclass
+class LiberoActionOracleConfig(ActionVerifierConfig):
+    """Raw S_a = −(distance to the LIBERO expert's action at this state) (privileged).
+
+    Attributes:
+        noise: std of Gaussian noise added to the raw score.
+    """
+
+    noise: float = knob(0.0, ge=0.0)
+    seed: int = 1
+
+    def build(self, **context: Any) -> LiberoActionOracle:
+        return LiberoActionOracle(self.noise, self.seed)
+
+
+class LiberoActionOracle:
+    def __init__(self, noise: float, seed: int) -> None:
+        self.noise, self.seed = noise, seed
+
+    def score(self, obs: Observation, instruction: str, reasoning: Reasoning | None, actions: np.ndarray) -> np.ndarray:
+        want = np.asarray(_expert(obs)["action"], dtype=float)
+        acts = np.asarray(actions, dtype=float).reshape(len(actions), -1)
+        err = (
+            np.linalg.norm(acts[:, :3] - want[:3], axis=1)
+            + 0.5 * np.linalg.norm(acts[:, 3:6] - want[3:6], axis=1)
+            + (np.sign(acts[:, 6]) != np.sign(want[6]))
+        )
+        out = -err
+        if self.noise > 0:
+            rng = _rng(self.seed, obs.step, np.ascontiguousarray(acts).tobytes())
+            out = out + rng.normal(0.0, self.noise, size=len(acts))
+        return out
+
+
+@ADVISORS.register("libero_oracle")
+@dataclass
+class LiberoAdvisorOracleConfig(AdvisorConfig):
+    """The embedded advisor's critique, written against the LIBERO expert's subtask and move (privileged)."""
+
+    def build(self, **context: Any) -> LiberoAdvisorOracle:
+        return LiberoAdvisorOracle()
+
+
+class LiberoAdvisorOracle:
+    def feedback(
+        self,
+        obs: Observation,
+        instruction: str,
+        pair: JointPair,
+        score: float,
+        action_score: float | None,
+        history: Sequence[HistoryEntry],
+    ) -> str:
+        from etts.models.critique import critique
+
+        return critique(_expert(obs), pair.reasoning.fields)
