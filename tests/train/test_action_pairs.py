@@ -113,3 +113,28 @@ def test_observation_batches_score_each_candidate_as_scoring_does(data):
     want = np.stack([[scores[a][b], scores[a][c]] for a, b, c in zip(s, w, lo, strict=True)])
     np.testing.assert_allclose(r.detach().numpy(), want, atol=1e-4)
     np.testing.assert_allclose(e.numpy(), np.stack([data.errors[s, w], data.errors[s, lo]], 1))
+
+
+@pytest.mark.sim
+def test_rollout_pairs_grade_the_policys_own_states_against_the_expert():
+    from etts.envs.libero import LiberoConfig
+    from etts.envs.libero.labels import expert_now
+    from etts.train.action_pairs import rollout_action_pairs
+
+    env = LiberoConfig(suite="libero_object", init="random", max_steps=10).build()
+    policy = EmbeddedECoTConfig(checkpoint="etts:weights/policy").build()
+    try:
+        data, stats = rollout_action_pairs(env, policy, ["libero_object/3"], 1, 5, np.random.default_rng(0), every=4,
+                                           samples=4, expert_samples=2)
+        first = env.reset("libero_object/3", 0, 5)
+    finally:
+        env.close()
+    assert stats == {"episodes": 1, "successes": 0, "steps": 10}
+    assert data.candidates.shape == (3, 6, 7) and data.images.shape == (3, 128, 128, 3)  # steps 0, 4, 8
+    np.testing.assert_allclose(data.experts[0], expert_now(first)["action"])  # the label at the reset state
+    np.testing.assert_array_equal(data.images[0], first.images["agentview"])
+    assert (data.sources[:, :4] == POLICY).all() and (data.sources[:, 4:] == EXPERT).all()
+    w, lo = data.pairs[:, 1], data.pairs[:, 2]
+    rows = data.pairs[:, 0]
+    assert (data.errors[rows, w] < data.errors[rows, lo]).all()
+    assert set(data.episodes.tolist()) == {0}

@@ -102,3 +102,28 @@ def test_a_killed_run_resumes_where_it_stopped_with_the_same_batches(tmp_path, f
     assert len(res.val_acc) == 3  # before training, after epochs 1 and 2: nothing redone
     for (k, a), (_, b) in zip(whole.state_dict().items(), resumed.state_dict().items(), strict=True):
         assert torch.allclose(a, b, atol=1e-6), k
+
+
+def test_cli_joins_data_files_and_fine_tunes_from_init(tmp_path, capsys):
+    rng = np.random.default_rng(0)
+    files = []
+    for k in range(2):
+        demo = tmp_path / f"demo{k}.npz"
+        np.savez(demo, images=rng.integers(0, 256, (3, 56, 56, 3), dtype=np.uint8),
+                 instructions=np.array(["pick up the bowl"] * 3), actions=rng.uniform(-1, 1, (3, 3)))
+        files.append(str(demo))
+    bounds = ["--low", "-1", "-1", "-1", "--high", "1", "1", "1"]
+    first = tmp_path / "av0"
+    assert main(["--data", files[0], "--out", str(first), "--backbone", "tiny:32", "--epochs", "1", "--finetune", "head",
+                 "--candidates", "4", *bounds]) == 0
+    capsys.readouterr()
+    out = tmp_path / "av1"
+    assert main(["--data", *files, "--init", str(first), "--out", str(out), "--epochs", "0", "--finetune", "head",
+                 "--candidates", "4", "--best-of", *bounds]) == 0
+    lines = [json.loads(line) for line in capsys.readouterr().out.strip().splitlines()]
+    assert lines[0]["samples"] == 6 and lines[0]["backbone"] == str(first)
+    from etts.verifiers.reward_net import RewardNet
+
+    before, after = RewardNet.load(first).state_dict(), RewardNet.load(out).state_dict()
+    assert before.keys() == after.keys()
+    assert all(torch.equal(before[k], after[k]) for k in before)  # 0 epochs: the init, saved as it was

@@ -77,3 +77,24 @@ def test_split_holds_out_whole_observations():
     tr, va = d.split(0.3, np.random.default_rng(0))
     assert len(tr) + len(va) == len(d.pairs) and len(va) > 0
     assert not set(d.pairs[tr, 0]) & set(d.pairs[va, 0])
+
+
+def _prefs(n: int, episodes: list[int], seed: int) -> PreferenceData:
+    rng = np.random.default_rng(seed)
+    return PreferenceData(
+        images=rng.integers(0, 256, (n, 8, 8, 3), dtype=np.uint8), instructions=np.array(["x"] * n),
+        experts=rng.uniform(-1, 1, (n, 3)), candidates=rng.uniform(-1, 1, (n, 4, 3)), errors=rng.uniform(0, 1, (n, 4)),
+        pairs=np.array([[i, 0, 1] for i in range(n)]), low=-np.ones(3), high=np.ones(3), episodes=np.array(episodes),
+    )
+
+
+def test_concat_offsets_pair_indices_and_keeps_episodes_apart():
+    a, b = _prefs(3, [5, 5, 9], 0), _prefs(2, [5, 7], 1)
+    c = PreferenceData.concat([a, b])
+    assert len(c.images) == 5 and c.pairs[:, 0].tolist() == [0, 1, 2, 3, 4]
+    np.testing.assert_array_equal(c.candidates[3], b.candidates[0])
+    assert c.episodes.tolist() == [0, 0, 1, 2, 3]  # b's episode 5 is not a's episode 5
+    wide = _prefs(2, [0, 1], 2)
+    wide.high = 2 * np.ones(3)
+    with pytest.raises(ValueError, match="part 1: action bounds"):
+        PreferenceData.concat([a, wide])

@@ -11,6 +11,16 @@ by its normalised RMSE to the expert action (`etts.train.pairs.normalized_rmse`)
 (0: policy, 1: around the expert) and `reasoning` (the trace text of each policy sample), so
 `etts train action-verifier --data FILE` holds out whole episodes and reports best-of-N.
 Only the agentview image and the instruction are stored as verifier input.
+
+With `--suite` instead of `--demos` the states are the policy's own, in closed loop:
+
+    etts data action-pairs --suite libero_object --tasks 0,1 --episodes 10 --policy run_f/model --out pairs.npz
+
+The policy drives (one sampled trace and action per step, as the `base` arm does) from random
+init states, and every `--every` steps the candidates are graded against what the LIBERO expert
+would do from that state (`etts.envs.libero.labels.expert_now`, privileged state used only as the
+label). These are the states a verifier meets at test time, where a stuck or drifting policy most
+needs a good pick; demonstration states never show them.
 """
 
 from __future__ import annotations
@@ -89,10 +99,94 @@ def build_action_pairs(
     )
 
 
+def grade_state(
+    policy: Any, obs: Observation, expert: np.ndarray, rng: np.random.Generator, samples: int, expert_samples: int,
+    per_trace: int, low: np.ndarray, high: np.ndarray, min_gap: float, max_pairs: int,
+) -> tuple[np.ndarray, np.ndarray, list[str], np.ndarray]:
+    """Policy and near-expert candidates at one state: (candidates, errors, trace texts, pairs)."""
+    acts, why = policy_samples(policy, obs, samples, per_trace, rng)
+    c = np.concatenate([np.clip(acts, low, high), candidates_around(expert, expert_samples, rng, low, high)])
+    e = normalized_rmse(c, expert, low, high)
+    return c, e, why + [""] * expert_samples, make_pairs(e, rng, min_gap, max_pairs)
+
+
+def rollout_action_pairs(
+    env: Any, policy: Any, tasks: list[str], episodes: int, seed: int, rng: np.random.Generator, every: int = 3,
+    samples: int = 12, expert_samples: int = 4, per_trace: int = 2, min_gap: float = 0.002, max_pairs: int = 48,
+    camera: str = "agentview", progress: bool = False,
+) -> tuple[PreferenceData, dict[str, Any]]:
+    """Graded candidates at the states the policy visits in closed loop (labels: `expert_now`).
+
+    `env` must reset to init states no evaluation uses (`init: random`). Episode ids in the data
+    are `task index * 10000 + episode`, so a held-out split keeps whole episodes apart.
+    """
+    from etts.envs.libero.labels import expert_now
+
+    dim = int(getattr(policy, "action_dim", 7))
+    low, high = -np.ones(dim), np.ones(dim)
+    images: list[np.ndarray] = []
+    experts: list[np.ndarray] = []
+    cands: list[np.ndarray] = []
+    errs: list[np.ndarray] = []
+    pairs: list[np.ndarray] = []
+    instructions: list[str] = []
+    texts: list[list[str]] = []
+    eps: list[int] = []
+    stats = {"episodes": 0, "successes": 0, "steps": 0}
+    bar = tqdm(total=len(tasks) * episodes, desc="rollouts", unit="episode", disable=not progress)
+    for ti, task in enumerate(tasks):
+        for ep in range(episodes):
+            if hasattr(policy, "reset"):
+                policy.reset()
+            obs = env.reset(task, ep, seed)
+            t = 0
+            while True:
+                prompt = Prompt(obs.instruction)
+                if t % every == 0:
+                    want = np.asarray(expert_now(obs)["action"], np.float64)
+                    c, e, why, p = grade_state(policy, obs, want, rng, samples, expert_samples, per_trace, low, high,
+                                               min_gap, max_pairs)
+                    s = len(images)
+                    images.append(obs.images[camera])
+                    instructions.append(obs.instruction)
+                    experts.append(want)
+                    cands.append(c)
+                    errs.append(e)
+                    texts.append(why)
+                    pairs.append(np.concatenate([np.full((len(p), 1), s), p], axis=1))
+                    eps.append(ti * 10000 + ep)
+                    action = c[0]  # the first trace's first action: a `base` sample
+                else:
+                    trace = policy.sample_reasoning(obs, prompt, 1, rng)[0]
+                    action = policy.sample_actions(obs, prompt, trace, 1, rng)[0]
+                result = env.step(np.asarray(action, np.float64))
+                obs, t = result.observation, t + 1
+                if result.done:
+                    break
+            stats["episodes"] += 1
+            stats["successes"] += int(bool(result.success))
+            stats["steps"] += t
+            bar.update(1)
+    bar.close()
+    data = PreferenceData(
+        images=np.stack(images), instructions=np.asarray(instructions, dtype=str), experts=np.stack(experts),
+        candidates=np.stack(cands), errors=np.stack(errs), pairs=np.concatenate(pairs).astype(np.int64), low=low,
+        high=high, episodes=np.asarray(eps, np.int64),
+        sources=np.tile(np.r_[np.full(samples, POLICY), np.full(expert_samples, EXPERT)], (len(images), 1)),
+        reasoning=np.asarray(texts, dtype=str),
+    )
+    return data, stats
+
+
 def main(argv: list[str]) -> int:
     """`etts data action-pairs`."""
     ap = argparse.ArgumentParser(prog="etts data action-pairs", description=__doc__.split("\n")[0])
-    ap.add_argument("--demos", required=True, help="HDF5 demo file or folder (etts data demos)")
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--demos", help="HDF5 demo file or folder (etts data demos): the demos' states")
+    src.add_argument("--suite", help="LIBERO suite (libero_object, libero_spatial): the policy's own states in closed loop")
+    ap.add_argument("--tasks", default="", help="with --suite: comma-separated task indices (default: all)")
+    ap.add_argument("--episodes", type=int, default=10, help="with --suite: episodes per task (random init states)")
+    ap.add_argument("--every", type=int, default=3, help="with --suite: grade every k-th step")
     ap.add_argument("--policy", required=True, help="embedded policy checkpoint (<etts train policy --out>/model)")
     ap.add_argument("--out", required=True, help="preference .npz to write")
     ap.add_argument("--steps-per-episode", type=int, default=16)
@@ -110,9 +204,11 @@ def main(argv: list[str]) -> int:
     from etts.policies.embedded import EmbeddedECoTConfig
 
     t0 = time.perf_counter()
-    steps = load_steps(args.demos, image_size=args.image_size, max_demos=args.max_demos)
     policy = EmbeddedECoTConfig(checkpoint=args.policy, reasoning_temperature=args.temperature,
                                 action_temperature=args.temperature).build()
+    if args.suite:
+        return _rollouts(args, policy, t0)
+    steps = load_steps(args.demos, image_size=args.image_size, max_demos=args.max_demos)
     data = build_action_pairs(steps, policy, np.random.default_rng(args.seed), args.steps_per_episode, args.samples,
                               args.expert_samples, args.per_trace, min_gap=args.min_gap, max_pairs=args.max_pairs,
                               progress=True)
@@ -122,5 +218,29 @@ def main(argv: list[str]) -> int:
                       "pairs": len(data.pairs), "policy_error_mean": round(float(pol.mean()), 4),
                       "policy_error_min_mean": round(float(pol.min(1).mean()), 4),
                       "expert_noise_error_mean": round(float(data.errors[:, args.samples :].mean()), 4),
+                      "seconds": round(time.perf_counter() - t0, 1)}))
+    return 0
+
+
+def _rollouts(args: argparse.Namespace, policy: Any, t0: float) -> int:
+    from etts.envs.libero import LiberoConfig
+
+    env = LiberoConfig(suite=args.suite, image_size=args.image_size, init="random").build()
+    try:
+        names = env.tasks()
+        idx = [int(t) for t in args.tasks.split(",") if t.strip()] if args.tasks else list(range(len(names)))
+        bad = [i for i in idx if not 0 <= i < len(names)]
+        if bad:
+            raise SystemExit(f"--tasks {bad}: {args.suite} has tasks 0-{len(names) - 1}")
+        data, stats = rollout_action_pairs(
+            env, policy, [names[i].name for i in idx], args.episodes, args.seed, np.random.default_rng(args.seed), args.every,
+            args.samples, args.expert_samples, args.per_trace, args.min_gap, args.max_pairs, progress=True)
+    finally:
+        env.close()
+    data.save(args.out)
+    pol = data.errors[:, : args.samples]
+    print(json.dumps({"out": args.out, "states": len(data.images), **stats, "pairs": len(data.pairs),
+                      "policy_error_mean": round(float(pol.mean()), 4),
+                      "policy_error_min_mean": round(float(pol.min(1).mean()), 4),
                       "seconds": round(time.perf_counter() - t0, 1)}))
     return 0

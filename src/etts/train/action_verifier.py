@@ -238,7 +238,9 @@ def train_reward_model(
 def main(argv: list[str]) -> int:
     """`etts train action-verifier`."""
     ap = argparse.ArgumentParser(prog="etts train action-verifier", description="train the reward-model action verifier")
-    ap.add_argument("--data", required=True, help="preference or demo .npz (see etts.train.pairs)")
+    ap.add_argument("--data", required=True, nargs="+", help="preference or demo .npz file(s) (see etts.train.pairs); "
+                    "several are joined")
+    ap.add_argument("--init", help="start from this action-verifier folder (e.g. etts:weights/action_verifier)")
     ap.add_argument("--out", required=True, help="checkpoint folder")
     ap.add_argument("--low", type=float, nargs="+", help="action lower bounds (demo files; default: data min)")
     ap.add_argument("--high", type=float, nargs="+", help="action upper bounds (demo files; default: data max)")
@@ -253,9 +255,16 @@ def main(argv: list[str]) -> int:
         ap.add_argument(flag, type=kind, default=value, choices=choices.get(name))
     args = ap.parse_args(argv)
     cfg = TrainConfig(**{k: getattr(args, k) for k in asdict(defaults)})
-    data = load_preferences(args.data, np.random.default_rng(cfg.seed), args.low, args.high, args.candidates)
-    print(json.dumps({"samples": len(data.images), "pairs": len(data.pairs), "backbone": cfg.backbone}), flush=True)
-    net, res = train_reward_model(data, cfg, args.out, log=True)
+    data = PreferenceData.concat([load_preferences(d, np.random.default_rng(cfg.seed), args.low, args.high, args.candidates)
+                                  for d in args.data])
+    net = None
+    if args.init:
+        from etts.weights import resolve
+
+        net = RewardNet.load(resolve(args.init), device=cfg.device)
+    print(json.dumps({"samples": len(data.images), "pairs": len(data.pairs),
+                      "backbone": args.init or cfg.backbone}), flush=True)
+    net, res = train_reward_model(data, cfg, args.out, net=net, log=True)
     summary: dict[str, object] = {"out": str(args.out), "final_loss": float(np.mean(res.losses[-5:])) if res.losses else None,
                "val_acc": res.val_acc, "train_acc": res.train_acc, "seconds": round(res.seconds, 2)}
     if args.best_of:

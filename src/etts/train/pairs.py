@@ -86,6 +86,37 @@ class PreferenceData:
         with np.load(path, allow_pickle=False) as z:
             return cls(**{k: z[k] for k in cls.__dataclass_fields__ if k in z.files})
 
+    @classmethod
+    def concat(cls, parts: list[PreferenceData]) -> PreferenceData:
+        """One dataset from several (same action bounds and candidates per sample); pair indices
+        and episode ids are offset so that they stay distinct."""
+        if len(parts) == 1:
+            return parts[0]
+        first = parts[0]
+        for k, p in enumerate(parts[1:], 1):
+            if not (np.allclose(p.low, first.low) and np.allclose(p.high, first.high)):
+                raise ValueError(f"part {k}: action bounds {p.low}..{p.high} differ from part 0's {first.low}..{first.high}")
+            if p.candidates.shape[1:] != first.candidates.shape[1:] or p.images.shape[1:] != first.images.shape[1:]:
+                raise ValueError(f"part {k}: candidates {p.candidates.shape[1:]} / images {p.images.shape[1:]} differ "
+                                 f"from part 0's {first.candidates.shape[1:]} / {first.images.shape[1:]}")
+        pairs, episodes, n, e0 = [], [], 0, 0
+        for p in parts:
+            pr = p.pairs.copy()
+            pr[:, 0] += n
+            pairs.append(pr)
+            ep = np.arange(len(p.images)) if p.episodes is None else np.asarray(p.episodes)
+            _, ep = np.unique(ep, return_inverse=True)
+            episodes.append(ep + e0)
+            n, e0 = n + len(p.images), e0 + int(ep.max()) + 1
+        optional = {k: np.concatenate([getattr(p, k) for p in parts])
+                    for k in ("sources", "reasoning") if all(getattr(p, k) is not None for p in parts)}
+        return cls(
+            images=np.concatenate([p.images for p in parts]), instructions=np.concatenate([p.instructions for p in parts]),
+            experts=np.concatenate([p.experts for p in parts]), candidates=np.concatenate([p.candidates for p in parts]),
+            errors=np.concatenate([p.errors for p in parts]), pairs=np.concatenate(pairs), low=first.low,
+            high=first.high, episodes=np.concatenate(episodes), **optional,
+        )
+
     def held_out_samples(self, val_fraction: float, rng: np.random.Generator) -> np.ndarray:
         """Sample indices held out: whole episodes when `episodes` is set, else single samples."""
         groups = np.arange(len(self.images)) if self.episodes is None else np.asarray(self.episodes)
