@@ -3,7 +3,11 @@ one) on the validation split of a pairs file, drawn as `etts train action-verifi
 
 Two verifiers are only comparable on the same split: run this on the newer run's pairs for both.
 
-Usage: python scripts/eval_action_verifier.py --data pairs.npz [--model etts:weights/action_verifier]
+Usage: python scripts/eval_action_verifier.py --data pairs.npz [more.npz ...] [--model etts:weights/action_verifier]
+       [--part K]
+
+Several files are joined as the trainer joins them; `--part K` reports only the held-out samples of
+the K-th file (e.g. the closed-loop states of `etts data action-pairs --suite`).
 """
 
 from __future__ import annotations
@@ -15,14 +19,15 @@ import numpy as np
 import torch
 
 from etts.train.action_verifier import TrainConfig, best_of_n, pair_accuracy
-from etts.train.pairs import load_preferences
+from etts.train.pairs import PreferenceData, load_preferences
 from etts.verifiers.reward_net import RewardNet
 from etts.weights import resolve
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--data", required=True, help="the pairs .npz the trainer read (etts data action-pairs)")
+    p.add_argument("--data", required=True, nargs="+", help="the pairs .npz file(s) the trainer read")
+    p.add_argument("--part", type=int, help="report only the held-out samples of the PART-th --data file (0-based)")
     p.add_argument("--model", default="etts:weights/action_verifier")
     p.add_argument("--seed", type=int, default=TrainConfig.seed, help="the trainer's --seed")
     p.add_argument("--val-fraction", type=float, default=TrainConfig.val_fraction, help="the trainer's --val-fraction")
@@ -32,10 +37,18 @@ def main() -> int:
     p.add_argument("--best-of", type=int, nargs="*", default=[4, 8], help="the trainer's --best-of")
     args = p.parse_args()
     torch.set_num_threads(1)
-    data = load_preferences(args.data, np.random.default_rng(args.seed), args.low, args.high, args.candidates)
+    parts = [load_preferences(d, np.random.default_rng(args.seed), args.low, args.high, args.candidates) for d in args.data]
+    data = PreferenceData.concat(parts)
     _, val_idx = data.split(args.val_fraction, np.random.default_rng(args.seed))
     net = RewardNet.load(resolve(args.model))
     val = data.held_out_samples(args.val_fraction, np.random.default_rng(args.seed))
+    if args.part is not None:
+        if not 0 <= args.part < len(parts):
+            p.error(f"--part {args.part}: there are {len(parts)} --data files")
+        start = sum(len(q.images) for q in parts[: args.part])
+        mine = np.arange(start, start + len(parts[args.part].images))
+        val = val[np.isin(val, mine)]
+        val_idx = val_idx[np.isin(data.pairs[val_idx, 0], mine)]
     print(json.dumps({"model": args.model, "val_pairs": len(val_idx), "pair_accuracy": pair_accuracy(net, data, val_idx),
                       "best_of_n": best_of_n(net, data, val, tuple(args.best_of), seed=args.seed)}))
     return 0

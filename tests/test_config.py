@@ -178,3 +178,22 @@ def test_default_tune_runs_the_default_etts_on_init_states_the_default_never_use
     a, b = to_dict(tune.arms["etts"]), to_dict(default.arms["etts"])
     assert {k for k in a if a[k] != b.get(k)} <= {"name", "out", "baseline", "first_episode"}
     assert tune.arms["etts_eta02"].strategy.threshold == 0.2 and tune.arms["etts_eta06"].strategy.threshold == 0.6
+
+
+def test_default_oracle_swaps_one_set_of_modules_per_arm_on_the_tuning_states():
+    from etts.config import to_dict
+
+    oracle, tune = load_plan("default_oracle"), load_plan("default_tune")
+    assert oracle.base.first_episode == tune.base.first_episode and oracle.base.episodes == tune.base.episodes
+    a, b = to_dict(oracle.arms["etts"]), to_dict(tune.arms["etts"])
+    assert {k for k in a if a[k] != b.get(k)} <= {"name", "out", "baseline"}
+    kinds = {n: (r.verifier.type, r.advisor.type, r.action_verifier.type) for n, r in oracle.arms.items() if n != "base"}
+    assert kinds == {
+        "etts": ("vlm", "vlm", "reward_model"),
+        "oracle_verifier": ("libero_oracle", "vlm", "reward_model"),
+        "oracle_verifier_advisor": ("libero_oracle", "libero_oracle", "reward_model"),
+        "oracle_action_verifier": ("vlm", "vlm", "libero_oracle"),
+        "oracle_action_verifier_m1": ("vlm", "vlm", "libero_oracle"),
+        "oracle_all": ("libero_oracle", "libero_oracle", "libero_oracle"),
+    }
+    assert oracle.arms["oracle_action_verifier_m1"].strategy.reasoning_samples == 1
