@@ -63,13 +63,15 @@ def test_pick_replans_while_the_object_settles():
     assert skill.phase == "approach"
 
 
-def _resumed(eef, gap, obj_center=(0.1, 0.0, 0.92)):
-    """A pick skill of a 4x4x8 cm box resumed with the end effector at `eef` and fingers `gap` apart."""
+def _resumed(eef, gap, obj_center=(0.1, 0.0, 0.92), closing=0.0):
+    """A pick skill of a 4x4x8 cm box resumed with the end effector at `eef` and fingers `gap` apart
+    (each finger moving inwards at `closing` m/s)."""
     from etts.envs.libero.skills import PickPlace, Place
 
     skill = PickPlace("milk_1", lambda priv: Place("basket", np.array([0.0, 0.3]), 0.90, 0.98), "pick", "basket")
     box = {"milk_1": _box_object(np.array(obj_center), np.eye(3), np.array([0.02, 0.02, 0.04]))}
-    skill.resume({"objects": box, "eef_pos": np.array(eef, dtype=float), "gripper_qpos": np.array([gap / 2, -gap / 2])})
+    skill.resume({"objects": box, "eef_pos": np.array(eef, dtype=float), "gripper_qpos": np.array([gap / 2, -gap / 2]),
+                  "gripper_qvel": np.array([-closing, closing])})
     return skill
 
 
@@ -84,6 +86,13 @@ def test_a_resumed_pick_starts_from_the_state_it_finds():
     assert _resumed([0.1, 0.0, grasp_z + 0.03], gap=0.078).phase == "descend"  # open, over the grasp point
     assert _resumed([0.13, 0.0, grasp_z + 0.03], gap=0.078).phase == "approach"  # 3 cm off: align first
     assert _resumed([0.1, 0.0, grasp_z + 0.12], gap=0.078).phase == "approach"  # still above the approach height
+    closing = _resumed([0.1, 0.0, 0.93], gap=0.05, closing=0.05)  # fingers still closing on it
+    assert closing.phase == "grasp" and np.allclose(closing.grasp, [0.1, 0.0, 0.93])  # finish the grasp in place
+    assert _resumed([0.1, 0.0, 0.93], gap=0.05, closing=-0.05).phase == "release"  # letting go: go on opening
+    assert _resumed([0.1, 0.0, 0.93], gap=0.05, closing=0.001).phase == "lift"  # settled on it: carry on
+    # held and lowered over the basket's centre (release height: bottom 0.90 + eef above the box bottom + 1 cm)
+    assert _resumed([0.0, 0.3, 0.95], gap=0.04, obj_center=(0.0, 0.3, 0.945)).phase == "release"
+    assert _resumed([0.0, 0.3, 1.10], gap=0.04, obj_center=(0.0, 0.3, 1.095)).phase == "lift"  # still high
 
 
 @pytest.fixture(scope="module")

@@ -27,18 +27,22 @@ def test_move_agreement_grades_direction_overlap_and_never_mixes_gripper_moves()
 
 @pytest.fixture(scope="module")
 def episode():
-    """The expert's first 70 steps of libero_object/0 (init state 0), no images: (observations, infos)."""
+    """The expert's whole episode of libero_object/0 (init state 0), no images: (observations, infos)."""
     from etts.envs.libero.expert import LiberoExpert
 
     env = LiberoConfig(suite="libero_object", cameras=()).build()
     try:
         obs = env.reset("libero_object/0", 0, 0)
         expert, observations, infos = LiberoExpert(), [], []
-        for _ in range(70):
+        while True:
             action = expert.act(obs)
             observations.append(obs)
             infos.append(expert.info)
-            obs = env.step(action).observation
+            result = env.step(action)
+            obs = result.observation
+            if result.done:
+                break
+        assert result.success
         yield observations, infos
     finally:
         env.close()
@@ -46,17 +50,27 @@ def episode():
 
 @pytest.mark.sim
 def test_expert_now_agrees_with_the_running_expert(episode):
-    """Taking over at any state of the expert's own episode, the oracle names the subtask the expert is on."""
+    """Taking over at any state of the expert's own episode, the oracle is in the expert's phase.
+
+    A fresh expert cannot know how long a phase has run, so the fixed-length parts (the 8 release
+    steps, the last retreat steps, the grasp's settling) may end a few steps apart."""
     from etts.envs.libero.labels import expert_now
 
     observations, infos = episode
     now = [expert_now(o) for o in observations]
     pairs = list(zip(now, infos, strict=True))
+    assert {i.phase for i in infos} >= {"approach", "descend", "grasp", "lift", "transport", "lower", "release"}
+    least = {"approach": 0.9, "descend": 0.9, "lift": 0.85, "transport": 0.9, "grasp": 0.6, "lower": 0.6, "release": 0.6}
+    for phase, share in least.items():  # the last three run 4-8 steps and end on time or on settling
+        mine = [n["phase"] == i.phase for n, i in pairs if i.phase == phase]
+        assert np.mean(mine) >= share, (phase, [(k, n["phase"]) for k, (n, i) in enumerate(pairs) if i.phase == phase])
     same = [n["subtask"] == i.subtask for n, i in pairs]
-    assert np.mean(same) >= 0.9, [(k, n["subtask"], i.subtask) for k, (n, i) in enumerate(pairs) if not same[k]]
+    assert np.mean(same) >= 0.9
+    grasp = [n["move"] for n, i in pairs if i.phase == "grasp"]
+    assert np.mean([m == "close gripper" for m in grasp]) >= 0.6  # not "move up" while the fingers close
+    release = [n["move"] for n, i in pairs if i.phase == "release"]
+    assert np.mean([m == "open gripper" for m in release]) >= 0.6  # nor "move up" while they open
     assert now[0]["subtask"] == "move to the alphabet soup" and now[0]["move"].startswith("move")
-    phases = {i.phase for i in infos}
-    assert {"approach", "descend", "grasp"} <= phases  # the 70 steps reach the grasp
 
 
 @pytest.mark.sim

@@ -206,6 +206,7 @@ class LiberoEnv:
         privileged: dict[str, Any] = scene.state()
         eef_mat = np.array(env.sim.data.site_xmat[robot.eef_site_id]).reshape(3, 3)  # what OSC rotates
         privileged.update(eef_pos=eef_pos, eef_quat=eef_quat, eef_mat=eef_mat, gripper_qpos=gripper)
+        privileged["gripper_qvel"] = np.array(env.sim.data.qvel[robot._ref_gripper_joint_vel_indexes])
         privileged["joint_pos"] = np.array(env.sim.data.qpos[robot._ref_joint_pos_indexes])
         privileged["sim_state"] = env.sim.get_state().flatten()
         if self.config.segmentation and renderer is not None:

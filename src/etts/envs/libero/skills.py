@@ -57,6 +57,19 @@ def _finger_gap(priv: dict[str, Any]) -> float:
     return float(abs(q[0] - q[-1]))
 
 
+def _gap_speed(priv: dict[str, Any]) -> float:
+    """How fast the finger gap grows (m/s; negative while closing); 0 without `gripper_qvel`."""
+    v = priv.get("gripper_qvel")
+    if v is None:
+        return 0.0
+    q, v = np.asarray(priv["gripper_qpos"], dtype=np.float64), np.asarray(v, dtype=np.float64)
+    return float(np.sign(q[0] - q[-1]) * (v[0] - v[-1]))
+
+
+FINGER_SPEED = 0.004  # m/s of gap change above which the fingers count as moving (the expert's settled
+# test is 2e-4 m per 20 Hz step)
+
+
 def _extent(o: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     return o["aabb"][0], o["aabb"][1]
 
@@ -186,24 +199,43 @@ class PickPlace(Skill):
     def resume(self, priv: dict[str, Any]) -> None:
         """Takes over mid-task from the state it finds, instead of always starting at `approach`:
         with the object already in the gripper, at `lift` (carrying it on; `approach` would open the
-        gripper and grasp again); with the open gripper already lowered over the grasp point, at
-        `descend` (`approach` would first go back up 10 cm)."""
+        gripper and grasp again), at `grasp` while the fingers are still closing on it, and at
+        `release` when it is already lowered over the target; with the open gripper already lowered
+        over the grasp point, at `descend` (`approach` would first go back up 10 cm)."""
         self._plan_grasp(priv)
         assert self.grasp is not None
         eef, o = np.asarray(priv["eef_pos"], dtype=np.float64), priv["objects"][self.obj]
+        speed = _gap_speed(priv)
         if not self.holding(priv):
             aligned = float(np.linalg.norm((self.grasp - eef)[:2])) < 0.015
             lowered = self.grasp[2] - 0.005 < eef[2] < self.grasp[2] + 0.10 - 0.02
-            if _finger_gap(priv) >= HELD_WIDTH[1] and aligned and lowered:
+            if aligned and lowered and speed < -FINGER_SPEED and _finger_gap(priv) >= HELD_WIDTH[0]:
+                self._grasp_here(eef)  # closing around it already
+            elif _finger_gap(priv) >= HELD_WIDTH[1] and aligned and lowered:
                 self._to("descend")
             return
         self.offset = eef - o["pos"]
+        self.last_gripper = CLOSE
+        if speed < -FINGER_SPEED:  # still closing on it: finish the grasp where it is
+            self._grasp_here(eef)
+            return
+        if speed > FINGER_SPEED:  # letting go of it: go on opening
+            self._to("release")
+            return
         place = self.place_fn(priv)
+        over = float(np.linalg.norm(place.xy - o["pos"][:2])) < 0.015
+        if over and o["aabb"][0][2] < place.bottom_z + 0.02:
+            self._to("release")  # already lowered over the target (as `lower` leaves it): let go
+            return
         # high enough to clear the target, as after a grasp; not 12 cm above an object already
         # lifted, and never down from where the policy already carried it
         self.carry_z = max(float(eef[2]), place.top_z + 0.04 + (eef[2] - o["aabb"][0][2]))
-        self.last_gripper = CLOSE
         self._to("lift")
+
+    def _grasp_here(self, eef: np.ndarray) -> None:
+        self.grasp = np.asarray(eef, dtype=np.float64).copy()
+        self.last_gripper = CLOSE
+        self._to("grasp")
 
     def _to(self, phase: str) -> None:
         self.phase, self.t = phase, 0
