@@ -138,3 +138,15 @@ def test_rollout_pairs_grade_the_policys_own_states_against_the_expert():
     rows = data.pairs[:, 0]
     assert (data.errors[rows, w] < data.errors[rows, lo]).all()
     assert set(data.episodes.tolist()) == {0}
+
+
+@pytest.mark.parametrize(("extra", "message"), [
+    (["--suite", "libero_goal"], "one pick-and-place"),
+    (["--suite", "libero_object", "--every", "0"], "at least 1"),
+    (["--suite", "libero_object", "--tasks", "one,two"], "comma-separated task indices"),
+])
+def test_cli_refuses_closed_loop_runs_it_cannot_label(extra, message, tmp_path):
+    out = tmp_path / "p.npz"
+    with pytest.raises(SystemExit, match=message):
+        action_pairs.main([*extra, "--policy", "etts:weights/policy", "--out", str(out)])
+    assert not out.exists()

@@ -94,6 +94,11 @@ def test_concat_offsets_pair_indices_and_keeps_episodes_apart():
     assert len(c.images) == 5 and c.pairs[:, 0].tolist() == [0, 1, 2, 3, 4]
     np.testing.assert_array_equal(c.candidates[3], b.candidates[0])
     assert c.episodes.tolist() == [0, 0, 1, 2, 3]  # b's episode 5 is not a's episode 5
+    b.sources = np.ones((2, 4), np.int64)
+    mixed = PreferenceData.concat([a, b])  # a's unknown sources count as policy samples, as they do alone
+    assert mixed.sources.tolist() == [[0] * 4] * 3 + [[1] * 4] * 2 and mixed.reasoning is None
+    with pytest.raises(ValueError, match="no empty part"):
+        PreferenceData.concat([])
     wide = _prefs(2, [0, 1], 2)
     wide.high = 2 * np.ones(3)
     with pytest.raises(ValueError, match="part 1: action bounds"):

@@ -118,7 +118,8 @@ def rollout_action_pairs(
     """Graded candidates at the states the policy visits in closed loop (labels: `expert_now`).
 
     `env` must reset to init states no evaluation uses (`init: random`). Episode ids in the data
-    are `task index * 10000 + episode`, so a held-out split keeps whole episodes apart.
+    are `task index * 10000 + episode` (the index in the suite, from `<suite>/<index>`), so a held-out
+    split keeps whole episodes apart.
     """
     from etts.envs.libero.labels import expert_now
 
@@ -135,6 +136,7 @@ def rollout_action_pairs(
     stats = {"episodes": 0, "successes": 0, "steps": 0}
     bar = tqdm(total=len(tasks) * episodes, desc="rollouts", unit="episode", disable=not progress)
     for ti, task in enumerate(tasks):
+        tid = int(task.rsplit("/", 1)[1]) if task.rsplit("/", 1)[-1].isdigit() else ti  # the suite's task index
         for ep in range(episodes):
             if hasattr(policy, "reset"):
                 policy.reset()
@@ -154,7 +156,7 @@ def rollout_action_pairs(
                     errs.append(e)
                     texts.append(why)
                     pairs.append(np.concatenate([np.full((len(p), 1), s), p], axis=1))
-                    eps.append(ti * 10000 + ep)
+                    eps.append(tid * 10000 + ep)
                     action = c[0]  # the first trace's first action: a `base` sample
                 else:
                     trace = policy.sample_reasoning(obs, prompt, 1, rng)[0]
@@ -225,10 +227,19 @@ def main(argv: list[str]) -> int:
 def _rollouts(args: argparse.Namespace, policy: Any, t0: float) -> int:
     from etts.envs.libero import LiberoConfig
 
+    if not args.suite.startswith(("libero_object", "libero_spatial")):
+        raise SystemExit(f"--suite {args.suite}: closed-loop labels (expert_now) need tasks of one pick-and-place: "
+                         "libero_object or libero_spatial (and their LIBERO-PRO variants)")
+    if args.every < 1 or args.episodes < 1:
+        raise SystemExit(f"--every and --episodes must be at least 1 (got {args.every} and {args.episodes})")
+    try:
+        wanted = [int(t) for t in args.tasks.split(",") if t.strip()] if args.tasks else None
+    except ValueError:
+        raise SystemExit(f"--tasks {args.tasks!r}: comma-separated task indices, e.g. 0,1,2") from None
     env = LiberoConfig(suite=args.suite, image_size=args.image_size, init="random").build()
     try:
         names = env.tasks()
-        idx = [int(t) for t in args.tasks.split(",") if t.strip()] if args.tasks else list(range(len(names)))
+        idx = wanted if wanted is not None else list(range(len(names)))
         bad = [i for i in idx if not 0 <= i < len(names)]
         if bad:
             raise SystemExit(f"--tasks {bad}: {args.suite} has tasks 0-{len(names) - 1}")

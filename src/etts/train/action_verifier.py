@@ -240,7 +240,8 @@ def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="etts train action-verifier", description="train the reward-model action verifier")
     ap.add_argument("--data", required=True, nargs="+", help="preference or demo .npz file(s) (see etts.train.pairs); "
                     "several are joined")
-    ap.add_argument("--init", help="start from this action-verifier folder (e.g. etts:weights/action_verifier)")
+    ap.add_argument("--init", help="start from this action-verifier folder (e.g. etts:weights/action_verifier; "
+                    "--backbone is then ignored)")
     ap.add_argument("--out", required=True, help="checkpoint folder")
     ap.add_argument("--low", type=float, nargs="+", help="action lower bounds (demo files; default: data min)")
     ap.add_argument("--high", type=float, nargs="+", help="action upper bounds (demo files; default: data max)")
@@ -262,6 +263,9 @@ def main(argv: list[str]) -> int:
         from etts.weights import resolve
 
         net = RewardNet.load(resolve(args.init), device=cfg.device)
+        if not (np.allclose(net.bins.low, data.low) and np.allclose(net.bins.high, data.high)):
+            ap.error(f"--init {args.init} bins actions over {list(net.bins.low)}..{list(net.bins.high)}, the data over "
+                     f"{data.low.tolist()}..{data.high.tolist()}; pass --low/--high to match")
     print(json.dumps({"samples": len(data.images), "pairs": len(data.pairs),
                       "backbone": args.init or cfg.backbone}), flush=True)
     net, res = train_reward_model(data, cfg, args.out, net=net, log=True)

@@ -90,6 +90,8 @@ class PreferenceData:
     def concat(cls, parts: list[PreferenceData]) -> PreferenceData:
         """One dataset from several (same action bounds and candidates per sample); pair indices
         and episode ids are offset so that they stay distinct."""
+        if not parts or any(len(p.images) == 0 for p in parts):
+            raise ValueError("concat needs at least one part, and no empty part")
         if len(parts) == 1:
             return parts[0]
         first = parts[0]
@@ -108,8 +110,13 @@ class PreferenceData:
             _, ep = np.unique(ep, return_inverse=True)
             episodes.append(ep + e0)
             n, e0 = n + len(p.images), e0 + int(ep.max()) + 1
-        optional = {k: np.concatenate([getattr(p, k) for p in parts])
-                    for k in ("sources", "reasoning") if all(getattr(p, k) is not None for p in parts)}
+        optional: dict[str, np.ndarray] = {}
+        if any(p.sources is not None for p in parts):  # unknown sources count as policy samples (0), as alone
+            optional["sources"] = np.concatenate([np.zeros(p.errors.shape, np.int64) if p.sources is None
+                                                  else np.asarray(p.sources, np.int64) for p in parts])
+        if any(p.reasoning is not None for p in parts):
+            optional["reasoning"] = np.concatenate([np.full(p.errors.shape, "") if p.reasoning is None
+                                                    else np.asarray(p.reasoning, dtype=str) for p in parts])
         return cls(
             images=np.concatenate([p.images for p in parts]), instructions=np.concatenate([p.instructions for p in parts]),
             experts=np.concatenate([p.experts for p in parts]), candidates=np.concatenate([p.candidates for p in parts]),

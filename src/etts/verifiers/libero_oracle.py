@@ -76,7 +76,7 @@ class LiberoReasoningOracleConfig(ReasoningVerifierConfig):
     """
 
     noise: float = knob(0.0, ge=0.0)
-    seed: int = 0
+    seed: int = knob(0, ge=0)
 
     def build(self, **context: Any) -> LiberoReasoningOracle:
         return LiberoReasoningOracle(self.noise, self.seed)
@@ -110,7 +110,7 @@ class LiberoActionOracleConfig(ActionVerifierConfig):
     """
 
     noise: float = knob(0.0, ge=0.0)
-    seed: int = 1
+    seed: int = knob(1, ge=0)
 
     def build(self, **context: Any) -> LiberoActionOracle:
         return LiberoActionOracle(self.noise, self.seed)

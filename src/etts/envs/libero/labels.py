@@ -147,7 +147,10 @@ def expert_now(obs: Observation) -> dict[str, Any]:
     (LIBERO-Object, LIBERO-Spatial); raises ValueError for others, where a mid-task takeover is not.
     """
     priv = dict(obs.privileged)
-    skills = plan_for(priv)
+    try:
+        skills = plan_for(priv)
+    except NotImplementedError as e:
+        raise ValueError(f"the LIBERO oracle needs a plan of one pick-and-place; {obs.instruction!r}: {e}") from e
     if len(skills) != 1 or not isinstance(skills[0], PickPlace):
         raise ValueError(
             f"the LIBERO oracle needs a plan of one pick-and-place (LIBERO-Object, LIBERO-Spatial); "
@@ -166,4 +169,4 @@ def expert_now(obs: Observation) -> dict[str, Any]:
         move = GRIPPER_PHASES[cmd.phase]
     else:
         move = move_primitive(action, CLOSE if closed else OPEN)
-    return {"subtask": skill.subtask() if not skill.done else "done", "phase": cmd.phase, "move": move, "action": action}
+    return {"subtask": skill.subtask(), "phase": cmd.phase, "move": move, "action": action}
