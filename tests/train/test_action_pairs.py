@@ -137,7 +137,7 @@ def test_rollout_pairs_grade_the_policys_own_states_against_the_expert():
     w, lo = data.pairs[:, 1], data.pairs[:, 2]
     rows = data.pairs[:, 0]
     assert (data.errors[rows, w] < data.errors[rows, lo]).all()
-    assert set(data.episodes.tolist()) == {0}
+    assert set(data.episodes.tolist()) == {3 * 10000}  # task index 3 of the suite, episode 0
 
 
 @pytest.mark.parametrize(("extra", "message"), [
