@@ -26,7 +26,6 @@ tasks raise a ValueError that names the plan.
 
 from __future__ import annotations
 
-import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -37,6 +36,7 @@ from etts.config import knob
 from etts.registry import ACTION_VERIFIERS, ADVISORS, REASONING_VERIFIERS
 from etts.types import HistoryEntry, JointPair, Observation, Reasoning
 from etts.verifiers.base import ActionVerifierConfig, AdvisorConfig, ReasoningVerifierConfig
+from etts.verifiers.scripted import _noise_rng as _rng  # noise seeded by what is scored
 
 _GRIPPER_MOVES = ("close gripper", "open gripper")
 
@@ -59,11 +59,6 @@ def move_agreement(got: str, want: str) -> float:
         return 0.0
     a, b = set(got.split()[1:]), set(want.split()[1:])
     return len(a & b) / len(a | b)
-
-
-def _rng(seed: int, step: int, payload: bytes) -> np.random.Generator:
-    """Noise that depends only on what is scored, never on call order (resume- and worker-safe)."""
-    return np.random.default_rng([seed, step, zlib.crc32(payload)])
 
 
 @REASONING_VERIFIERS.register("libero_oracle")
