@@ -66,6 +66,11 @@ def policy_samples(policy: Any, obs: Observation, n: int, per_trace: int, rng: n
     return np.concatenate(actions)[:n], texts[:n]
 
 
+def _sources(samples: int, expert_samples: int, states: int) -> np.ndarray:
+    """(states, samples + expert_samples): each state's policy samples, then its near-expert candidates."""
+    return np.tile(np.r_[np.full(samples, POLICY), np.full(expert_samples, EXPERT)], (states, 1))
+
+
 def build_action_pairs(
     steps: Steps, policy: Any, rng: np.random.Generator, steps_per_episode: int = 16, samples: int = 12,
     expert_samples: int = 4, per_trace: int = 2, low: np.ndarray | None = None, high: np.ndarray | None = None,
@@ -80,21 +85,17 @@ def build_action_pairs(
     for s, i in enumerate(tqdm(states, desc="action pairs", unit="state", disable=not progress)):
         if hasattr(policy, "reset"):
             policy.reset()
-        expert = steps.actions[i].astype(np.float64)
-        acts, why = policy_samples(policy, step_observation(steps, int(i)), samples, per_trace, rng)
-        near = candidates_around(expert, expert_samples, rng, low, high)
-        c = np.concatenate([np.clip(acts, low, high), near])
-        e = normalized_rmse(c, expert, low, high)
-        p = make_pairs(e, rng, min_gap, max_pairs)
+        c, e, why, p = grade_state(policy, step_observation(steps, int(i)), steps.actions[i].astype(np.float64), rng,
+                                   samples, expert_samples, per_trace, low, high, min_gap, max_pairs)
         cands.append(c)
         errs.append(e)
-        texts.append(why + [""] * expert_samples)
+        texts.append(why)
         pairs.append(np.concatenate([np.full((len(p), 1), s), p], axis=1))
     return PreferenceData(
         images=steps.agentview[states], instructions=np.asarray([steps.instructions[i] for i in states], dtype=str),
         experts=steps.actions[states].astype(np.float64), candidates=np.stack(cands), errors=np.stack(errs),
         pairs=np.concatenate(pairs).astype(np.int64), low=low, high=high, episodes=steps.episode[states].astype(np.int64),
-        sources=np.tile(np.r_[np.full(samples, POLICY), np.full(expert_samples, EXPERT)], (len(states), 1)),
+        sources=_sources(samples, expert_samples, len(states)),
         reasoning=np.asarray(texts, dtype=str),
     )
 
@@ -174,7 +175,7 @@ def rollout_action_pairs(
         images=np.stack(images), instructions=np.asarray(instructions, dtype=str), experts=np.stack(experts),
         candidates=np.stack(cands), errors=np.stack(errs), pairs=np.concatenate(pairs).astype(np.int64), low=low,
         high=high, episodes=np.asarray(eps, np.int64),
-        sources=np.tile(np.r_[np.full(samples, POLICY), np.full(expert_samples, EXPERT)], (len(images), 1)),
+        sources=_sources(samples, expert_samples, len(images)),
         reasoning=np.asarray(texts, dtype=str),
     )
     return data, stats

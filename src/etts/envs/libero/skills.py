@@ -205,13 +205,13 @@ class PickPlace(Skill):
         self._plan_grasp(priv)
         assert self.grasp is not None
         eef, o = np.asarray(priv["eef_pos"], dtype=np.float64), priv["objects"][self.obj]
-        speed = _gap_speed(priv)
+        gap, speed = _finger_gap(priv), _gap_speed(priv)
         if not self.holding(priv):
             aligned = float(np.linalg.norm((self.grasp - eef)[:2])) < 0.015
             lowered = self.grasp[2] - 0.005 < eef[2] < self.grasp[2] + 0.10 - 0.02
-            if aligned and lowered and speed < -FINGER_SPEED and _finger_gap(priv) >= HELD_WIDTH[0]:
+            if aligned and lowered and speed < -FINGER_SPEED and gap >= HELD_WIDTH[0]:
                 self._grasp_here(eef)  # closing around it already
-            elif _finger_gap(priv) >= HELD_WIDTH[1] and aligned and lowered:
+            elif gap >= HELD_WIDTH[1] and aligned and lowered:
                 self._to("descend")
             return
         self.offset = eef - o["pos"]
