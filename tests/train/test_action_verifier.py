@@ -127,3 +127,20 @@ def test_cli_joins_data_files_and_fine_tunes_from_init(tmp_path, capsys):
     before, after = RewardNet.load(first).state_dict(), RewardNet.load(out).state_dict()
     assert before.keys() == after.keys()
     assert all(torch.equal(before[k], after[k]) for k in before)  # 0 epochs: the init, saved as it was
+
+
+def test_init_with_other_action_bounds_is_refused_and_writes_nothing(tmp_path, capsys):
+    rng = np.random.default_rng(0)
+    demo = tmp_path / "demo.npz"
+    np.savez(demo, images=rng.integers(0, 256, (3, 56, 56, 3), dtype=np.uint8),
+             instructions=np.array(["pick up the bowl"] * 3), actions=rng.uniform(-1, 1, (3, 3)))
+    first = tmp_path / "av0"
+    assert main(["--data", str(demo), "--out", str(first), "--backbone", "tiny:32", "--epochs", "1", "--finetune", "head",
+                 "--candidates", "4", "--low", "-1", "-1", "-1", "--high", "1", "1", "1"]) == 0
+    capsys.readouterr()
+    out = tmp_path / "av1"
+    with pytest.raises(SystemExit) as e:
+        main(["--data", str(demo), "--init", str(first), "--out", str(out), "--epochs", "1", "--finetune", "head",
+              "--candidates", "4", "--low", "-2", "-2", "-2", "--high", "2", "2", "2"])
+    assert e.value.code == 2 and "pass --low/--high to match" in capsys.readouterr().err
+    assert not out.exists()
