@@ -74,3 +74,19 @@ def test_entry_point_installed():
     assert exe is not None
     r = subprocess.run([exe, "list", "strategies"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "robomonkey" in r.stdout
+
+
+def test_run_arms_runs_only_the_selected_arms_and_resumes_into_the_whole_preset(tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["run", "tabletop_table", "--out", str(out), "--episodes", "1", "--set", "tasks=[tabletop/0]", "--no-progress",
+            "--no-report"]
+    assert main([*args, "--arms", "base,etts"]) == 0
+    con = sqlite3.connect(out / "results.sqlite")
+    assert sorted(r[0] for r in con.execute("SELECT arm FROM episodes")) == ["base", "etts"]
+    before = con.execute("SELECT arm, success, steps, finished_at FROM episodes ORDER BY arm").fetchall()
+    assert main([*args, "--resume", "--arms", "base,etts,robomonkey"]) == 0
+    after = con.execute("SELECT arm, success, steps, finished_at FROM episodes ORDER BY arm").fetchall()
+    assert [r[0] for r in after] == ["base", "etts", "robomonkey"] and after[:2] == before  # not rerun
+    capsys.readouterr()
+    assert main([*args, "--resume", "--arms", "base,etss"]) == 2
+    assert "arms: no arm named 'etss'" in capsys.readouterr().err

@@ -95,3 +95,34 @@ def test_ratio_preset_is_a_fixed_budget_of_60():
     plan = load_plan("sweeps/ratio")
     budgets = {c.strategy.reasoning_samples + c.strategy.action_samples for a, c in plan.arms.items() if a != "base"}
     assert budgets == {60}
+
+
+def test_only_keeps_the_named_arms_in_config_order(tmp_path):
+    plan = load_plan("tabletop_table", only=["etts", "base", "robomonkey"])
+    assert list(plan.arms) == ["base", "robomonkey", "etts"]
+    assert set(plan.meta) == set(plan.arms) and plan.baseline == "base" and plan.reference == "etts"
+    full = load_plan("tabletop_table")
+    assert all(plan.arms[a] == full.arms[a] for a in plan.arms)  # the same arm configs as the whole preset
+
+
+def test_only_selects_a_sweep_by_its_family_name():
+    plan = load_plan("sweeps/epsilon", only=["base", "etts"])
+    full = load_plan("sweeps/epsilon")
+    assert list(plan.arms) == list(full.arms)
+    assert load_plan("sweeps/epsilon", only=["base"]).arms.keys() == {"base"}
+
+
+@pytest.mark.parametrize(
+    ("only", "message"),
+    [
+        (["base", "etts", "nope"], r"arms: no arm named 'nope' \(arms: base, best_of_n"),
+        (["etts"], r"baseline: the config's baseline arm 'base' is not among the selected arms \(etts\)"),
+        ([], "select at least one arm"),
+    ],
+)
+def test_only_refuses_unknown_arms_and_a_dropped_baseline(only, message):
+    with pytest.raises(ConfigError, match=message):
+        load_plan("tabletop_table", ["baseline=base"], only=only)
+    # without a configured baseline the first selected arm is the baseline, as for any config
+    assert load_plan("tabletop_table", only=["etts", "robomonkey"]).baseline == "robomonkey"
+    assert list(load_plan("tabletop_table", ["baseline=etts"], only=["etts"]).arms) == ["etts"]

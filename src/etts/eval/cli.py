@@ -28,6 +28,15 @@ def _plan_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", nargs="?", default=DEFAULT_CONFIG, help="YAML file or bundled config name")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, e.g. --set strategy.epsilon=0.2 (repeatable)")
+    p.add_argument("--arms", type=_arm_list, default=None, metavar="NAME[,NAME...]",
+                   help="run only these arms of the config (arm names, or a sweep's family name)")
+
+
+def _arm_list(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError("give at least one arm name, e.g. --arms base,etts")
+    return names
 
 
 def _fail(e: Exception) -> int:
@@ -43,7 +52,7 @@ def _warn_shadowed(plan: Any) -> None:
 
 
 def run_main(argv: list[str]) -> int:
-    """`etts run [CONFIG] [--set K=V]... [--out DIR] [--episodes N] [--runner local|ray] [--workers N] [--resume]`."""
+    """`etts run [CONFIG] [--set K=V]... [--arms A,B] [--out DIR] [--episodes N] [--runner local|ray] [--workers N] [--resume]`."""
     p = argparse.ArgumentParser(prog="etts run", description="Run every arm of a config, print the table, write the report.")
     _plan_args(p)
     p.add_argument("--out", help="output directory (default runs/<name>)")
@@ -63,7 +72,7 @@ def run_main(argv: list[str]) -> int:
 
     overrides = list(args.overrides) + ([f"videos={args.videos}"] if args.videos is not None else [])
     try:
-        plan = load_plan(args.config, overrides, episodes=args.episodes, out=args.out)
+        plan = load_plan(args.config, overrides, episodes=args.episodes, out=args.out, only=args.arms)
     except (ConfigError, RegistryError) as e:
         return _fail(e)
     _warn_shadowed(plan)
@@ -126,7 +135,7 @@ def config_main(argv: list[str]) -> int:
     from etts.eval.spec import load_plan, resolved_dict
 
     try:
-        plan = load_plan(args.config, args.overrides)
+        plan = load_plan(args.config, args.overrides, only=args.arms)
     except (ConfigError, RegistryError) as e:
         return _fail(e)
     _warn_shadowed(plan)

@@ -165,8 +165,12 @@ def expand_dotted(data: dict[str, Any]) -> dict[str, Any]:
 
 
 def load_plan(config: str | Path, overrides: list[str] | None = None, episodes: int | None = None,
-              out: str | None = None) -> RunPlan:
-    """Loads a YAML config, applies `--set` overrides, expands sweeps, validates the base and every arm."""
+              out: str | None = None, only: list[str] | None = None) -> RunPlan:
+    """Loads a YAML config, applies `--set` overrides, expands sweeps, validates the base and every arm.
+
+    `only` keeps the named arms (an arm's name, or the family name of a sweep, which keeps all its
+    points) in the config's order; the configured `baseline` and `reference` must be among them.
+    """
     raw = load_yaml(config)
     config_dir = resolve_config_path(config).resolve().parent
     given: dict[str, Any] = {}
@@ -204,12 +208,33 @@ def load_plan(config: str | Path, overrides: list[str] | None = None, episodes: 
                 meta[name] = ArmMeta(group=group, family=arm.name, sweep=dict(point.values))
         except ConfigError as e:
             raise ConfigError(f"arm {arm.name!r}: {e}") from None
+    if only is not None:
+        arms, meta = _select_arms(arms, meta, only)
+        shadowed = {k: [a for a in v if a in arms] for k, v in shadowed.items()}
+        shadowed = {k: v for k, v in shadowed.items() if v}
     plan = RunPlan(base=base, arms=arms, raw=raw, meta=meta, shadowed=shadowed)
     for key in ("baseline", "reference"):
         name = getattr(base, key)
         if name is not None and name not in arms:
+            if only is not None:
+                raise ConfigError(f"{key}: the config's {key} arm {name!r} is not among the selected arms "
+                                  f"({', '.join(arms)}); select it too or --set {key}=<one of them>")
             raise ConfigError(f"{key}: no arm named {name!r} (arms: {', '.join(arms)})")
     return plan
+
+
+def _select_arms(arms: dict[str, RunConfig], meta: dict[str, ArmMeta],
+                 only: list[str]) -> tuple[dict[str, RunConfig], dict[str, ArmMeta]]:
+    """The arms named in `only` (arm or sweep-family names), in the config's order."""
+    if not only:
+        raise ConfigError("arms: select at least one arm")
+    families = {m.family for m in meta.values()}
+    unknown = [n for n in only if n not in arms and n not in families]
+    if unknown:
+        raise ConfigError(f"arms: no arm named {', '.join(map(repr, unknown))} (arms: {', '.join(arms)})")
+    keep = set(only)
+    names = [a for a in arms if a in keep or meta[a].family in keep]
+    return {a: arms[a] for a in names}, {a: meta[a] for a in names}
 
 
 _MISSING = object()
