@@ -1,6 +1,6 @@
 """Regenerates the README's results table from a real run (never typed by hand).
 
-Usage: python scripts/readme_results.py [--config default] [--episodes N] [--out runs/readme]
+Usage: python scripts/readme_results.py [--config default] [--arms A,B] [--episodes N] [--out runs/readme]
                                       [--runner ray --workers 2] [--marker results]
 
 Runs (or, with the store already there, resumes) the config and pastes its `summary.md` into
@@ -22,6 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--config", default="default")
+    p.add_argument("--arms", default="", help="only these arms of the config (etts run --arms)")
     p.add_argument("--episodes", type=int, default=0, help="episodes per task (0: the config's)")
     p.add_argument("--out", default="runs/readme")
     p.add_argument("--runner", default="local", choices=["local", "ray"])
@@ -29,6 +30,8 @@ def main() -> int:
     p.add_argument("--marker", default="results", help="README block to fill: <!-- MARKER:start --> ... <!-- MARKER:end -->")
     args = p.parse_args()
     cmd = ["etts", "run", args.config, "--out", args.out, "--no-progress"]
+    if args.arms:
+        cmd += ["--arms", args.arms]
     if args.episodes:
         cmd += ["--episodes", str(args.episodes)]
     if args.runner == "ray":

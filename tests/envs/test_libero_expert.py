@@ -23,6 +23,55 @@ def test_display_names():
     assert display_name("akita_black_bowl_1") == "black bowl"
     assert display_name("basket_1_contain_region") == "basket"
     assert display_name("flat_stove_1_cook_region") == "cook region of the stove"
+    assert display_name("red_basket_1_contain_region") == "basket"  # LIBERO-PRO's recoloured basket
+    assert display_name("bigger_alphabet_soup_1") == "alphabet soup"
+    assert display_name("yellow_stove_1_cook_region") == "cook region of the stove"
+
+
+def _bddl_objects(path):
+    """(instance, category) of a BDDL file's fixtures and objects, in file order."""
+    import re
+
+    text = path.read_text()
+    out = []
+    for section in ("fixtures", "objects"):
+        m = re.search(rf"\(:{section}(.*?)\)", text, re.S)
+        for line in m.group(1).splitlines() if m else []:
+            if " - " in line:
+                insts, cat = line.split(" - ")
+                out += [(inst, cat.strip()) for inst in insts.split()]
+    return out
+
+
+def test_libero_pro_object_perturbations_keep_the_instructions_names():
+    """Every object that a LIBERO-PRO `<suite>_object` task recolours or resizes into a category no
+    LIBERO suite has is named as in the unperturbed task (which is what its instruction says)."""
+    from pathlib import Path
+
+    from libero.libero import get_libero_path
+
+    from etts.envs.libero.scene import PRO_VARIANTS
+
+    # new categories that are another object, not a recoloured copy: LIBERO-10's book becomes a bowl
+    other_objects = {"black_bowl"}
+    root = Path(get_libero_path("bddl_files"))
+    bases = ["libero_object", "libero_spatial", "libero_goal", "libero_10", "libero_90"]
+    known = {c for b in bases for f in (root / b).glob("*.bddl") for _, c in _bddl_objects(f)}
+    checked = 0
+    for base in bases[:4]:
+        for f in sorted((root / f"{base}_object").glob("*.bddl")):
+            if not (root / base / f.name).is_file():
+                continue
+            orig, pert = _bddl_objects(root / base / f.name), _bddl_objects(f)
+            assert len(orig) == len(pert), f
+            for (ia, _), (ib, cb) in zip(orig, pert, strict=True):
+                if cb not in known:
+                    assert cb in PRO_VARIANTS or cb in other_objects, (f, cb)
+                if cb in PRO_VARIANTS:
+                    assert display_name(ib) == display_name(ia), (f, ia, ib)
+                    assert display_name(f"{ib}_contain_region") == display_name(f"{ia}_contain_region")
+                    checked += 1
+    assert checked >= 20
 
 
 def _box_object(center, rot, half):

@@ -165,12 +165,41 @@ ALIASES = {
 }
 
 
+# LIBERO-PRO's object perturbation (`libero_*_object` suites) swaps an object for a recoloured or
+# resized copy under a new category name (`red_basket`), while the instruction keeps the original
+# name ("... in the basket"). Text (plans, subtasks, visible objects, critiques) names the copy as
+# the instruction does. Only categories that no LIBERO suite has are listed here; a swap for another
+# existing object (LIBERO-10's `red_coffee_mug`) is a different object and keeps its own name.
+PRO_VARIANTS = {
+    "bigger_akita_black_bowl": "akita_black_bowl",
+    "bigger_alphabet_soup": "alphabet_soup",
+    "blue_ketchup": "ketchup",
+    "brown_rack": "wine_rack",
+    "green_bbq_sauce": "bbq_sauce",
+    "green_butter": "butter",
+    "green_chocolate_pudding": "chocolate_pudding",
+    "red_basket": "basket",
+    "red_cream_cheese": "cream_cheese",
+    "red_salad_dressing": "salad_dressing",
+    "white_bottle": "wine_bottle",
+    "yellow_cabinet": "wooden_cabinet",
+    "yellow_milk": "milk",
+    "yellow_moka_pot": "moka_pot",
+    "yellow_plate": "plate",
+    "yellow_stove": "flat_stove",
+    "yellow_tomato_sauce": "tomato_sauce",
+}
+
+
 def display_name(name: str) -> str:
-    """`akita_black_bowl_1` -> `black bowl`; `flat_stove_1_cook_region` -> `cook region of the stove`."""
+    """`akita_black_bowl_1` -> `black bowl`; `flat_stove_1_cook_region` -> `cook region of the stove`;
+    `red_basket_1` (LIBERO-PRO's recoloured basket) -> `basket`."""
     m = re.match(r"^(.*?)_(\d+)(?:_(.+))?$", name)
     if not m:
+        name = PRO_VARIANTS.get(name, name)
         return ALIASES.get(name, name.replace("_", " "))
-    base = ALIASES.get(m.group(1), m.group(1).replace("_", " "))
+    category = PRO_VARIANTS.get(m.group(1), m.group(1))
+    base = ALIASES.get(category, category.replace("_", " "))
     region = m.group(3)
     if not region or region == "contain_region":
         return base
