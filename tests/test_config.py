@@ -197,3 +197,17 @@ def test_default_oracle_swaps_one_set_of_modules_per_arm_on_the_tuning_states():
         "oracle_all": ("libero_oracle", "libero_oracle", "libero_oracle"),
     }
     assert oracle.arms["oracle_action_verifier_m1"].strategy.reasoning_samples == 1
+
+
+def test_default_pro_is_the_default_on_libero_pro_object_perturbations():
+    from etts.config import to_dict
+
+    pro, default = load_plan("default_pro"), load_plan("default")
+    assert {r.env.suite for r in pro.arms.values()} == {"libero_object_object"}
+    assert pro.base.first_episode == default.base.first_episode and pro.base.episodes == default.base.episodes
+    for arm in ("base", "etts"):  # the default's arms, only the suite changed
+        a, b = to_dict(pro.arms[arm]), to_dict(default.arms[arm])
+        assert {k for k in a if a[k] != b.get(k)} <= {"name", "out", "env"}
+        assert {k for k in a["env"] if a["env"][k] != b["env"][k]} == {"suite"}
+    o = pro.arms["oracle_all"]
+    assert (o.verifier.type, o.advisor.type, o.action_verifier.type) == ("libero_oracle",) * 3
