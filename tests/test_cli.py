@@ -87,6 +87,12 @@ def test_run_arms_runs_only_the_selected_arms_and_resumes_into_the_whole_preset(
     assert main([*args, "--resume", "--arms", "base,etts,robomonkey"]) == 0
     after = con.execute("SELECT arm, success, steps, finished_at FROM episodes ORDER BY arm").fetchall()
     assert [r[0] for r in after] == ["base", "etts", "robomonkey"] and after[:2] == before  # not rerun
-    capsys.readouterr()
+    # the store lists the arms in the whole preset's order, and the printed table has all of them
+    assert [r[0] for r in con.execute("SELECT name FROM arms ORDER BY position")] == ["base", "robomonkey", "etts"]
+    text = capsys.readouterr().out
+    assert all(f"| {arm} |" in text for arm in ("base", "robomonkey", "etts"))
+    assert main([*args, "--resume", "--arms", "base,etts"]) == 0  # nothing left to run
+    text = capsys.readouterr().out
+    assert all(f"| {arm} |" in text for arm in ("base", "robomonkey", "etts"))
     assert main([*args, "--resume", "--arms", "base,etss"]) == 2
     assert "arms: no arm named 'etss'" in capsys.readouterr().err

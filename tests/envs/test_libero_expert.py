@@ -50,10 +50,9 @@ def test_libero_pro_object_perturbations_keep_the_instructions_names():
 
     from libero.libero import get_libero_path
 
-    from etts.envs.libero.scene import PRO_VARIANTS
+    # a new category that is another object, not a recoloured copy: LIBERO-10's book becomes a bowl
+    other_objects = {("libero_10_object", "black_bowl")}
 
-    # new categories that are another object, not a recoloured copy: LIBERO-10's book becomes a bowl
-    other_objects = {"black_bowl"}
     root = Path(get_libero_path("bddl_files"))
     bases = ["libero_object", "libero_spatial", "libero_goal", "libero_10", "libero_90"]
     known = {c for b in bases for f in (root / b).glob("*.bddl") for _, c in _bddl_objects(f)}
@@ -65,12 +64,11 @@ def test_libero_pro_object_perturbations_keep_the_instructions_names():
             orig, pert = _bddl_objects(root / base / f.name), _bddl_objects(f)
             assert len(orig) == len(pert), f
             for (ia, _), (ib, cb) in zip(orig, pert, strict=True):
-                if cb not in known:
-                    assert cb in PRO_VARIANTS or cb in other_objects, (f, cb)
-                if cb in PRO_VARIANTS:
-                    assert display_name(ib) == display_name(ia), (f, ia, ib)
-                    assert display_name(f"{ib}_contain_region") == display_name(f"{ia}_contain_region")
-                    checked += 1
+                if cb in known or (f"{base}_object", cb) in other_objects:
+                    continue
+                assert display_name(ib) == display_name(ia), (f, ia, ib)
+                assert display_name(f"{ib}_contain_region") == display_name(f"{ia}_contain_region")
+                checked += 1
     assert checked >= 20
 
 

@@ -103,6 +103,9 @@ def test_only_keeps_the_named_arms_in_config_order(tmp_path):
     assert set(plan.meta) == set(plan.arms) and plan.baseline == "base" and plan.reference == "etts"
     full = load_plan("tabletop_table")
     assert all(plan.arms[a] == full.arms[a] for a in plan.arms)  # the same arm configs as the whole preset
+    assert plan.positions == {a: full.positions[a] for a in plan.arms} and plan.positions["etts"] == 9
+    # the whole config's reference is kept when its arm is not selected (one store, one reference)
+    assert load_plan("tabletop_table", only=["base", "wo_history", "wo_feedback"]).reference == "etts"
 
 
 def test_only_selects_a_sweep_by_its_family_name():
@@ -110,6 +113,11 @@ def test_only_selects_a_sweep_by_its_family_name():
     full = load_plan("sweeps/epsilon")
     assert list(plan.arms) == list(full.arms)
     assert load_plan("sweeps/epsilon", only=["base"]).arms.keys() == {"base"}
+    # --set warnings name sweep families; they survive the selection
+    shadow = ["strategy.reasoning_samples=3"]
+    assert load_plan("sweeps/epsilon", shadow, only=["base", "etts"]).shadowed == load_plan("sweeps/epsilon", shadow).shadowed
+    with pytest.raises(ConfigError, match=r"no arm named 'eps'.*sweeps \(all their points\): etts"):
+        load_plan("sweeps/epsilon", only=["base", "eps"])
 
 
 @pytest.mark.parametrize(
@@ -123,6 +131,15 @@ def test_only_selects_a_sweep_by_its_family_name():
 def test_only_refuses_unknown_arms_and_a_dropped_baseline(only, message):
     with pytest.raises(ConfigError, match=message):
         load_plan("tabletop_table", ["baseline=base"], only=only)
-    # without a configured baseline the first selected arm is the baseline, as for any config
-    assert load_plan("tabletop_table", only=["etts", "robomonkey"]).baseline == "robomonkey"
+    # an implicit baseline (the config's `base`) must be selected too
+    with pytest.raises(ConfigError, match=r"baseline arm 'base' is not among the selected arms \(robomonkey, etts\)"):
+        load_plan("tabletop_table", only=["etts", "robomonkey"])
     assert list(load_plan("tabletop_table", ["baseline=etts"], only=["etts"]).arms) == ["etts"]
+
+
+def test_only_validates_just_the_selected_arms():
+    over = ["baseline=etts", "all_arms.strategy.epsilon=0.3"]  # `base` has no epsilon
+    with pytest.raises(ConfigError, match=r"arm 'base': unknown key 'strategy.epsilon'"):
+        load_plan("tabletop_table", over)
+    plan = load_plan("tabletop_table", over, only=["etts", "wo_history"])
+    assert list(plan.arms) == ["wo_history", "etts"] and plan.arms["etts"].strategy.epsilon == 0.3

@@ -220,7 +220,7 @@ def start_run(
     done = store.finished(include_errors=not retry_errors)
     for pos, (arm, cfg) in enumerate(plan.arms.items()):
         meta = plan.meta.get(arm)
-        store.save_arm(arm, to_dict(cfg), meta.__dict__ if meta else None, position=pos)
+        store.save_arm(arm, to_dict(cfg), meta.__dict__ if meta else None, position=plan.positions.get(arm, pos))
     store.set_meta("plan", {
         "name": plan.base.name, "arms": list(plan.arms), "baseline": plan.baseline,
         "reference": plan.reference,

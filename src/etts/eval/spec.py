@@ -20,7 +20,7 @@ YAML layout::
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -137,23 +137,34 @@ class RunPlan:
     #: `--set` keys that some arms do not get (their presets replace the value, or their strategy
     #: has no such knob), with those arms: `etts run` and `etts config` warn about them.
     shadowed: dict[str, list[str]] = field(default_factory=dict)
+    #: arm -> its index among all the config's arms (kept when `--arms` selects a few, so a store
+    #: filled a few arms at a time lists them in the config's order).
+    positions: dict[str, int] = field(default_factory=dict)
 
     @property
     def baseline(self) -> str:
         """The arm relative gains are computed against."""
-        if self.base.baseline is not None:
-            return self.base.baseline
-        return "base" if "base" in self.arms else next(iter(self.arms))
+        return _baseline(self.base, list(self.arms))
 
     @property
     def reference(self) -> str | None:
         """The full method of the ablation table."""
-        if self.base.reference is not None:
-            return self.base.reference
-        if "etts" in self.arms:
-            return "etts"
-        methods = [a for a, m in self.meta.items() if m.group == "method"]
-        return methods[-1] if methods else None
+        return _reference(self.base, list(self.arms), self.meta)
+
+
+def _baseline(base: RunConfig, names: list[str]) -> str:
+    if base.baseline is not None:
+        return base.baseline
+    return "base" if "base" in names else names[0]
+
+
+def _reference(base: RunConfig, names: list[str], meta: dict[str, ArmMeta]) -> str | None:
+    if base.reference is not None:
+        return base.reference
+    if "etts" in names:
+        return "etts"
+    methods = [a for a in names if meta[a].group == "method"]
+    return methods[-1] if methods else None
 
 
 def expand_dotted(data: dict[str, Any]) -> dict[str, Any]:
@@ -185,56 +196,74 @@ def load_plan(config: str | Path, overrides: list[str] | None = None, episodes: 
     base = parse(RunConfig, raw)
     base_raw = {k: v for k, v in raw.items() if k not in ("arms", "all_arms", "sweep")}
     common = expand_dotted(base.all_arms)
-    arms: dict[str, RunConfig] = {}
-    meta: dict[str, ArmMeta] = {}
-    shadowed: dict[str, list[str]] = {}
+    # every arm of the config, sweeps expanded: (arm, point, name), with its report metadata
+    points: list[tuple[ArmConfig, Any, str]] = []
+    every: dict[str, ArmMeta] = {}
     for arm in base.arms or [ArmConfig(name=base.strategy.type)]:
         try:
-            merged = base_raw
-            for inc in arm.include:
-                merged = deep_merge(merged, load_yaml(inc, config_dir))
-            merged = deep_merge(merged, common)
-            merged = deep_merge(merged, expand_dotted(arm.set))
-            for key, value in given.items():
-                if key.split(".")[0] not in ("arms", "all_arms", "sweep") and _get_dotted(merged, key) != value:
-                    shadowed.setdefault(key, []).append(arm.name)
             grid = {**base.sweep, **arm.sweep}
             group = arm.group or ("sweep" if grid else _infer_group(arm.include))
             for point in expand_sweep(grid):
                 name = f"{arm.name}[{point.label}]" if point.label else arm.name
-                if name in arms:
+                if name in every:
                     raise ConfigError(f"duplicate arm name {name!r}")
-                arms[name] = parse(RunConfig, deep_merge(merged, expand_dotted(point.overrides)))
-                meta[name] = ArmMeta(group=group, family=arm.name, sweep=dict(point.values))
+                points.append((arm, point, name))
+                every[name] = ArmMeta(group=group, family=arm.name, sweep=dict(point.values))
         except ConfigError as e:
             raise ConfigError(f"arm {arm.name!r}: {e}") from None
-    if only is not None:
-        arms, meta = _select_arms(arms, meta, only)
-        shadowed = {k: [a for a in v if a in arms] for k, v in shadowed.items()}
-        shadowed = {k: v for k, v in shadowed.items() if v}
-    plan = RunPlan(base=base, arms=arms, raw=raw, meta=meta, shadowed=shadowed)
+    names = list(every)
     for key in ("baseline", "reference"):
         name = getattr(base, key)
-        if name is not None and name not in arms:
-            if only is not None:
-                raise ConfigError(f"{key}: the config's {key} arm {name!r} is not among the selected arms "
-                                  f"({', '.join(arms)}); select it too or --set {key}=<one of them>")
-            raise ConfigError(f"{key}: no arm named {name!r} (arms: {', '.join(arms)})")
-    return plan
+        if name is not None and name not in every:
+            raise ConfigError(f"{key}: no arm named {name!r} (arms: {', '.join(names)})")
+    selected = set(names) if only is None else _selected(names, every, only)
+    if only is not None:
+        # the whole config's baseline (which must be selected) and reference (which need not be),
+        # so every piece of a store filled a few arms at a time records the same ones
+        baseline, reference = _baseline(base, names), _reference(base, names, every)
+        if baseline not in selected:
+            picked = ", ".join(n for n in names if n in selected)
+            raise ConfigError(f"baseline: the config's baseline arm {baseline!r} is not among the selected arms "
+                              f"({picked}); select it too or --set baseline=<one of them>")
+        base = replace(base, baseline=baseline, reference=reference)
+    arms: dict[str, RunConfig] = {}
+    meta: dict[str, ArmMeta] = {}
+    shadowed: dict[str, list[str]] = {}
+    merged_for: dict[int, dict[str, Any]] = {}
+    for arm, point, name in points:
+        if name not in selected:
+            continue  # not validated: an --arms run does not need the other arms to accept its --set
+        try:
+            if id(arm) not in merged_for:
+                merged = base_raw
+                for inc in arm.include:
+                    merged = deep_merge(merged, load_yaml(inc, config_dir))
+                merged = deep_merge(merged, common)
+                merged = deep_merge(merged, expand_dotted(arm.set))
+                for key, value in given.items():
+                    if key.split(".")[0] not in ("arms", "all_arms", "sweep") and _get_dotted(merged, key) != value:
+                        shadowed.setdefault(key, []).append(arm.name)
+                merged_for[id(arm)] = merged
+            arms[name] = parse(RunConfig, deep_merge(merged_for[id(arm)], expand_dotted(point.overrides)))
+            meta[name] = every[name]
+        except ConfigError as e:
+            raise ConfigError(f"arm {arm.name!r}: {e}") from None
+    return RunPlan(base=base, arms=arms, raw=raw, meta=meta, shadowed=shadowed,
+                   positions={n: i for i, n in enumerate(names) if n in arms})
 
 
-def _select_arms(arms: dict[str, RunConfig], meta: dict[str, ArmMeta],
-                 only: list[str]) -> tuple[dict[str, RunConfig], dict[str, ArmMeta]]:
-    """The arms named in `only` (arm or sweep-family names), in the config's order."""
+def _selected(names: list[str], meta: dict[str, ArmMeta], only: list[str]) -> set[str]:
+    """The arm names that `only` selects (arm names, or sweep-family names for all their points)."""
     if not only:
         raise ConfigError("arms: select at least one arm")
     families = {m.family for m in meta.values()}
-    unknown = [n for n in only if n not in arms and n not in families]
+    unknown = [n for n in only if n not in meta and n not in families]
     if unknown:
-        raise ConfigError(f"arms: no arm named {', '.join(map(repr, unknown))} (arms: {', '.join(arms)})")
+        sweeps = sorted(families - set(meta))
+        also = f"; sweeps (all their points): {', '.join(sweeps)}" if sweeps else ""
+        raise ConfigError(f"arms: no arm named {', '.join(map(repr, unknown))} (arms: {', '.join(names)}{also})")
     keep = set(only)
-    names = [a for a in arms if a in keep or meta[a].family in keep]
-    return {a: arms[a] for a in names}, {a: meta[a] for a in names}
+    return {n for n in names if n in keep or meta[n].family in keep}
 
 
 _MISSING = object()
