@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from etts.eval import plots, tables
+from etts.eval import plots, provenance, tables
 from etts.eval.diagnostics import critique_stats, verifier_diagnostics
 from etts.eval.metrics import ArmSummary, summarize_store
 from etts.eval.store import EpisodeKey, ResultsStore
@@ -144,6 +144,17 @@ def _error_blocks(episodes: list[dict[str, Any]]) -> list[Block]:
             Block("table", table=tables.Table(["Arm", "Task", "Episode", "Error"], rows, note=note))]
 
 
+def _environment_blocks(envs: list[dict[str, Any]]) -> list[Block]:
+    """The package versions the episodes ran under; a warning when the store mixes several."""
+    if not envs:
+        return []
+    if len(envs) == 1:
+        return [Block("p", f"Software: {provenance.describe(envs[0])}.")]
+    changes = "; ".join(c for e in envs[1:] for c in provenance.differences(envs[0], e))
+    return [Block("p", f"Software: {provenance.describe(envs[-1])} (latest). This store was filled under "
+                       f"{len(envs)} package environments ({changes}); the same episode can differ between them.")]
+
+
 def build_blocks(store: ResultsStore, run_dir: Path, max_videos: int = 12) -> list[Block]:
     """The page's content, in order."""
     plan = store.get_meta("plan", {}) or {}
@@ -155,6 +166,7 @@ def build_blocks(store: ResultsStore, run_dir: Path, max_videos: int = 12) -> li
                         f"({sum(s.errors for s in summaries)} errors). Baseline: {plan.get('baseline', '–')}."))
     if head := _headline(summaries, plan.get("reference")):
         b.append(Block("p", head))
+    b += _environment_blocks(store.get_meta("environments", []) or [])
     b += _task_blocks(summaries, tasks, {e["task"]: e["instruction"] for e in episodes}, plan.get("reference"))
     b += [Block("h2", "Efficiency"), Block("table", table=tables.efficiency_table(summaries)),
           Block("img", "SR vs latency", data=plots.sr_vs_latency(summaries), path="report_files/sr_vs_latency.png"),

@@ -10,6 +10,7 @@ result to the store as it arrives and shows progress.
 from __future__ import annotations
 
 import json
+import sys
 import time
 import traceback
 from collections import Counter
@@ -21,6 +22,7 @@ import numpy as np
 
 from etts.config import to_dict
 from etts.engine.tts_policy import TTSPolicy
+from etts.eval import provenance
 from etts.eval.progress import Progress
 from etts.eval.records import record_dict
 from etts.eval.spec import RunConfig, RunPlan, episode_seeds
@@ -218,6 +220,9 @@ def start_run(
             "or choose another --out"
         )
     done = store.finished(include_errors=not retry_errors)
+    if changed := provenance.record(store):
+        print(f"etts: warning: {store.path} was started under other package versions ({'; '.join(changed)}); "
+              "episodes run now may differ from the same episodes run then", file=sys.stderr)
     for pos, (arm, cfg) in enumerate(plan.arms.items()):
         meta = plan.meta.get(arm)
         store.save_arm(arm, to_dict(cfg), meta.__dict__ if meta else None, position=plan.positions.get(arm, pos))
