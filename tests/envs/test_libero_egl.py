@@ -28,11 +28,17 @@ def _missing(self, name, *args, **kwargs):
     _init(self, name, *args, **kwargs)
 ctypes.CDLL.__init__ = _missing
 try:
-    import etts.envs.libero.render
+    import etts.envs.libero.render as render
 except RuntimeError as e:
     print(e)
 else:
-    print("imported")
+    # PyOpenGL >= 4 binds EGL lazily: the import succeeds and the first context says it
+    try:
+        render.make_gl_context(16, 16)
+    except RuntimeError as e:
+        print(e)
+    else:
+        print("created")
 """
 
 
@@ -49,4 +55,5 @@ def test_unusable_egl_display_names_what_to_install():
 
 def test_missing_egl_library_names_what_to_install():
     out = _run(_NO_LIBRARIES)
-    assert "cannot load MuJoCo's GL backend" in out and INSTALL in out
+    said = "cannot load MuJoCo's GL backend" in out or "cannot create an offscreen GL context" in out
+    assert said and INSTALL in out, out
