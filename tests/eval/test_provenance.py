@@ -54,3 +54,20 @@ def test_resume_under_other_versions_warns_and_the_report_says_so(tmp_path, caps
     assert "was started under other package versions (torch: 0.1 -> " in err
     report = (tmp_path / "report.md").read_text()
     assert "filled under 2 package environments (torch: 0.1 -> " in report
+
+
+def test_a_store_with_episodes_but_no_versions_says_they_are_unknown(tmp_path, capsys):
+    args = ["run", "tabletop", "--out", str(tmp_path), "--episodes", "1", "--set", "tasks=[tabletop/0]", "--no-progress"]
+    assert main(args) == 0
+    con = sqlite3.connect(tmp_path / "results.sqlite")
+    with con:
+        con.execute("DELETE FROM meta WHERE key='environments'")  # as a store from before etts recorded them
+    capsys.readouterr()
+    assert main([*args, "--resume"]) == 0
+    assert "(earlier episodes: package versions not recorded)" in capsys.readouterr().err
+    assert "package environments (earlier episodes: package versions not recorded)" in (tmp_path / "report.md").read_text()
+    # odd shapes are dropped, not a crash
+    with con:
+        con.execute("UPDATE meta SET value=? WHERE key='environments'", (json.dumps(["junk", {"packages": None}]),))
+    assert main([*args, "--resume"]) == 0
+    con.close()

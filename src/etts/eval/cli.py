@@ -96,8 +96,8 @@ def run_main(argv: list[str]) -> int:
                 run_local(plan, store, **kw)
         except (RuntimeError, KeyError, ValueError) as e:
             return _fail(e)
-        # every arm in the store: a store filled a few arms at a time (--arms) gets its whole table
-        summaries = summarize_store(store, baseline=plan.baseline)
+        # with --arms, every arm in the store: a store filled a few arms at a time gets its whole table
+        summaries = summarize_store(store, None if args.arms else list(plan.arms), baseline=plan.baseline)
     table = format_table(summaries)
     (out / "summary.md").write_text(table + "\n")
     (out / "summary.json").write_text(dump_summaries(summaries) + "\n")

@@ -32,23 +32,43 @@ def environment(packages: tuple[str, ...] = PACKAGES) -> dict[str, Any]:
     return {"python": platform.python_version(), "packages": found}
 
 
+#: Stands for the episodes a store held before etts recorded package versions.
+NOT_RECORDED: dict[str, Any] = {"python": None, "packages": {}, "recorded": False}
+
+
+def _packages(env: Any) -> dict[str, Any]:
+    pk = env.get("packages") if isinstance(env, dict) else None
+    return pk if isinstance(pk, dict) else {}
+
+
 def differences(first: dict[str, Any], now: dict[str, Any]) -> list[str]:
     """`name: old -> new` for Python and each package whose version differs (or is absent in one)."""
+    if not isinstance(first, dict) or first.get("recorded") is False:
+        return ["earlier episodes: package versions not recorded"]
     out = []
-    if first.get("python") != now.get("python"):
-        out.append(f"python: {first.get('python')} -> {now.get('python')}")
-    a, b = first.get("packages", {}), now.get("packages", {})
+    if first.get("python") != (now.get("python") if isinstance(now, dict) else None):
+        out.append(f"python: {first.get('python')} -> {now.get('python') if isinstance(now, dict) else None}")
+    a, b = _packages(first), _packages(now)
     for name in sorted(set(a) | set(b)):
         if a.get(name) != b.get(name):
             out.append(f"{name}: {a.get(name, 'absent')} -> {b.get(name, 'absent')}")
     return out
 
 
+def environments(store: Any) -> list[dict[str, Any]]:
+    """The store's recorded environments (entries of another shape are dropped)."""
+    seen = store.get_meta("environments", []) or []
+    return [e for e in seen if isinstance(e, dict)] if isinstance(seen, list) else []
+
+
 def record(store: Any) -> list[str]:
     """Adds the current environment to the store's `environments` unless it is the last one there;
-    returns how it differs from the environment that started the store (empty when the same)."""
+    returns how it differs from the environment that started the store (empty when the same).
+    A store that already holds episodes but no versions gets `NOT_RECORDED` first."""
     now = environment()
-    seen = list(store.get_meta("environments", []) or [])
+    seen = environments(store)
+    if not seen and store.finished():
+        seen.append(dict(NOT_RECORDED))
     if not seen or seen[-1] != now:
         seen.append(now)
         store.set_meta("environments", seen)
@@ -57,6 +77,8 @@ def record(store: Any) -> list[str]:
 
 def describe(env: dict[str, Any]) -> str:
     """One line: `python 3.11.2, torch 2.13.0, transformers 5.27.1, ...`."""
+    if not isinstance(env, dict) or env.get("recorded") is False:
+        return "package versions not recorded"
     parts = [f"python {env.get('python', '?')}"]
-    parts += [f"{k} {v}" for k, v in env.get("packages", {}).items()]
+    parts += [f"{k} {v}" for k, v in _packages(env).items()]
     return ", ".join(parts)

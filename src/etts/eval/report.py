@@ -150,7 +150,7 @@ def _environment_blocks(envs: list[dict[str, Any]]) -> list[Block]:
         return []
     if len(envs) == 1:
         return [Block("p", f"Software: {provenance.describe(envs[0])}.")]
-    changes = "; ".join(c for e in envs[1:] for c in provenance.differences(envs[0], e))
+    changes = "; ".join(dict.fromkeys(c for e in envs[1:] for c in provenance.differences(envs[0], e)))
     return [Block("p", f"Software: {provenance.describe(envs[-1])} (latest). This store was filled under "
                        f"{len(envs)} package environments ({changes}); the same episode can differ between them.")]
 
@@ -166,7 +166,7 @@ def build_blocks(store: ResultsStore, run_dir: Path, max_videos: int = 12) -> li
                         f"({sum(s.errors for s in summaries)} errors). Baseline: {plan.get('baseline', '–')}."))
     if head := _headline(summaries, plan.get("reference")):
         b.append(Block("p", head))
-    b += _environment_blocks(store.get_meta("environments", []) or [])
+    b += _environment_blocks(provenance.environments(store))
     b += _task_blocks(summaries, tasks, {e["task"]: e["instruction"] for e in episodes}, plan.get("reference"))
     b += [Block("h2", "Efficiency"), Block("table", table=tables.efficiency_table(summaries)),
           Block("img", "SR vs latency", data=plots.sr_vs_latency(summaries), path="report_files/sr_vs_latency.png"),

@@ -196,19 +196,36 @@ def load_plan(config: str | Path, overrides: list[str] | None = None, episodes: 
     base = parse(RunConfig, raw)
     base_raw = {k: v for k, v in raw.items() if k not in ("arms", "all_arms", "sweep")}
     common = expand_dotted(base.all_arms)
-    # every arm of the config, sweeps expanded: (arm, point, name), with its report metadata
-    points: list[tuple[ArmConfig, Any, str]] = []
-    every: dict[str, ArmMeta] = {}
+    if only is not None and not only:
+        raise ConfigError("arms: select at least one arm")
+    keep = set(only or ())
+    every: dict[str, ArmMeta] = {}  # every arm of the config, sweeps expanded, in order
+    arms: dict[str, RunConfig] = {}
+    meta: dict[str, ArmMeta] = {}
+    shadowed: dict[str, list[str]] = {}
     for arm in base.arms or [ArmConfig(name=base.strategy.type)]:
         try:
             grid = {**base.sweep, **arm.sweep}
             group = arm.group or ("sweep" if grid else _infer_group(arm.include))
+            merged: dict[str, Any] | None = None
             for point in expand_sweep(grid):
                 name = f"{arm.name}[{point.label}]" if point.label else arm.name
                 if name in every:
                     raise ConfigError(f"duplicate arm name {name!r}")
-                points.append((arm, point, name))
                 every[name] = ArmMeta(group=group, family=arm.name, sweep=dict(point.values))
+                if only is not None and name not in keep and arm.name not in keep:
+                    continue  # not validated: an --arms run does not need the other arms to accept its --set
+                if merged is None:
+                    merged = base_raw
+                    for inc in arm.include:
+                        merged = deep_merge(merged, load_yaml(inc, config_dir))
+                    merged = deep_merge(merged, common)
+                    merged = deep_merge(merged, expand_dotted(arm.set))
+                    for key, value in given.items():
+                        if key.split(".")[0] not in ("arms", "all_arms", "sweep") and _get_dotted(merged, key) != value:
+                            shadowed.setdefault(key, []).append(arm.name)
+                arms[name] = parse(RunConfig, deep_merge(merged, expand_dotted(point.overrides)))
+                meta[name] = every[name]
         except ConfigError as e:
             raise ConfigError(f"arm {arm.name!r}: {e}") from None
     names = list(every)
@@ -216,54 +233,27 @@ def load_plan(config: str | Path, overrides: list[str] | None = None, episodes: 
         name = getattr(base, key)
         if name is not None and name not in every:
             raise ConfigError(f"{key}: no arm named {name!r} (arms: {', '.join(names)})")
-    selected = set(names) if only is None else _selected(names, every, only)
     if only is not None:
+        _check_selection(names, every, only)
         # the whole config's baseline (which must be selected) and reference (which need not be),
         # so every piece of a store filled a few arms at a time records the same ones
         baseline, reference = _baseline(base, names), _reference(base, names, every)
-        if baseline not in selected:
-            picked = ", ".join(n for n in names if n in selected)
+        if baseline not in arms:
             raise ConfigError(f"baseline: the config's baseline arm {baseline!r} is not among the selected arms "
-                              f"({picked}); select it too or --set baseline=<one of them>")
+                              f"({', '.join(arms)}); select it too or --set baseline=<one of them>")
         base = replace(base, baseline=baseline, reference=reference)
-    arms: dict[str, RunConfig] = {}
-    meta: dict[str, ArmMeta] = {}
-    shadowed: dict[str, list[str]] = {}
-    merged_for: dict[int, dict[str, Any]] = {}
-    for arm, point, name in points:
-        if name not in selected:
-            continue  # not validated: an --arms run does not need the other arms to accept its --set
-        try:
-            if id(arm) not in merged_for:
-                merged = base_raw
-                for inc in arm.include:
-                    merged = deep_merge(merged, load_yaml(inc, config_dir))
-                merged = deep_merge(merged, common)
-                merged = deep_merge(merged, expand_dotted(arm.set))
-                for key, value in given.items():
-                    if key.split(".")[0] not in ("arms", "all_arms", "sweep") and _get_dotted(merged, key) != value:
-                        shadowed.setdefault(key, []).append(arm.name)
-                merged_for[id(arm)] = merged
-            arms[name] = parse(RunConfig, deep_merge(merged_for[id(arm)], expand_dotted(point.overrides)))
-            meta[name] = every[name]
-        except ConfigError as e:
-            raise ConfigError(f"arm {arm.name!r}: {e}") from None
     return RunPlan(base=base, arms=arms, raw=raw, meta=meta, shadowed=shadowed,
                    positions={n: i for i, n in enumerate(names) if n in arms})
 
 
-def _selected(names: list[str], meta: dict[str, ArmMeta], only: list[str]) -> set[str]:
-    """The arm names that `only` selects (arm names, or sweep-family names for all their points)."""
-    if not only:
-        raise ConfigError("arms: select at least one arm")
+def _check_selection(names: list[str], meta: dict[str, ArmMeta], only: list[str]) -> None:
+    """Refuses `--arms` names that are neither an arm nor a sweep family of the config."""
     families = {m.family for m in meta.values()}
     unknown = [n for n in only if n not in meta and n not in families]
     if unknown:
         sweeps = sorted(families - set(meta))
         also = f"; sweeps (all their points): {', '.join(sweeps)}" if sweeps else ""
         raise ConfigError(f"arms: no arm named {', '.join(map(repr, unknown))} (arms: {', '.join(names)}{also})")
-    keep = set(only)
-    return {n for n in names if n in keep or meta[n].family in keep}
 
 
 _MISSING = object()
