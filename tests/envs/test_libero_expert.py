@@ -29,18 +29,11 @@ def test_display_names():
 
 
 def _bddl_objects(path):
-    """(instance, category) of a BDDL file's fixtures and objects, in file order."""
-    import re
+    """(instance, category) of a BDDL file's fixtures and objects, in file order (LIBERO's parser)."""
+    from libero.libero.envs.bddl_utils import robosuite_parse_problem
 
-    text = path.read_text()
-    out = []
-    for section in ("fixtures", "objects"):
-        m = re.search(rf"\(:{section}(.*?)\)", text, re.S)
-        for line in m.group(1).splitlines() if m else []:
-            if " - " in line:
-                insts, cat = line.split(" - ")
-                out += [(inst, cat.strip()) for inst in insts.split()]
-    return out
+    problem = robosuite_parse_problem(str(path))
+    return [(inst, cat) for part in ("fixtures", "objects") for cat, insts in problem[part].items() for inst in insts]
 
 
 def test_libero_pro_object_perturbations_keep_the_instructions_names():
