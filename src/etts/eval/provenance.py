@@ -36,18 +36,18 @@ def environment(packages: tuple[str, ...] = PACKAGES) -> dict[str, Any]:
 NOT_RECORDED: dict[str, Any] = {"python": None, "packages": {}, "recorded": False}
 
 
-def _packages(env: Any) -> dict[str, Any]:
-    pk = env.get("packages") if isinstance(env, dict) else None
+def _packages(env: dict[str, Any]) -> dict[str, Any]:
+    pk = env.get("packages")
     return pk if isinstance(pk, dict) else {}
 
 
 def differences(first: dict[str, Any], now: dict[str, Any]) -> list[str]:
     """`name: old -> new` for Python and each package whose version differs (or is absent in one)."""
-    if not isinstance(first, dict) or first.get("recorded") is False:
+    if first.get("recorded") is False:
         return ["earlier episodes: package versions not recorded"]
     out = []
-    if first.get("python") != (now.get("python") if isinstance(now, dict) else None):
-        out.append(f"python: {first.get('python')} -> {now.get('python') if isinstance(now, dict) else None}")
+    if first.get("python") != now.get("python"):
+        out.append(f"python: {first.get('python')} -> {now.get('python')}")
     a, b = _packages(first), _packages(now)
     for name in sorted(set(a) | set(b)):
         if a.get(name) != b.get(name):
@@ -56,7 +56,8 @@ def differences(first: dict[str, Any], now: dict[str, Any]) -> list[str]:
 
 
 def environments(store: Any) -> list[dict[str, Any]]:
-    """The store's recorded environments (entries of another shape are dropped)."""
+    """The store's recorded environments; entries that are not dicts are dropped, so the functions
+    here only meet dicts."""
     seen = store.get_meta("environments", []) or []
     return [e for e in seen if isinstance(e, dict)] if isinstance(seen, list) else []
 
@@ -77,7 +78,7 @@ def record(store: Any) -> list[str]:
 
 def describe(env: dict[str, Any]) -> str:
     """One line: `python 3.11.2, torch 2.13.0, transformers 5.27.1, ...`."""
-    if not isinstance(env, dict) or env.get("recorded") is False:
+    if env.get("recorded") is False:
         return "package versions not recorded"
     parts = [f"python {env.get('python', '?')}"]
     parts += [f"{k} {v}" for k, v in _packages(env).items()]

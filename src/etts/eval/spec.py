@@ -180,7 +180,8 @@ def load_plan(config: str | Path, overrides: list[str] | None = None, episodes: 
     """Loads a YAML config, applies `--set` overrides, expands sweeps, validates the base and every arm.
 
     `only` keeps the named arms (an arm's name, or the family name of a sweep, which keeps all its
-    points) in the config's order; the configured `baseline` and `reference` must be among them.
+    points) in the config's order and validates only those. The whole config's baseline must be
+    among them; its baseline and reference are pinned on the plan either way.
     """
     raw = load_yaml(config)
     config_dir = resolve_config_path(config).resolve().parent
