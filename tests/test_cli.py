@@ -96,3 +96,9 @@ def test_run_arms_runs_only_the_selected_arms_and_resumes_into_the_whole_preset(
     assert all(f"| {arm} |" in text for arm in ("base", "robomonkey", "etts"))
     assert main([*args, "--resume", "--arms", "base,etss"]) == 2
     assert "arms: no arm named 'etss'" in capsys.readouterr().err
+
+
+def test_empty_arms_list_is_refused_with_an_example(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["config", "tabletop_table", "--arms", " , "])
+    assert e.value.code == 2 and "give at least one arm name, e.g. --arms base,etts" in capsys.readouterr().err
