@@ -89,7 +89,11 @@ def test_markdown_has_paper_tables_and_files(run_dir):
     main_table = md.split("## Success rate by task")[1].split("##")[0]
     assert "| Method | tabletop/0 | tabletop/1 | Average |" in main_table
     assert "| etts |" in main_table and "| wo_feedback |" not in main_table
-    assert "| wo_feedback |" in md.split("## Ablations")[1].split("## Efficiency")[0]
+    ablations = md.split("## Ablations")[1].split("## Efficiency")[0]
+    assert "| wo_feedback |" in ablations
+    assert "paired vs etts: won / lost (p)" in ablations  # ablations are paired with the full method
+    assert "paired vs base: won / lost (p)" in md.split("## Efficiency")[1]
+    assert "episodes both ran" in md.split("## Success rate by task")[0]  # the headline's paired counts
     assert "**" in main_table
     for rel in re.findall(r"\]\(([^)]+\.(?:png|mp4))\)", md):
         assert (run_dir / rel).is_file(), rel

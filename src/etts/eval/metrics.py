@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from etts.eval.paired import Paired, compare
+
 Z95 = 1.959963984540054
 COMPONENTS = ("policy", "reasoning_verifier", "action_verifier", "feedback", "engine")
 MODEL_CALLS = ("policy_calls", "reasoning_verifier_calls", "action_verifier", "feedback")
@@ -46,7 +48,8 @@ class ArmSummary:
     """Aggregates of one arm. Rates are fractions; latencies in seconds; component times in ms.
 
     `per_task` maps task -> [successes, ok episodes]; `rel_sr_gain` and `rel_latency_increase`
-    are fractions relative to `baseline` (None for the baseline itself or when undefined).
+    are fractions relative to `baseline` (None for the baseline itself or when undefined);
+    `paired` compares the arm with `baseline` episode by episode (`etts.eval.paired`).
     """
 
     arm: str
@@ -75,9 +78,12 @@ class ArmSummary:
     baseline: str | None = None
     rel_sr_gain: float | None = None
     rel_latency_increase: float | None = None
+    paired: Paired | None = None
 
     def as_dict(self) -> dict[str, Any]:
-        return dict(self.__dict__)
+        d = dict(self.__dict__)
+        d["paired"] = dict(self.paired.__dict__) if self.paired else None
+        return d
 
     def task_rate(self, task: str) -> float:
         s, n = self.per_task.get(task, [0, 0])
@@ -149,6 +155,13 @@ def add_relative(summaries: list[ArmSummary], baseline: str | None) -> None:
         s.rel_latency_increase = relative_change(s.step_latency_mean, ref.step_latency_mean)
 
 
+def add_paired(summaries: list[ArmSummary], episodes: list[dict[str, Any]]) -> None:
+    """Fills `paired` of every arm but the baseline from the store's episode rows."""
+    for s in summaries:
+        if s.baseline is not None and s.arm != s.baseline:
+            s.paired = compare(episodes, s.arm, s.baseline)
+
+
 def summarize_store(store: Any, arms: list[str] | None = None, baseline: str | None = None) -> list[ArmSummary]:
     """Summaries of `arms` (default: every arm recorded in the store, in plan order).
 
@@ -165,6 +178,7 @@ def summarize_store(store: Any, arms: list[str] | None = None, baseline: str | N
         out.append(s)
     plan = store.get_meta("plan", {}) or {}
     add_relative(out, baseline if baseline is not None else plan.get("baseline"))
+    add_paired(out, eps)
     return out
 
 
@@ -175,12 +189,14 @@ def _pct(x: float | None, signed: bool = False) -> str:
 
 
 def format_table(summaries: list[ArmSummary]) -> str:
-    """A Markdown table: SR with 95% CI, steps, latency, samples and calls, gains vs the baseline."""
+    """A Markdown table: SR with 95% CI, steps, latency, samples and calls, gains vs the baseline
+    and the paired comparison with it (episodes won and lost against it, exact McNemar p)."""
     base = next((s.baseline for s in summaries if s.baseline), None)
     rel = f"vs {base}: SR / latency" if base else "relative SR / latency"
+    paired = f"paired vs {base}: won / lost (McNemar p)" if base else "paired"
     head = (f"| arm | success | SR | 95% CI | mean steps | decision ms (mean / p50 / p95) | step ms | "
-            f"samples/decision (R / A) | calls/decision | {rel} | errors |")
-    lines = [head, "|---|---|---|---|---|---|---|---|---|---|---|"]
+            f"samples/decision (R / A) | calls/decision | {rel} | {paired} | errors |")
+    lines = [head, "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in summaries:
         star = "*" if s.latency_scope != "decision" else ""
         lines.append(
@@ -190,7 +206,8 @@ def format_table(summaries: list[ArmSummary]) -> str:
             f"{1e3 * s.decision_latency_p95:.2f}{star} | {1e3 * s.step_latency_mean:.2f} | "
             f"{s.reasoning_samples_per_decision:.1f} / {s.samples_per_decision:.1f} | "
             f"{s.model_calls_per_decision:.1f} | "
-            f"{_pct(s.rel_sr_gain, True)} / {_pct(s.rel_latency_increase, True)} | {s.errors} |"
+            f"{_pct(s.rel_sr_gain, True)} / {_pct(s.rel_latency_increase, True)} | "
+            f"{s.paired.cell() if s.paired else '–'} | {s.errors} |"
         )
     if any(s.latency_scope != "decision" for s in summaries):
         lines.append("\n\\* no verified decision steps: latency and per-decision counts over all steps.")

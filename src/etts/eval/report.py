@@ -21,6 +21,7 @@ from typing import Any
 from etts.eval import plots, provenance, tables
 from etts.eval.diagnostics import critique_stats, verifier_diagnostics
 from etts.eval.metrics import ArmSummary, summarize_store
+from etts.eval.paired import compare, format_p
 from etts.eval.store import EpisodeKey, ResultsStore
 
 
@@ -46,8 +47,13 @@ def _headline(summaries: list[ArmSummary], reference: str | None) -> str:
     base = next(s for s in summaries if s.arm == ref.baseline)
     lat = ref.rel_latency_increase
     lat_text = f"{100 * lat:+.1f}% latency per step" if lat is not None else "latency change undefined"
-    return (f"{ref.arm} vs {base.arm}: success {100 * base.success_rate:.1f}% → {100 * ref.success_rate:.1f}% "
+    text = (f"{ref.arm} vs {base.arm}: success {100 * base.success_rate:.1f}% → {100 * ref.success_rate:.1f}% "
             f"({100 * ref.rel_sr_gain:+.1f}% relative) for {lat_text}.")
+    if ref.paired is not None:
+        pr = ref.paired
+        text += (f" On the {pr.pairs} episodes both ran, {ref.arm} alone solved {pr.wins} and {base.arm} alone "
+                 f"{pr.losses} (exact McNemar {format_p(pr.p_value)}).")
+    return text
 
 
 def _sweep_blocks(summaries: list[ArmSummary]) -> list[Block]:
@@ -106,8 +112,9 @@ def _last_line(tb: str | None) -> str:
     return lines[-1][:200] if lines else ""
 
 
-def _task_blocks(summaries: list[ArmSummary], tasks: list[str], instructions: dict[str, str],
+def _task_blocks(summaries: list[ArmSummary], tasks: list[str], episodes: list[dict[str, Any]],
                  reference: str | None) -> list[Block]:
+    instructions = {e["task"]: e["instruction"] for e in episodes}
     methods = [s for s in summaries if s.group != "ablation"]
     ablations = [s for s in summaries if s.group == "ablation"]
     b = [Block("h2", "Success rate by task"),
@@ -116,7 +123,8 @@ def _task_blocks(summaries: list[ArmSummary], tasks: list[str], instructions: di
     ref = next((s for s in summaries if s.arm == reference), None)
     if ablations:
         arms = ([ref] if ref is not None else []) + ablations
-        b += [Block("h2", "Ablations"), Block("table", table=tables.task_table(arms, tasks, reference=ref))]
+        paired = {s.arm: pr for s in ablations if ref is not None and (pr := compare(episodes, s.arm, ref.arm))}
+        b += [Block("h2", "Ablations"), Block("table", table=tables.task_table(arms, tasks, reference=ref, paired=paired))]
     return b
 
 
@@ -167,7 +175,7 @@ def build_blocks(store: ResultsStore, run_dir: Path, max_videos: int = 12) -> li
     if head := _headline(summaries, plan.get("reference")):
         b.append(Block("p", head))
     b += _environment_blocks(provenance.environments(store))
-    b += _task_blocks(summaries, tasks, {e["task"]: e["instruction"] for e in episodes}, plan.get("reference"))
+    b += _task_blocks(summaries, tasks, episodes, plan.get("reference"))
     b += [Block("h2", "Efficiency"), Block("table", table=tables.efficiency_table(summaries)),
           Block("img", "SR vs latency", data=plots.sr_vs_latency(summaries), path="report_files/sr_vs_latency.png"),
           Block("h3", "Time per component"), Block("table", table=tables.component_table(summaries))]

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import html
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from etts.eval.diagnostics import CritiqueStat, ScoreDiagnostic
 from etts.eval.metrics import COMPONENTS, ArmSummary
+from etts.eval.paired import Paired
 
 
 @dataclass
@@ -68,10 +69,14 @@ def _bold_best(values: list[list[float]]) -> set[tuple[int, int]]:
     return bold
 
 
-def task_table(summaries: Sequence[ArmSummary], tasks: Sequence[str], reference: ArmSummary | None = None) -> Table:
+def task_table(summaries: Sequence[ArmSummary], tasks: Sequence[str], reference: ArmSummary | None = None,
+               paired: Mapping[str, Paired] | None = None) -> Table:
     """Method × task SR (%) and the average, best of each column in bold; with `reference`, the
-    change of the average against it (the ablation table)."""
+    change of the average against it (the ablation table), and with `paired` (arm → its paired
+    comparison with `reference`) the episodes won and lost against it."""
     headers = ["Method", *tasks, "Average"] + (["Δ avg vs " + reference.arm] if reference else [])
+    if reference and paired is not None:
+        headers.append(f"paired vs {reference.arm}: won / lost (p)")
     values = [[s.task_rate(t) for t in tasks] + [average_sr(s, tasks)] for s in summaries]
     ref_avg = average_sr(reference, tasks) if reference else float("nan")
     rows = []
@@ -79,6 +84,8 @@ def task_table(summaries: Sequence[ArmSummary], tasks: Sequence[str], reference:
         row = [s.arm, *(_pct(x) for x in v)]
         if reference:
             row.append("–" if s is reference else f"{100 * (v[-1] - ref_avg):+.1f} pt")
+            if paired is not None:
+                row.append(paired[s.arm].cell() if s.arm in paired else "–")
         rows.append(row)
     return Table(headers, rows, _bold_best(values), note="Success rate (%) per task; best of each column in bold.")
 
@@ -88,7 +95,8 @@ def efficiency_table(summaries: Sequence[ArmSummary]) -> Table:
     base = next((s.baseline for s in summaries if s.baseline), None)
     headers = ["Arm", "SR (%)", "95% CI", "episodes", "mean steps", "decision ms mean", "p50", "p95",
                "step ms", "R samples/dec", "A samples/dec", "model calls/dec",
-               f"rel. SR vs {base}" if base else "rel. SR", "rel. latency", "errors"]
+               f"rel. SR vs {base}" if base else "rel. SR", "rel. latency",
+               f"paired vs {base}: won / lost (p)" if base else "paired", "errors"]
     rows = []
     for s in summaries:
         star = "*" if s.latency_scope != "decision" else ""
@@ -98,10 +106,12 @@ def efficiency_table(summaries: Sequence[ArmSummary]) -> Table:
             f"{1e3 * s.decision_latency_p95:.2f}", f"{1e3 * s.step_latency_mean:.2f}",
             f"{s.reasoning_samples_per_decision:.1f}", f"{s.samples_per_decision:.1f}",
             f"{s.model_calls_per_decision:.1f}", _pct(s.rel_sr_gain, True), _pct(s.rel_latency_increase, True),
-            str(s.errors),
+            s.paired.cell() if s.paired else "–", str(s.errors),
         ])
     note = ("Decision latency over verified decision steps (* = no decision steps: over all steps). "
-            "Step ms: mean over every control step; the relative latency increase is computed on it.")
+            "Step ms: mean over every control step; the relative latency increase is computed on it. "
+            "Paired: episodes (same task, init state and seeds) this arm solved and the baseline did not / "
+            "the reverse, with the exact two-sided McNemar p-value.")
     return Table(headers, rows, note=note)
 
 
