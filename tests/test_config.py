@@ -211,3 +211,16 @@ def test_default_pro_is_the_default_on_libero_pro_object_perturbations():
         assert {k for k in a["env"] if a["env"][k] != b["env"][k]} == {"suite"}
     o = pro.arms["oracle_all"]
     assert (o.verifier.type, o.advisor.type, o.action_verifier.type) == ("libero_oracle",) * 3
+
+
+def test_default_tune_between_differs_from_the_default_etts_only_in_what_acts_between_decisions():
+    from etts.config import to_dict
+
+    between, default = load_plan("default_tune_between"), load_plan("default")
+    assert default.base.first_episode + default.base.episodes <= between.base.first_episode
+    assert between.base.tasks == ["libero_object/2", "libero_object/4", "libero_object/5"]
+    for arm in ("base", "etts"):
+        a, b = to_dict(between.arms[arm]), to_dict(default.arms[arm])
+        assert {k for k in a if a[k] != b.get(k)} <= {"name", "out", "first_episode", "episodes", "tasks"}, arm
+    a, b = to_dict(between.arms["etts_reuse"].strategy), to_dict(default.arms["etts"].strategy)
+    assert {k for k in a if a[k] != b[k]} == {"between"} and a["between"] == "reuse_reasoning"
