@@ -224,3 +224,20 @@ def test_default_tune_between_differs_from_the_default_etts_only_in_what_acts_be
         assert {k for k in a if a[k] != b.get(k)} <= {"name", "out", "first_episode", "episodes", "tasks"}, arm
     a, b = to_dict(between.arms["etts_reuse"].strategy), to_dict(default.arms["etts"].strategy)
     assert {k for k in a if a[k] != b[k]} == {"between"} and a["between"] == "reuse_reasoning"
+
+
+def test_default_tune_feedback_pairs_each_steering_mode_with_the_same_modules():
+    from etts.config import to_dict
+
+    fb, between = load_plan("default_tune_feedback"), load_plan("default_tune_between")
+    assert (fb.base.tasks, fb.base.first_episode, fb.base.episodes) == (
+        between.base.tasks, between.base.first_episode, between.base.episodes)
+    for arm in ("base", "etts"):
+        a, b = to_dict(fb.arms[arm]), to_dict(between.arms[arm])
+        assert {k for k in a if a[k] != b.get(k)} <= {"name", "out"}, arm
+    for plain, steered in (("etts", "etts_constrain"), ("oracle_all", "oracle_all_constrain")):
+        a, b = to_dict(fb.arms[plain]), to_dict(fb.arms[steered])
+        assert {k for k in a if a[k] != b[k]} == {"policy"}
+        assert (a["policy"]["feedback_steering"], b["policy"]["feedback_steering"]) == ("encode", "constrain")
+    o = fb.arms["oracle_all"]
+    assert (o.verifier.type, o.advisor.type, o.action_verifier.type) == ("libero_oracle",) * 3

@@ -74,6 +74,26 @@ def test_feedback_reaches_the_model(checkpoint):
     assert not np.allclose(plain.numpy(), fed.numpy())
 
 
+def test_constrained_feedback_fixes_the_subtask_and_move_it_asks_for(checkpoint):
+    critique = ("The subtask is wrong: the robot should pick up the alphabet soup, not move to the basket. "
+                "The gripper should close gripper, not move up.")
+    obs, fed = _obs(), Prompt(synthetic.INSTRUCTION, critique, "prev")
+    hot = {"checkpoint": checkpoint, "reasoning_temperature": 3.0}
+    free = EmbeddedECoTConfig(**hot).build().sample_reasoning(obs, fed, 16, np.random.default_rng(0))
+    assert len({(t.fields["subtask"], t.fields["move"]) for t in free}) > 1  # encoded only: still sampled
+    policy = EmbeddedECoTConfig(**hot, feedback_steering="constrain").build()
+    steered = policy.sample_reasoning(obs, fed, 16, np.random.default_rng(0))
+    assert {(t.fields["subtask"], t.fields["move"]) for t in steered} == {("pick up the alphabet soup", "close gripper")}
+    assert all("pick up the alphabet soup" in t.fields["plan"] for t in steered)  # a plan that has the subtask
+    assert len({t.text for t in steered}) > 1  # the other fields are still sampled
+    # without feedback, or with a subtask the model does not know, nothing is fixed
+    plain = policy.sample_reasoning(obs, Prompt(synthetic.INSTRUCTION), 16, np.random.default_rng(0))
+    assert len({t.fields["subtask"] for t in plain}) > 1
+    unknown = Prompt(synthetic.INSTRUCTION, "The robot should open the drawer. The gripper should move down.", "prev")
+    traces = policy.sample_reasoning(obs, unknown, 16, np.random.default_rng(0))
+    assert len({t.fields["subtask"] for t in traces}) > 1 and {t.fields["move"] for t in traces} == {"move down"}
+
+
 def test_resize_matches_training_downsample():
     img = np.random.default_rng(0).integers(0, 255, (32, 32, 3), dtype=np.uint8)
     assert resize(img, 16).shape == (16, 16, 3) and resize(img[:30, :30], 16).shape == (16, 16, 3)

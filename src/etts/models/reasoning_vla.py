@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import re
 import zlib
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -183,11 +184,26 @@ class ReasoningVLA(nn.Module):
         return {f: self.head(f, h, r) for f in (*REASONING_FIELDS, "points", "boxes")}
 
     @torch.no_grad()
-    def sample_reasoning(self, h: torch.Tensor, temperature: float, generator: torch.Generator) -> dict[str, torch.Tensor]:
-        """Samples one trace per row of `h`, field by field (temperature 0 = argmax)."""
+    def sample_reasoning(self, h: torch.Tensor, temperature: float, generator: torch.Generator,
+                         fixed: Mapping[str, int] | None = None) -> dict[str, torch.Tensor]:
+        """Samples one trace per row of `h`, field by field (temperature 0 = argmax).
+
+        `fixed` maps reasoning fields (`subtask`, `move`, ...) to label indices that are set rather
+        than sampled; the fields after them are sampled conditioned on them, and with a fixed
+        subtask the plan is drawn among the plans that contain it.
+        """
+        fixed = fixed or {}
         r: dict[str, torch.Tensor] = {}
         for f in ("plan", "subtask", "subtask_reasoning", "move", "points"):
-            r[f] = sample(self.head(f, h, r), temperature, generator)
+            if f in fixed:
+                r[f] = torch.full((len(h),), int(fixed[f]), dtype=torch.long)
+                continue
+            logits = self.head(f, h, r)
+            if f == "plan" and "subtask" in fixed and self.subtask_mask.numel():
+                allowed = self.subtask_mask[:, int(fixed["subtask"])].clone()
+                allowed[0] = not allowed[1:].any()  # the unknown plan only if no known plan has it
+                logits = logits.masked_fill(~allowed, -1e4)
+            r[f] = sample(logits, temperature, generator)
         box = self.head("boxes", h, r)
         r["box_present"] = (box[..., 0] > 0).long()
         r["boxes"] = sample(box[..., 1:].reshape(*box.shape[:2], 4, -1), temperature, generator)

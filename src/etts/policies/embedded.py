@@ -10,7 +10,7 @@ goes to the model's feedback encoder. Sees only the agentview and wrist images, 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -30,12 +30,19 @@ class EmbeddedECoTConfig(PolicyConfig):
         reasoning_temperature: temperature of every reasoning head (0 = greedy).
         action_temperature: temperature of the 256-bin action heads (0 = argmax bins).
         threads: torch intra-op threads (1 is fastest for this size).
+        feedback_steering: how supervisor feedback reaches the reasoning. `encode`: only through
+            the model's bag-of-words feedback encoder, as it was trained. `constrain`: also fix the
+            subtask and move that a critique in the advisor's phrasing asks for
+            (`etts.models.critique.parse_critique`) and sample the rest of the trace conditioned on
+            them, so that feedback steers the trace even where the encoder would not.
     """
 
     checkpoint: str = ""
     reasoning_temperature: float = knob(1.0, ge=0.0, doc="reasoning sampling temperature")
     action_temperature: float = knob(1.0, ge=0.0, doc="action-bin sampling temperature")
     threads: int = knob(1, ge=1, doc="torch threads")
+    feedback_steering: Literal["encode", "constrain"] = knob(
+        "encode", doc="feedback reaches the trace through the encoder only, or also fixes the subtask and move it names")
 
     def build(self, **context: Any) -> EmbeddedECoTPolicy:
         """Loads the checkpoint (imports torch)."""
@@ -70,7 +77,7 @@ class EmbeddedECoTPolicy:
 
         m, c = self.model, self.model.config
         h = self._features(obs, prompt).expand(n, -1)
-        r = m.sample_reasoning(h, self.config.reasoning_temperature, _generator(rng))
+        r = m.sample_reasoning(h, self.config.reasoning_temperature, _generator(rng), self._steered(prompt))
         out = []
         for k in range(n):
             row = {f: r[f][k].tolist() for f in r}
@@ -93,6 +100,19 @@ class EmbeddedECoTPolicy:
         return m.bins_to_actions(bins).double().numpy()
 
     # ------------------------------------------------------------------ internals
+
+    def _steered(self, prompt: Prompt) -> dict[str, int]:
+        """With `feedback_steering: constrain`: the label indices of the subtask and move the
+        feedback asks for (those the model knows; an unknown one stays sampled)."""
+        if self.config.feedback_steering != "constrain" or not prompt.feedback:
+            return {}
+        from etts.models.critique import parse_critique
+
+        vocab, out = self.model.vocab, {}
+        for f, value in parse_critique(prompt.feedback).items():
+            if value is not None and (k := vocab.index(f, value)) > 0:
+                out[f] = k
+        return out
 
     def _features(self, obs: Observation, prompt: Prompt) -> Any:
         """Observation features (1, hidden), cached for the last (observation, prompt)."""
