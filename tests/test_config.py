@@ -241,3 +241,17 @@ def test_default_tune_feedback_pairs_each_steering_mode_with_the_same_modules():
         assert (a["policy"]["feedback_steering"], b["policy"]["feedback_steering"]) == ("encode", "constrain")
     o = fb.arms["oracle_all"]
     assert (o.verifier.type, o.advisor.type, o.action_verifier.type) == ("libero_oracle",) * 3
+
+
+def test_default_tune_temperature_heats_only_the_reasoning_and_verifies_every_step():
+    from etts.config import to_dict
+
+    hot, default = load_plan("default_tune_temperature"), load_plan("default")
+    assert default.base.first_episode + default.base.episodes <= hot.base.first_episode
+    for t in (2, 3):
+        base, etts = hot.arms[f"base_t{t}"], hot.arms[f"etts_t{t}"]
+        assert base.policy.reasoning_temperature == etts.policy.reasoning_temperature == float(t)
+        assert base.policy.action_temperature == etts.policy.action_temperature == 1.0
+        a, b = to_dict(etts.strategy), to_dict(default.arms["etts"].strategy)
+        assert {k for k in a if a[k] != b[k]} == {"interval"} and a["interval"] == 1
+        assert to_dict(base.strategy) == to_dict(default.arms["base"].strategy)
