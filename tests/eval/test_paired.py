@@ -19,11 +19,11 @@ from etts.eval.store import EpisodeKey, EpisodeResult, ResultsStore
         (0, 5, 0.0625),  # 2 / 2^5
         (1, 9, 0.021484375),  # 2 * (1 + 10) / 2^10
         (7, 15, 0.1338),  # scipy.stats.binomtest(7, 22).pvalue
-        (2, 45, 2 * 1082 / 2**47),  # 1 + 47 + 1081 = C(47, 0) + C(47, 1) + C(47, 2)
+        (2, 45, 2 * 1129 / 2**47),  # 1 + 47 + 1081 = C(47, 0) + C(47, 1) + C(47, 2)
     ],
 )
 def test_mcnemar_exact_matches_the_binomial_test(wins, losses, p):
-    assert mcnemar_exact(wins, losses) == pytest.approx(p, rel=1e-3)
+    assert mcnemar_exact(wins, losses) == pytest.approx(p, rel=1e-3, abs=0)
     assert mcnemar_exact(losses, wins) == mcnemar_exact(wins, losses)
 
 

@@ -93,7 +93,7 @@ def test_markdown_has_paper_tables_and_files(run_dir):
     assert "| wo_feedback |" in ablations
     assert "paired vs etts: won / lost (p)" in ablations  # ablations are paired with the full method
     assert "paired vs base: won / lost (p)" in md.split("## Efficiency")[1]
-    assert "episodes both ran" in md.split("## Success rate by task")[0]  # the headline's paired counts
+    assert "episodes both finished" in md.split("## Success rate by task")[0]  # the headline's paired counts
     assert "**" in main_table
     for rel in re.findall(r"\]\(([^)]+\.(?:png|mp4))\)", md):
         assert (run_dir / rel).is_file(), rel

@@ -210,3 +210,24 @@ def test_half_precision_export_halves_the_file_and_loads_as_float32(tmp_path):
     m2 = load_model(half)
     for (k, a), (_, b) in zip(m.state_dict().items(), m2.state_dict().items(), strict=True):
         assert b.dtype == a.dtype and torch.allclose(a, b, atol=1e-2, rtol=1e-3), k
+
+
+def test_fixed_fields_are_set_and_the_plan_is_drawn_among_plans_that_contain_the_subtask():
+    plans = ["move to a, pick up a", "move to b, pick up b", "move to a, move to b"]
+    fields = {"plan": [UNK, *plans], "subtask": [UNK, "move to a", "pick up a", "move to b", "pick up b", "open c"],
+              "subtask_reasoning": [UNK, "r"], "move": [UNK, "move up", "move down"]}
+    model = random_model(Vocab(fields=fields, objects=["a", "b"]), seed=3, **synthetic.SMALL)
+    h = torch.randn(1, synthetic.SMALL["hidden"]).expand(64, -1)
+    sub = fields["subtask"].index
+    for temperature in (5.0, 0.0):
+        g = torch.Generator().manual_seed(0)
+        r = model.sample_reasoning(h, temperature, g, fixed={"subtask": sub("move to a"), "move": 2})
+        assert set(r["subtask"].tolist()) == {sub("move to a")} and set(r["move"].tolist()) == {2}
+        assert {fields["plan"][i] for i in r["plan"].tolist()} <= {plans[0], plans[2]}  # never plan 1, nor <unk>
+    g = torch.Generator().manual_seed(0)
+    hot = model.sample_reasoning(h, 5.0, g, fixed={"subtask": sub("move to a")})
+    assert {fields["plan"][i] for i in hot["plan"].tolist()} == {plans[0], plans[2]}  # both still sampled
+    assert len(set(hot["move"].tolist())) > 1  # an unfixed field after the fixed one stays sampled
+    # a subtask no known plan contains: only the unknown plan allows it
+    r = model.sample_reasoning(h, 5.0, torch.Generator().manual_seed(0), fixed={"subtask": sub("open c")})
+    assert set(r["plan"].tolist()) == {0} and set(r["subtask"].tolist()) == {sub("open c")}

@@ -13,3 +13,7 @@ arms:
   - {name: etts_t2, include: [strategies/etts_embedded.yaml], set: {policy.reasoning_temperature: 2.0, strategy.interval: 1}}
   - {name: base_t3, include: [strategies/base.yaml], set: {policy.reasoning_temperature: 3.0}}
   - {name: etts_t3, include: [strategies/etts_embedded.yaml], set: {policy.reasoning_temperature: 3.0, strategy.interval: 1}}
+  # an upper bound for the reasoning verifier alone (privileged state; never deployable)
+  - name: oracle_verifier_t3
+    include: [strategies/etts_embedded.yaml]
+    set: {policy.reasoning_temperature: 3.0, strategy.interval: 1, verifier: {type: libero_oracle}}

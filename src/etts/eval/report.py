@@ -51,7 +51,7 @@ def _headline(summaries: list[ArmSummary], reference: str | None) -> str:
             f"({100 * ref.rel_sr_gain:+.1f}% relative) for {lat_text}.")
     if ref.paired is not None:
         pr = ref.paired
-        text += (f" On the {pr.pairs} episodes both ran, {ref.arm} alone solved {pr.wins} and {base.arm} alone "
+        text += (f" On the {pr.pairs} episodes both finished, {ref.arm} alone solved {pr.wins} and {base.arm} alone "
                  f"{pr.losses} (exact McNemar {format_p(pr.p_value)}).")
     return text
 

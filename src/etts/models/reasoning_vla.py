@@ -196,7 +196,7 @@ class ReasoningVLA(nn.Module):
         r: dict[str, torch.Tensor] = {}
         for f in ("plan", "subtask", "subtask_reasoning", "move", "points"):
             if f in fixed:
-                r[f] = torch.full((len(h),), int(fixed[f]), dtype=torch.long)
+                r[f] = torch.full((len(h),), int(fixed[f]), dtype=torch.long, device=h.device)
                 continue
             logits = self.head(f, h, r)
             if f == "plan" and "subtask" in fixed and self.subtask_mask.numel():
