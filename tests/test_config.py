@@ -18,6 +18,12 @@ def plan(tmp_path, text, overrides=()):
 BASE = "env: tabletop\npolicy: tabletop_scripted\n"
 
 
+def _changed(a, b) -> set[str]:
+    """The keys of config `a` whose values differ in config `b` (both as plain dicts)."""
+    x, y = to_dict(a), to_dict(b)
+    return {k for k in x if x[k] != y.get(k)}
+
+
 def test_range_error_names_key(tmp_path):
     with pytest.raises(ConfigError, match=r"strategy\.epsilon must be in \[0, 1\], got 1.5"):
         plan(tmp_path, BASE + "strategy: {type: etts, epsilon: 1.5}\n")
@@ -140,7 +146,6 @@ def test_full_preset_ablation_rows_change_exactly_one_knob_of_etts():
 
     import yaml
 
-    from etts.config import to_dict
     from etts.weights import resolve
 
     p = load_plan("libero_object_full")
@@ -157,36 +162,27 @@ def test_full_preset_ablation_rows_change_exactly_one_knob_of_etts():
 
 
 def test_default_ablations_are_the_full_presets_rows_on_the_default_episodes():
-    from etts.config import to_dict
-
     full, small, default = load_plan("libero_object_full"), load_plan("default_ablations"), load_plan("default")
     rows = [n for n in full.arms if n.startswith("wo_")]
     assert list(small.arms) == ["etts", *rows] and small.baseline == "etts"
     for name in small.arms:
         assert to_dict(small.arms[name].strategy) == to_dict(full.arms[name].strategy), name
     assert small.base.episodes == default.base.episodes and small.base.tasks == default.base.tasks
-    a, b = to_dict(small.arms["etts"]), to_dict(default.arms["etts"])
-    assert {k for k in a if a[k] != b.get(k)} <= {"name", "out", "baseline"}
+    assert _changed(small.arms["etts"], default.arms["etts"]) <= {"name", "out", "baseline"}
 
 
 def test_default_tune_runs_the_default_etts_on_init_states_the_default_never_uses():
-    from etts.config import to_dict
-
     tune, default = load_plan("default_tune"), load_plan("default")
     first, last = tune.base.first_episode, tune.base.first_episode + tune.base.episodes
     assert default.base.first_episode + default.base.episodes <= first < last
-    a, b = to_dict(tune.arms["etts"]), to_dict(default.arms["etts"])
-    assert {k for k in a if a[k] != b.get(k)} <= {"name", "out", "baseline", "first_episode"}
+    assert _changed(tune.arms["etts"], default.arms["etts"]) <= {"name", "out", "baseline", "first_episode"}
     assert tune.arms["etts_eta02"].strategy.threshold == 0.2 and tune.arms["etts_eta06"].strategy.threshold == 0.6
 
 
 def test_default_oracle_swaps_one_set_of_modules_per_arm_on_the_tuning_states():
-    from etts.config import to_dict
-
     oracle, tune = load_plan("default_oracle"), load_plan("default_tune")
     assert oracle.base.first_episode == tune.base.first_episode and oracle.base.episodes == tune.base.episodes
-    a, b = to_dict(oracle.arms["etts"]), to_dict(tune.arms["etts"])
-    assert {k for k in a if a[k] != b.get(k)} <= {"name", "out", "baseline"}
+    assert _changed(oracle.arms["etts"], tune.arms["etts"]) <= {"name", "out", "baseline"}
     kinds = {n: (r.verifier.type, r.advisor.type, r.action_verifier.type) for n, r in oracle.arms.items() if n != "base"}
     assert kinds == {
         "etts": ("vlm", "vlm", "reward_model"),
@@ -200,58 +196,46 @@ def test_default_oracle_swaps_one_set_of_modules_per_arm_on_the_tuning_states():
 
 
 def test_default_pro_is_the_default_on_libero_pro_object_perturbations():
-    from etts.config import to_dict
-
     pro, default = load_plan("default_pro"), load_plan("default")
     assert {r.env.suite for r in pro.arms.values()} == {"libero_object_object"}
     assert pro.base.first_episode == default.base.first_episode and pro.base.episodes == default.base.episodes
     for arm in ("base", "etts"):  # the default's arms, only the suite changed
-        a, b = to_dict(pro.arms[arm]), to_dict(default.arms[arm])
-        assert {k for k in a if a[k] != b.get(k)} <= {"name", "out", "env"}
-        assert {k for k in a["env"] if a["env"][k] != b["env"][k]} == {"suite"}
+        assert _changed(pro.arms[arm], default.arms[arm]) <= {"name", "out", "env"}
+        assert _changed(pro.arms[arm].env, default.arms[arm].env) == {"suite"}
     o = pro.arms["oracle_all"]
     assert (o.verifier.type, o.advisor.type, o.action_verifier.type) == ("libero_oracle",) * 3
 
 
 def test_default_tune_between_differs_from_the_default_etts_only_in_what_acts_between_decisions():
-    from etts.config import to_dict
-
     between, default = load_plan("default_tune_between"), load_plan("default")
     assert default.base.first_episode + default.base.episodes <= between.base.first_episode
     assert between.base.tasks == ["libero_object/2", "libero_object/4", "libero_object/5"]
     for arm in ("base", "etts"):
-        a, b = to_dict(between.arms[arm]), to_dict(default.arms[arm])
-        assert {k for k in a if a[k] != b.get(k)} <= {"name", "out", "first_episode", "episodes", "tasks"}, arm
-    a, b = to_dict(between.arms["etts_reuse"].strategy), to_dict(default.arms["etts"].strategy)
-    assert {k for k in a if a[k] != b[k]} == {"between"} and a["between"] == "reuse_reasoning"
+        assert _changed(between.arms[arm], default.arms[arm]) <= {"name", "out", "first_episode", "episodes", "tasks"}, arm
+    reuse = between.arms["etts_reuse"].strategy
+    assert _changed(reuse, default.arms["etts"].strategy) == {"between"} and reuse.between == "reuse_reasoning"
 
 
 def test_default_tune_feedback_pairs_each_steering_mode_with_the_same_modules():
-    from etts.config import to_dict
-
     fb, between = load_plan("default_tune_feedback"), load_plan("default_tune_between")
     assert (fb.base.tasks, fb.base.first_episode, fb.base.episodes) == (
         between.base.tasks, between.base.first_episode, between.base.episodes)
     for arm in ("base", "etts"):
-        a, b = to_dict(fb.arms[arm]), to_dict(between.arms[arm])
-        assert {k for k in a if a[k] != b.get(k)} <= {"name", "out"}, arm
+        assert _changed(fb.arms[arm], between.arms[arm]) <= {"name", "out"}, arm
     for plain, steered in (("etts", "etts_constrain"), ("oracle_all", "oracle_all_constrain")):
-        a, b = to_dict(fb.arms[plain]), to_dict(fb.arms[steered])
-        assert {k for k in a if a[k] != b[k]} == {"policy"}
-        assert (a["policy"]["feedback_steering"], b["policy"]["feedback_steering"]) == ("encode", "constrain")
+        a, b = fb.arms[plain], fb.arms[steered]
+        assert _changed(a, b) == {"policy"} and _changed(a.policy, b.policy) == {"feedback_steering"}
+        assert (a.policy.feedback_steering, b.policy.feedback_steering) == ("encode", "constrain")
     o = fb.arms["oracle_all"]
     assert (o.verifier.type, o.advisor.type, o.action_verifier.type) == ("libero_oracle",) * 3
 
 
 def test_default_tune_temperature_heats_only_the_reasoning_and_verifies_every_step():
-    from etts.config import to_dict
-
     hot, default = load_plan("default_tune_temperature"), load_plan("default")
     assert default.base.first_episode + default.base.episodes <= hot.base.first_episode
     for t in (2, 3):
         base, etts = hot.arms[f"base_t{t}"], hot.arms[f"etts_t{t}"]
         assert base.policy.reasoning_temperature == etts.policy.reasoning_temperature == float(t)
         assert base.policy.action_temperature == etts.policy.action_temperature == 1.0
-        a, b = to_dict(etts.strategy), to_dict(default.arms["etts"].strategy)
-        assert {k for k in a if a[k] != b[k]} == {"interval"} and a["interval"] == 1
+        assert _changed(etts.strategy, default.arms["etts"].strategy) == {"interval"} and etts.strategy.interval == 1
         assert to_dict(base.strategy) == to_dict(default.arms["base"].strategy)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import math
 from collections import Counter, defaultdict
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -81,9 +81,7 @@ class ArmSummary:
     paired: Paired | None = None
 
     def as_dict(self) -> dict[str, Any]:
-        d = dict(self.__dict__)
-        d["paired"] = dict(self.paired.__dict__) if self.paired else None
-        return d
+        return asdict(self)
 
     def task_rate(self, task: str) -> float:
         s, n = self.per_task.get(task, [0, 0])
