@@ -42,6 +42,11 @@ def test_bad_temperature_is_a_config_error():
         parse(EmbeddedECoTConfig, {"checkpoint": "x", "reasoning_temperature": -1})
 
 
+def test_unknown_feedback_steering_names_the_key_and_the_allowed_values():
+    with pytest.raises(ConfigError, match=r"feedback_steering must be one of 'encode', 'constrain', got 'bogus'"):
+        parse(EmbeddedECoTConfig, {"checkpoint": "x", "feedback_steering": "bogus"})
+
+
 def test_reasoning_is_parsed_ecot_and_diverse(checkpoint):
     policy = EmbeddedECoTConfig(checkpoint=checkpoint, reasoning_temperature=2.0).build()
     traces = policy.sample_reasoning(_obs(), Prompt(synthetic.INSTRUCTION), 6, np.random.default_rng(0))
