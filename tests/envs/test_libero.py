@@ -56,6 +56,27 @@ def test_unknown_suite_and_task_list_the_valid_names():
         parse_task("libero_object/10")
 
 
+@pytest.mark.sim
+def test_language_perturbations_reach_the_policy_and_canonical_suites_keep_their_text():
+    from etts.envs.libero.env import get_suite, task_instruction
+
+    # LIBERO-PRO's `_lan` suites rewrite only the BDDL's (:language ...); the benchmark entry keeps
+    # the original text, so the rewrite must come from the BDDL.
+    assert task_instruction("libero_goal_lan", 7) == "switch on the stove"
+    assert task_instruction("libero_object_lan", 4) == "lift ketchup and put it in basket"
+    # canonical suites and non-language perturbations keep the benchmark's language (what LIBERO's
+    # and openpi's loops send), even where their BDDL words it differently
+    for suite in ("libero_goal", "libero_object", "libero_goal_swap"):
+        assert task_instruction(suite, 0) == get_suite(suite).get_task(0).language
+    cfg = LiberoConfig(suite="libero_goal_lan", cameras=(), image_size=64)
+    env = cfg.build()
+    try:
+        assert env.reset("libero_goal_lan/7", 0, seed=0).instruction == "switch on the stove"
+        assert env.tasks()[7].instruction == "switch on the stove"
+    finally:
+        env.close()
+
+
 @pytest.fixture(scope="module")
 def env():
     e = LiberoConfig(segmentation=True, depth=True, max_steps=5).build()

@@ -13,11 +13,12 @@ x0.5 rad), gripper (-1 open, +1 close).
 from __future__ import annotations
 
 import os
+import re
 from typing import Any
 
 import numpy as np
 
-from etts.envs.libero import CAMERAS, LiberoConfig, suite_max_steps
+from etts.envs.libero import CAMERAS, SUITE_MAX_STEPS, LiberoConfig, suite_max_steps
 from etts.envs.libero.render import RenderOptions, SceneRenderer
 from etts.envs.libero.scene import Scene
 from etts.types import Observation, StepResult, TaskSpec
@@ -39,6 +40,42 @@ def get_suite(name: str) -> Any:
     if name not in _SUITES:
         _SUITES[name] = _benchmarks()[name]()
     return _SUITES[name]
+
+
+_LANGUAGE = re.compile(r"\(:language\s+([^)]*)\)")
+
+
+def _bddl_language(path: str) -> str | None:
+    try:
+        with open(path, encoding="utf-8") as f:
+            m = _LANGUAGE.search(f.read())
+    except OSError:
+        return None
+    return " ".join(m.group(1).split()) if m else None
+
+
+def task_instruction(suite: str, idx: int) -> str:
+    """The instruction of task `idx` of `suite`, as the policy should be given it.
+
+    LIBERO's benchmark entries carry each task's `language` (what LIBERO's and openpi's evaluation
+    loops send). LIBERO-PRO's language and task perturbations (`*_lan`, `*_task`) rewrite the
+    `(:language ...)` of the BDDL file while their benchmark entries keep the original task's
+    `language`; where a suite's BDDL language differs from its base suite's (`libero_goal_lan`
+    against `libero_goal`), the rewrite is the perturbation, and it is returned. Elsewhere the
+    benchmark's `language` is.
+    """
+    from libero.libero import get_libero_path
+
+    spec = get_suite(suite).get_task(idx)
+    base = next((b for b in sorted(SUITE_MAX_STEPS, key=len, reverse=True) if suite.startswith(b + "_")), None)
+    if base is None:
+        return str(spec.language)
+    root = get_libero_path("bddl_files")
+    mine = _bddl_language(os.path.join(root, spec.problem_folder, spec.bddl_file))
+    original = _bddl_language(os.path.join(root, base, spec.bddl_file))
+    if mine and original is not None and mine.lower() != original.lower():
+        return mine
+    return str(spec.language)
 
 
 def parse_task(name: str) -> tuple[str, int]:
@@ -97,7 +134,7 @@ class LiberoEnv:
         return [
             TaskSpec(
                 name=f"{self.config.suite}/{i}",
-                instruction=suite.get_task(i).language,
+                instruction=task_instruction(self.config.suite, i),
                 max_steps=self.config.max_steps or suite_max_steps(self.config.suite),
                 num_episodes=None if self.config.init == "random" else len(suite.get_task_init_states(i)),
             )
@@ -185,7 +222,7 @@ class LiberoEnv:
                 sim.model._model, sim.data._data, self.config.image_size, self.config.image_size, self.options
             )
         self.scene = Scene(self._env.env)
-        self._instruction = spec.language
+        self._instruction = task_instruction(suite_name, idx)
         self._task = task
 
     def _observe(self) -> Observation:
