@@ -31,6 +31,6 @@ action_verifier:
   path: etts:weights/action_verifier
   use_reasoning: false  # trained on (image, instruction, action) only
 # All 10 tasks (the policy was trained on all of them; the verifiers and the advisor on the demos of
-# tasks 0, 1, 2, 4, 7 and 9: docs/embedded-default.md).
+# tasks 0, 1, 2, 4, 5, 7 and 9: docs/embedded-default.md).
 tasks: []
 include: strategies/etts_embedded.yaml

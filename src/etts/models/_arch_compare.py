@@ -7,7 +7,7 @@ as the reward model uses), loss on the answer only. Held-out action MSE is read 
 reasoning in context): the expected action under the 256-way softmax at each action position, the
 cheapest possible decode, so the number is an upper bound on what (a) achieves.
 
-    python -m etts.models._arch_compare --demos /work/data/embedded/demos --minutes 5
+    python -m etts.models._arch_compare --demos $DATA/demos/two_tasks_24 --minutes 5
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Preference data for the action verifier from a policy's own samples at demonstration states.
 
-    etts data action-pairs --demos /work/data/embedded/demos_v3 --policy run_c/model --out pairs.npz
+    etts data action-pairs --demos $DATA/demos/clean_t01 --policy etts:weights/policy --out pairs.npz
 
 At `--steps-per-episode` states of every demo episode the policy sees what it sees in the
 simulator (agentview + wrist image, proprio, instruction), samples reasoning traces and
@@ -14,7 +14,7 @@ Only the agentview image and the instruction are stored as verifier input.
 
 With `--suite` instead of `--demos` the states are the policy's own, in closed loop:
 
-    etts data action-pairs --suite libero_object --tasks 0,1 --episodes 10 --policy run_f/model --out pairs.npz
+    etts data action-pairs --suite libero_object --tasks 0,1 --episodes 10 --policy etts:weights/policy --out pairs.npz
 
 The policy drives (one sampled trace and action per step, as the `base` arm does) from random
 init states, and every `--every` steps the candidates are graded against what the LIBERO expert

@@ -1,7 +1,7 @@
 """`etts train feedback`: a tiny Qwen2.5-VL trained to write the critique of a rejected trace.
 
-    etts train feedback --demos /work/data/embedded/demos_v3 \
-        --examples-from /work/data/embedded/rv2/run --out /work/data/embedded/fb2/run
+    etts train feedback --demos $DATA/demos/clean_t01 \
+        --examples-from $DATA/verifier --out $DATA/advisor
 
 The request is the advisor's own prompt (`VLMFeedbackAdvisor.prompt`: the paper's feedback
 prompt with the trace drawn on the observation, a low verifier score and, for half of the

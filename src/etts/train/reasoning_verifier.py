@@ -1,7 +1,7 @@
 """`etts train reasoning-verifier`: a tiny Qwen2.5-VL trained to answer the verifier's question.
 
-    etts train reasoning-verifier --demos /work/data/embedded/demos_v3 \
-        --policy src/etts/weights/policy --out /work/data/embedded/rv2/run
+    etts train reasoning-verifier --demos $DATA/demos/clean_t01 \
+        --policy etts:weights/policy --out $DATA/verifier
 
 Examples come from `etts.train.verifier_data` (label traces and agreeing policy samples are
 "yes", corrupted labels and disagreeing policy samples "no"). Each prompt is built by

@@ -2,8 +2,8 @@
 # init states 40-41 (the default reports 0-1). An oracle judges by what the LIBERO scripted expert
 # would do from the current state (`type: libero_oracle`, docs/verifiers.md): privileged simulator
 # state, so this is a diagnostic of how much each module could still buy, never a deployable
-# configuration. ~45 min on 2 Ray workers. Measured: docs/embedded-default.md (session 7).
-include: default.yaml
+# configuration. ~45 min on 2 Ray workers. Measured: docs/experiments/oracle-ceiling.md.
+include: ../default.yaml
 name: default_oracle
 first_episode: 40
 baseline: etts

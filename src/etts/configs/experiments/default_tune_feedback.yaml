@@ -3,8 +3,8 @@
 # `policy.feedback_steering: constrain` the subtask and move a critique asks for are fixed in the
 # next batch's traces (the rest sampled conditioned on them). On the default's three hardest tasks
 # and init states 40-49 (as default_tune_between), with the shipped advisor and with the oracle one
-# (privileged state: an upper bound, never deployable). Measured: docs/embedded-default.md.
-include: default.yaml
+# (privileged state: an upper bound, never deployable). Measured: docs/experiments/feedback-steering.md.
+include: ../default.yaml
 name: default_tune_feedback
 first_episode: 40
 episodes: 10

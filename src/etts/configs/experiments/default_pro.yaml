@@ -3,8 +3,8 @@
 # the instruction is unchanged), bundled init states 0-1 as in the default. `oracle_all` is E-TTS
 # with all three modules replaced by `libero_oracle` (privileged state: an upper bound of what
 # verification can buy here, never a deployable setting). ~15 min on 2 Ray workers.
-# Measured: docs/embedded-default.md (session 8).
-include: default.yaml
+# Measured: docs/experiments/libero-pro-perturbations.md.
+include: ../default.yaml
 name: default_pro
 env: {suite: libero_object_object}
 baseline: base
