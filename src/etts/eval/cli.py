@@ -9,7 +9,7 @@ from typing import Any
 
 import yaml
 
-from etts.config import BUNDLED_DIR, ConfigError
+from etts.config import ConfigError
 from etts.registry import (
     ACTION_VERIFIERS,
     ADVISORS,
@@ -128,11 +128,24 @@ def report_main(argv: list[str]) -> int:
 
 
 def config_main(argv: list[str]) -> int:
-    """`etts config CONFIG [--set K=V]...`: print the resolved, validated config as YAML."""
+    """`etts config CONFIG [--set K=V]... [--explain]`: print the resolved, validated config as YAML,
+    or with `--explain` every knob's type, range, default, value and doc."""
     p = argparse.ArgumentParser(prog="etts config", description="Print the resolved, validated config.")
     _plan_args(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of YAML")
+    p.add_argument("--explain", action="store_true",
+                   help="print every knob with its type, range, default, value and doc instead")
     args = p.parse_args(argv)
+    if args.explain:
+        from etts.explain import explain
+
+        if args.arms and len(args.arms) > 1:
+            return _fail(ValueError("--explain takes one arm (--arms NAME)"))
+        try:
+            print(explain(args.config, args.arms[0] if args.arms else None), end="")
+        except (ConfigError, RegistryError) as e:
+            return _fail(e)
+        return 0
     from etts.eval.spec import load_plan, resolved_dict
 
     try:
@@ -160,10 +173,9 @@ def list_main(argv: list[str]) -> int:
     p.add_argument("kind", choices=kinds)
     args = p.parse_args(argv)
     if args.kind == "configs":
-        for path in sorted(BUNDLED_DIR.rglob("*.yaml")):
-            name = str(path.relative_to(BUNDLED_DIR).with_suffix(""))
-            first = next((ln[1:].strip() for ln in path.read_text().splitlines() if ln.startswith("#")), "")
-            print(f"  {name:<28} {first}")
+        from etts.presets import format_list
+
+        print(format_list())
         return 0
     groups: dict[str, list[tuple[str, Registry]]] = {
         "strategies": [("strategies", STRATEGIES)],

@@ -1,3 +1,4 @@
+# Feedback steering: E-TTS whose next batch must follow the critique (`feedback_steering: constrain`).
 # Does feedback steer the embedded policy? Its feedback encoder is a bag of words trained on demo
 # states; in closed loop the policy often keeps sampling the subtask a critique rejects. With
 # `policy.feedback_steering: constrain` the subtask and move a critique asks for are fixed in the

@@ -1,3 +1,4 @@
+# Hotter reasoning: the base policy and E-TTS (Δ = 1) with the reasoning heads at temperature 2 and 3.
 # Verification converts diversity into success only where the samples differ in what matters. The
 # shipped policy at temperature 1 rarely samples a wrong plan, so there is little for a verifier to
 # reject. Here its reasoning heads sample hotter (reasoning_temperature 2 and 3; actions stay at 1):

@@ -1,0 +1,28 @@
+"""`etts list configs`: product presets first, experiment presets only under their group."""
+
+from __future__ import annotations
+
+from etts.cli import main
+from etts.eval.spec import load_plan
+from etts.presets import format_list, grouped
+
+
+def test_experiment_presets_are_listed_only_under_their_group(capsys):
+    assert main(["list", "configs"]) == 0
+    text = capsys.readouterr().out
+    product, _, rest = text.partition("\nstrategies/")
+    assert product.startswith("presets:") and "  default " in product and "  libero_object_full " in product
+    assert "experiments/" not in product and "default_tune" not in product and "default_oracle" not in product
+    experiments = text.split("\nexperiments/:", 1)[1]
+    for name in ("default_oracle", "default_pro", "default_tune", "default_tune_between", "default_tune_feedback",
+                 "default_tune_temperature"):
+        assert f"  experiments/{name} " in experiments
+    assert text == format_list() + "\n"
+
+
+def test_every_group_is_a_folder_and_experiments_run_by_their_group_name():
+    groups = grouped()
+    assert list(groups)[:5] == ["", "strategies", "ablations", "sweeps", "experiments"]
+    assert all("/" not in name for name, _ in groups[""])
+    plan = load_plan("experiments/default_tune")
+    assert plan.base.name == "default_tune" and plan.base.first_episode == 40
