@@ -113,11 +113,11 @@ def test_cli_joins_data_files_and_fine_tunes_from_init(tmp_path, capsys):
                  instructions=np.array(["pick up the bowl"] * 3), actions=rng.uniform(-1, 1, (3, 3)))
         files.append(str(demo))
     bounds = ["--low", "-1", "-1", "-1", "--high", "1", "1", "1"]
-    first = tmp_path / "av0"
+    first = tmp_path / "first"
     assert main(["--data", files[0], "--out", str(first), "--backbone", "tiny:32", "--epochs", "1", "--finetune", "head",
                  "--candidates", "4", *bounds]) == 0
     capsys.readouterr()
-    out = tmp_path / "av1"
+    out = tmp_path / "second"
     assert main(["--data", *files, "--init", str(first), "--out", str(out), "--epochs", "0", "--finetune", "head",
                  "--candidates", "4", "--best-of", *bounds]) == 0
     lines = [json.loads(line) for line in capsys.readouterr().out.strip().splitlines()]
@@ -134,11 +134,11 @@ def test_init_with_other_action_bounds_is_refused_and_writes_nothing(tmp_path, c
     demo = tmp_path / "demo.npz"
     np.savez(demo, images=rng.integers(0, 256, (3, 56, 56, 3), dtype=np.uint8),
              instructions=np.array(["pick up the bowl"] * 3), actions=rng.uniform(-1, 1, (3, 3)))
-    first = tmp_path / "av0"
+    first = tmp_path / "first"
     assert main(["--data", str(demo), "--out", str(first), "--backbone", "tiny:32", "--epochs", "1", "--finetune", "head",
                  "--candidates", "4", "--low", "-1", "-1", "-1", "--high", "1", "1", "1"]) == 0
     capsys.readouterr()
-    out = tmp_path / "av1"
+    out = tmp_path / "second"
     with pytest.raises(SystemExit) as e:
         main(["--data", str(demo), "--init", str(first), "--out", str(out), "--epochs", "1", "--finetune", "head",
               "--candidates", "4", "--low", "-2", "-2", "-2", "--high", "2", "2", "2"])
