@@ -51,3 +51,22 @@ def test_import_and_list_stay_light():
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+
+
+def test_a_broken_plugin_is_logged_by_name_and_the_others_still_load(tmp_path, monkeypatch, caplog):
+    import logging
+
+    from etts.registry import load_plugins
+
+    dist = tmp_path / "etts_test_plugins-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: etts-test-plugins\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text(
+        "[etts_test.plugins]\nbroken = etts_test_broken_plugin\ngood = etts_test_good_plugin\n")
+    (tmp_path / "etts_test_broken_plugin.py").write_text("raise ImportError('needs libfoo')\n")
+    (tmp_path / "etts_test_good_plugin.py").write_text("LOADED = True\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with caplog.at_level(logging.WARNING, logger="etts.registry"):
+        assert load_plugins("etts_test.plugins") == ["broken"]
+    assert "etts plugin 'broken' (etts_test_broken_plugin) failed to load: ImportError: needs libfoo" in caplog.text
+    assert sys.modules["etts_test_good_plugin"].LOADED

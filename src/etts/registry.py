@@ -9,10 +9,24 @@ from __future__ import annotations
 
 import difflib
 import importlib
+import logging
 from collections.abc import Callable, Iterator
-from typing import Generic, TypeVar
+from typing import Any, ClassVar, Generic, Protocol, TypeVar
 
 T = TypeVar("T")
+
+log = logging.getLogger(__name__)
+
+
+class Component(Protocol):
+    """What every registry holds (as classes): a config whose `build(**context)` makes the component.
+
+    `etts.config.ComponentConfig` is the base class that satisfies it; `Registry.register` sets `type`.
+    """
+
+    type: ClassVar[str]
+
+    def build(self, **context: Any) -> Any: ...
 
 
 class RegistryError(KeyError):
@@ -68,12 +82,15 @@ class Registry(Generic[T]):
         return iter(self.names())
 
 
-STRATEGIES: Registry = Registry("strategy")
-POLICIES: Registry = Registry("policy")
-REASONING_VERIFIERS: Registry = Registry("reasoning verifier")
-ACTION_VERIFIERS: Registry = Registry("action verifier")
-ADVISORS: Registry = Registry("feedback advisor")
-ENVS: Registry = Registry("env")
+#: a registry of component config classes
+ComponentRegistry = Registry[type[Component]]
+
+STRATEGIES: ComponentRegistry = Registry("strategy")
+POLICIES: ComponentRegistry = Registry("policy")
+REASONING_VERIFIERS: ComponentRegistry = Registry("reasoning verifier")
+ACTION_VERIFIERS: ComponentRegistry = Registry("action verifier")
+ADVISORS: ComponentRegistry = Registry("feedback advisor")
+ENVS: ComponentRegistry = Registry("env")
 
 # Light modules whose import registers built-in components. They must not import torch,
 # transformers, vllm, mujoco or ray at module level.
@@ -106,10 +123,22 @@ def load_builtins() -> None:
     _loaded = True
     for mod in BUILTIN_MODULES:
         importlib.import_module(mod)
-    try:  # third-party plugins: `[project.entry-points."etts.plugins"]`
-        from importlib.metadata import entry_points
+    load_plugins()
 
-        for ep in entry_points(group="etts.plugins"):
+
+def load_plugins(group: str = "etts.plugins") -> list[str]:
+    """Imports third-party plugins (`[project.entry-points."etts.plugins"]`); returns those that failed.
+
+    A plugin that fails to import must not break the core: the failure is logged as a warning
+    naming the entry point and the error, and the other plugins still load.
+    """
+    from importlib.metadata import entry_points
+
+    failed = []
+    for ep in entry_points(group=group):
+        try:
             ep.load()
-    except Exception:  # pragma: no cover - a broken plugin must not break the core
-        pass
+        except Exception as e:  # any plugin error is reported, none is fatal
+            log.warning("etts plugin %r (%s) failed to load: %s: %s", ep.name, ep.value, type(e).__name__, e)
+            failed.append(ep.name)
+    return failed

@@ -6,7 +6,7 @@ import pytest
 
 from etts.config import BUNDLED_DIR, ConfigError
 from etts.eval.spec import load_plan
-from etts.eval.sweep import budget_split, expand_sweep
+from etts.eval.sweep import expand_sweep
 
 
 def test_scalar_axes_form_a_grid_in_key_order():
@@ -39,12 +39,6 @@ def test_mapping_axis_sets_keys_together():
 def test_bad_sweeps_are_refused(sweep, message):
     with pytest.raises(ConfigError, match=message):
         expand_sweep(sweep)
-
-
-def test_budget_split_keeps_the_budget():
-    out = budget_split(60, [(1, 5), (1, 2), (1, 1), (2, 1), (5, 1)])
-    assert [(o["strategy.reasoning_samples"], o["strategy.action_samples"]) for o in out] == [
-        (10, 50), (20, 40), (30, 30), (40, 20), (50, 10)]
 
 
 def test_load_plan_expands_arm_sweeps_and_validates_each_point(tmp_path):

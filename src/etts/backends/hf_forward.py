@@ -158,12 +158,6 @@ def _model_dtype(model: Any) -> torch.dtype:
     return next(model.parameters()).dtype
 
 
-@torch.no_grad()
-def last_hidden_plain(model: Any, encs: list[Encoded], pad_id: int) -> torch.Tensor:
-    """Final hidden state at the last token of each sequence, one left-padded batch -> (B, H)."""
-    return _last_hidden_plain(model, encs, pad_id)
-
-
 def image_features(model: Any, pixels: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
     """Vision-tower output of one image, (tokens, hidden)."""
     out = _inner(model).get_image_features(pixels.to(model.device, _model_dtype(model)), grid[None].to(model.device))
@@ -252,7 +246,7 @@ def shared_prefix_length(encs: list[Encoded]) -> int:
 
 @torch.no_grad()
 def last_hidden_prefix(model: Any, encs: list[Encoded], prefix_len: int, pad_id: int, chunk: int = 64) -> torch.Tensor:
-    """Like `last_hidden_plain`, encoding the first `prefix_len` shared tokens once."""
+    """Like `_last_hidden_plain`, encoding the first `prefix_len` shared tokens once."""
     device, dtype = model.device, _model_dtype(model)
     inner = _inner(model)
     kw = _cache_kw(inner)

@@ -30,8 +30,6 @@ from etts.eval.store import EpisodeKey, EpisodeResult, ResultsStore
 from etts.protocols import Env
 from etts.types import Observation, TaskSpec
 
-SECTIONS = ("policy", "verifier", "action_verifier", "advisor")
-
 
 def build_policy(cfg: RunConfig, build: Callable[[str, Any], Any] | None = None) -> TTSPolicy:
     """Builds the policy, verifiers, advisor and strategy of one arm into a TTSPolicy.

@@ -88,16 +88,3 @@ def expand_sweep(sweep: Mapping[str, Any]) -> list[SweepPoint]:
         out.append(SweepPoint(label, values, overrides))
     return out
 
-
-def budget_split(budget: int, ratios: list[tuple[int, int]]) -> list[dict[str, int]]:
-    """Reasoning/action sample counts M, N with M + N = `budget` for each M:N ratio (rounded).
-
-    `budget_split(60, [(1, 5), (1, 1)])` gives `[{M: 10, N: 50}, {M: 30, N: 30}]` as override mappings.
-    """
-    out = []
-    for r, a in ratios:
-        if r <= 0 or a <= 0:
-            raise ConfigError(f"ratio {r}:{a} must have positive parts")
-        m = max(1, round(budget * r / (r + a)))
-        out.append({"strategy.reasoning_samples": m, "strategy.action_samples": max(1, budget - m)})
-    return out

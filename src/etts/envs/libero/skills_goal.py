@@ -6,7 +6,6 @@ from typing import Any
 
 import numpy as np
 
-from etts.envs.libero.scene import display_name
 from etts.envs.libero.skills import CLOSE, OPEN, Command, Skill, _boxes, rot_angle
 
 
@@ -192,46 +191,3 @@ class TurnKnob(_Phased):
             self.done = True
         return Command(eef + np.array([0.0, 0.0, 0.08]), OPEN, "retreat", mat=priv["eef_mat"])
 
-
-class Push(_Phased):
-    """Push `obj` along the table with the closed gripper until its centre is over `site`."""
-
-    def __init__(self, obj: str, site: str, name: str) -> None:
-        super().__init__(name)
-        self.obj, self.site = obj, site
-
-    def subtasks(self) -> list[str]:
-        return [f"move behind the {display_name(self.obj)}", self.name]
-
-    def subtask(self) -> str:
-        return self.subtasks()[0 if self.phase in ("approach", "descend") else 1]
-
-    def step(self, priv: dict[str, Any]) -> Command:
-        self.t += 1
-        eef = priv["eef_pos"]
-        o = priv["objects"][self.obj]
-        lo, hi = o["aabb"]
-        center = (lo + hi) / 2.0
-        goal = priv["sites"][self.site]["pos"]
-        d = np.r_[goal[:2] - center[:2], 0.0]
-        dist = float(np.linalg.norm(d))
-        d /= dist + 1e-9
-        radius = 0.5 * float(np.linalg.norm((hi - lo)[:2]) / np.sqrt(2))
-        behind = np.r_[center[:2] - d[:2] * (radius + 0.025), lo[2] + 0.012]
-        self.last_gripper = CLOSE
-        if self.phase == "approach":
-            above = behind + np.array([0.0, 0.0, 0.08])
-            if np.linalg.norm(above - eef) < 0.015 or self.t > 80:
-                self._to("descend")
-            return Command(above, CLOSE, "approach", d[:2])
-        if self.phase == "descend":
-            if np.linalg.norm(behind - eef) < 0.01 or self.t > 30:
-                self._to("push")
-            return Command(behind, CLOSE, "descend", d[:2], speed=0.6)
-        if self.phase == "push":
-            if dist < 0.015 or self.t > 100:
-                self._to("retreat")
-            return Command(behind + d * min(0.05, dist + 0.01), CLOSE, "push", d[:2], speed=0.5)
-        if self.t > 12:
-            self.done = True
-        return Command(eef + np.array([0.0, 0.0, 0.08]) - d * 0.02, CLOSE, "retreat", d[:2])

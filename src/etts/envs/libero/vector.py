@@ -117,11 +117,6 @@ class EnvVector:
             self._conns[i].send(("step", np.asarray(a)))
         return {i: self._recv(i) for i in actions}
 
-    def call(self, i: int, fn: Callable[..., Any], *args: Any) -> Any:
-        """Runs `fn(env, *args)` in worker i (fn must be picklable: a module-level function)."""
-        self._conns[i].send(("call", (fn, args)))
-        return self._recv(i)
-
     def map(self, fn: Callable[..., Any], items: Iterable[tuple[Any, ...]]) -> Iterator[tuple[int, Any]]:
         """Runs `fn(env, *item)` for every item over all workers; yields (item index, result) as done."""
         from multiprocessing.connection import wait
