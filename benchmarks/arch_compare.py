@@ -1,4 +1,4 @@
-"""Measurement (not product code): can a tiny Qwen2.5-VL writing E-CoT text + 256-bin action tokens learn
+"""Can a tiny Qwen2.5-VL writing E-CoT text + 256-bin action tokens learn
 LIBERO control on this CPU, compared with the structured `ReasoningVLA`, at the same wall-clock budget?
 
 Option (a): `etts.models.tiny.build_tiny_vlm` (random init), chat = two images + the E-CoT question,
@@ -7,7 +7,7 @@ as the reward model uses), loss on the answer only. Held-out action MSE is read 
 reasoning in context): the expected action under the 256-way softmax at each action position, the
 cheapest possible decode, so the number is an upper bound on what (a) achieves.
 
-    python -m etts.models._arch_compare --demos $DATA/demos/two_tasks_24 --minutes 5
+    python benchmarks/arch_compare.py --demos $DATA/demos/two_tasks_24 --minutes 5
 """
 
 from __future__ import annotations

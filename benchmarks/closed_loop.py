@@ -1,9 +1,9 @@
-"""Measurement (not product code): closed-loop LIBERO episodes of an `embedded_ecot` checkpoint.
+"""Closed-loop LIBERO episodes of an `embedded_ecot` checkpoint.
 
 One reasoning and one action per step (the `base` arm), on bundled evaluation init states (demos
 use random placements, so these states were never trained on).
 
-    python -m etts.models._closed_loop --checkpoint RUN/model --tasks 0,1 --episodes 3
+    python benchmarks/closed_loop.py --checkpoint RUN/model --tasks 0,1 --episodes 3
 """
 
 from __future__ import annotations
