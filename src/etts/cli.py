@@ -30,7 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train reasoning-verifier": ("etts.train.reasoning_verifier:main", "train the tiny VLM reasoning verifier (yes/no CE)"),
     "train feedback": ("etts.train.feedback:main", "train the tiny VLM feedback advisor (critique LM)"),
     "bench verifier": ("etts.eval.bench_verifier:main", "VLM verifier candidates/s: single, batched, prefix (JSON)"),
-    "serve-vlm": ("etts.serve_vlm:main", "OpenAI-compatible chat-completions server for a local VLM (loopback)"),
+    "serve-vlm": ("etts.serve.vlm:main", "OpenAI-compatible chat-completions server for a local VLM (loopback)"),
 }
 
 

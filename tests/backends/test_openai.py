@@ -21,7 +21,7 @@ from tests.backends.helpers import image, teach_yes_no, verifier_convs
 
 
 def _start_server(folder: str) -> tuple[subprocess.Popen, str]:
-    cmd = [sys.executable, "-m", "etts.serve_vlm", "--model", folder, "--port", "0", "--name", "tiny"]
+    cmd = [sys.executable, "-m", "etts.serve.vlm", "--model", folder, "--port", "0", "--name", "tiny"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.append(proc.stdout.readline()), daemon=True)  # type: ignore[union-attr]
@@ -171,7 +171,7 @@ def test_top_logprobs_without_answer_tokens_score_as_failure():
 
 def test_data_url_is_what_the_server_decodes():
     img = image(3, 10)
-    from etts.serve_vlm import parse_messages
+    from etts.serve.vlm import parse_messages
 
     conv = parse_messages([{"role": "user", "content": [{"type": "text", "text": "a"},
                             {"type": "image_url", "image_url": {"url": image_to_data_url(img)}}]}])
