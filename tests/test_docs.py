@@ -30,8 +30,8 @@ GROUP_RE = re.compile(r"^(?:strategies|ablations|sweeps|experiments)/\w+(?:\.yam
 LINK_RE = re.compile(r"\[[^\]]*\]\(([^)\s]+)\)")
 #: commands whose first positional argument is a config
 CONFIG_ARG = {"run", "config", "serve"}
-#: placeholders, not names: `<config>`, `$DATA/...`, `[CONFIG]`, `RUN`, and the reader's own files (`my.yaml`, `.../my_vla.py`)
-PLACEHOLDER = re.compile(r"[<$\[]|\.\.\.|^[A-Z_]+$|(?:^|/)my[\w.]*$")
+#: placeholders, not names: `<config>`, `$DATA/...`, `[CONFIG]`, `RUN/model`, `experiments/NAME`, and the reader's own files (`my.yaml`, `.../my_vla.py`)
+PLACEHOLDER = re.compile(r"[<$\[]|\.\.\.|(?:^|/)[A-Z][A-Z_]*(?:/|\.yaml|$)|(?:^|/)my[\w.]*$")
 
 
 def code_of(text: str) -> list[str]:
@@ -123,7 +123,7 @@ def problems(doc: Path) -> list[str]:
                 if not PLACEHOLDER.search(path) and not any(ROOT.glob(path)):
                     found.append(f"path {path}: does not exist")
         for word in line.split():
-            if GROUP_RE.match(word) and not config_exists(word):
+            if GROUP_RE.match(word) and not PLACEHOLDER.search(word) and not config_exists(word):
                 found.append(f"config {word}: not a bundled config")
         for m in re.finditer(r"python -m ([\w.]+)", line):
             if importlib.util.find_spec(m.group(1)) is None:
