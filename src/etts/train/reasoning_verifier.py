@@ -45,7 +45,8 @@ from etts.verifiers.vlm import VLMReasoningVerifier, VLMReasoningVerifierConfig
 class RVTrainConfig:
     """Trainer knobs (the verifier prompt settings are the inference config's).
 
-    The defaults are the recipe of the shipped verifier (docs/embedded-default.md).
+    The defaults are the recipe of the shipped verifier's first training stage; the later stages
+    fine-tune it with `--init` (docs/embedded-default.md, "How each shipped model was made").
     """
 
     hidden: int = 64
