@@ -26,3 +26,14 @@ def test_every_group_is_a_folder_and_experiments_run_by_their_group_name():
     assert all("/" not in name for name, _ in groups[""])
     plan = load_plan("experiments/default_tune")
     assert plan.base.name == "default_tune" and plan.base.first_episode == 40
+
+
+def test_summary_line_is_the_first_sentence_of_the_leading_comment(tmp_path):
+    from etts.presets import summary_line
+
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("# Hotter reasoning: the base policy at\n# temperature 3. More detail here.\nname: x\n# not this\n")
+    assert summary_line(cfg) == "Hotter reasoning: the base policy at temperature 3."
+    assert summary_line(cfg, width=20) == "Hotter reasoning: t…"
+    cfg.write_text("name: x\n")
+    assert summary_line(cfg) == ""

@@ -8,6 +8,7 @@ studies of docs/experiments (runnable, but not part of the product's default sur
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from etts.config import BUNDLED_DIR
@@ -21,9 +22,17 @@ GROUPS: dict[str, str] = {
 }
 
 
-def summary_line(path: Path) -> str:
-    """The first comment line of a config file (its one-line description)."""
-    return next((ln[1:].strip() for ln in path.read_text().splitlines() if ln.startswith("#")), "")
+def summary_line(path: Path, width: int = 110) -> str:
+    """A config's one-line description: the first sentence of its leading comment, cut at `width`."""
+    lines = []
+    for ln in path.read_text().splitlines():
+        if not ln.startswith("#"):
+            break
+        lines.append(ln[1:].strip())
+    text = " ".join(" ".join(lines).split())
+    m = re.search(r"(?<=\.)\s", text)
+    first = text[: m.start()] if m else text
+    return first if len(first) <= width else first[: width - 1].rstrip() + "…"
 
 
 def grouped(root: Path = BUNDLED_DIR) -> dict[str, list[tuple[str, Path]]]:
