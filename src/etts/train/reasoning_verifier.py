@@ -1,7 +1,7 @@
 """`etts train reasoning-verifier`: a tiny Qwen2.5-VL trained to answer the verifier's question.
 
-    etts train reasoning-verifier --demos /work/data/embedded/demos_v3 \
-        --policy src/etts/weights/policy --out /work/data/embedded/rv2/run
+    etts train reasoning-verifier --demos $DATA/demos/clean_t01 \
+        --policy etts:weights/policy --out $DATA/verifier
 
 Examples come from `etts.train.verifier_data` (label traces and agreeing policy samples are
 "yes", corrupted labels and disagreeing policy samples "no"). Each prompt is built by
@@ -45,7 +45,8 @@ from etts.verifiers.vlm import VLMReasoningVerifier, VLMReasoningVerifierConfig
 class RVTrainConfig:
     """Trainer knobs (the verifier prompt settings are the inference config's).
 
-    The defaults are the recipe of the shipped verifier (docs/embedded-default.md).
+    The defaults are the recipe of the shipped verifier's first training stage; the later stages
+    fine-tune it with `--init` (docs/embedded-default.md, "How each shipped model was made").
     """
 
     hidden: int = 64
