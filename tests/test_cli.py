@@ -39,9 +39,25 @@ def test_run_refuses_to_mix_into_existing_store_without_resume(tmp_path, capsys)
 
 
 def test_config_prints_resolved(capsys):
-    assert main(["config", "tabletop_table", "--set", "strategy.epsilon=0.25"]) == 0
-    out = capsys.readouterr().out
-    assert "epsilon: 0.25" in out and "wo_feedback:" in out
+    assert main(["config", "tabletop", "--set", "strategy.epsilon=0.25"]) == 0
+    assert "epsilon: 0.25" in capsys.readouterr().out
+    assert main(["config", "tabletop_table"]) == 0
+    assert "wo_feedback:" in capsys.readouterr().out
+
+
+def test_config_shows_the_values_the_arms_run_with_not_an_overridden_top_level(capsys):
+    import yaml
+
+    # tabletop's base strategy says interval 10, but all_arms gives every arm 2
+    assert main(["config", "tabletop"]) == 0
+    data = yaml.safe_load(capsys.readouterr().out)
+    assert [a["strategy"]["interval"] for a in data["arms"].values()] == [2]
+    assert data["strategy"]["interval"] == 2
+    assert main(["config", "tabletop_table"]) == 0
+    data = yaml.safe_load(capsys.readouterr().out)
+    assert "strategy" not in data  # the arms' strategies differ: none is shown as the run's
+    assert data["env"]["type"] == "tabletop" and len(data["arms"]) == 10
+    assert {a["strategy"]["interval"] for a in data["arms"].values()} == {2}
 
 
 @pytest.mark.parametrize(

@@ -16,6 +16,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "config": ("etts.eval.cli:config_main", "print the resolved, validated config"),
     "list": ("etts.eval.cli:list_main", "list strategies|policies|verifiers|envs|configs"),
     "report": ("etts.eval.cli:report_main", "write report.md + self-contained report.html for a run dir"),
+    "recover": ("etts.eval.damage:recover_main", "copy a damaged store's readable episodes to a new run dir"),
     "bench runner": ("etts.eval.bench_runner:main", "episodes/s of the local vs ray runner (JSON last line)"),
     "bench engine": ("etts.engine.bench:main", "engine overhead per decision on tabletop (JSON)"),
     "bench env": ("etts.envs.bench:main", "env steps/s (JSON last line)"),

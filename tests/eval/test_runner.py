@@ -25,12 +25,16 @@ from etts.registry import POLICIES
 from etts.types import Observation, Prompt, Reasoning
 
 BUILDS: list[str] = []
+#: Instructions whose episodes crash from step `at_step` on: outside the config, like a server
+#: that is down, so that the same config can be resumed once it is "fixed".
+CRASH_ON: set[str] = set()
 
 
 @POLICIES.register("test_flaky")
 @dataclass
 class FlakyConfig(TabletopScriptedConfig):
-    """The scripted tabletop policy, crashing from step `at_step` on tasks whose instruction has `fail_on`."""
+    """The scripted tabletop policy, crashing from step `at_step` on tasks whose instruction has
+    `fail_on` or is in `CRASH_ON`."""
 
     fail_on: str = "\x00never"
     at_step: int = 3
@@ -44,7 +48,8 @@ class FlakyPolicy(TabletopScriptedPolicy):
     config: FlakyConfig
 
     def sample_reasoning(self, obs: Observation, prompt: Prompt, n: int, rng: np.random.Generator) -> list[Reasoning]:
-        if self.config.fail_on in obs.instruction and obs.step >= self.config.at_step:
+        crash = self.config.fail_on in obs.instruction or obs.instruction in CRASH_ON
+        if crash and obs.step >= self.config.at_step:
             raise RuntimeError("simulated model crash")
         return super().sample_reasoning(obs, prompt, n, rng)
 
@@ -56,9 +61,13 @@ def _plan(tmp_path, *sets, episodes=2):
 def test_error_episodes_are_recorded_with_traceback_and_the_run_goes_on(tmp_path):
     env_tasks = EpisodeWorker(_plan(tmp_path).arms).tasks("etts")
     bad = env_tasks[1][1]
-    plan = _plan(tmp_path, f"policy.fail_on='{bad.instruction}'")
+    plan = _plan(tmp_path)
+    CRASH_ON.add(bad.instruction)
     with ResultsStore(tmp_path / "results.sqlite") as store:
-        run_local(plan, store, progress=False)
+        try:
+            run_local(plan, store, progress=False)
+        finally:
+            CRASH_ON.clear()
         eps = store.episodes()
         errors = [e for e in eps if e["status"] == "error"]
         assert len(eps) == 8 and {e["task"] for e in errors} == {bad.name} and len(errors) == 2
@@ -66,8 +75,7 @@ def test_error_episodes_are_recorded_with_traceback_and_the_run_goes_on(tmp_path
         assert all(e["error"] is None and e["steps"] > 3 for e in eps if e["status"] == "ok")
         # resume keeps failures; --retry-errors reruns exactly those
         assert run_local(plan, store, resume=True, progress=False) == []
-        fixed = _plan(tmp_path)
-        rerun = run_local(fixed, store, resume=True, retry_errors=True, progress=False)
+        rerun = run_local(plan, store, resume=True, retry_errors=True, progress=False)
         assert sorted((r.key.task, r.key.episode) for r in rerun) == [(bad.name, 0), (bad.name, 1)]
         assert all(e["status"] == "ok" for e in store.episodes()) and len(store.episodes()) == 8
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 from typing import Any
 
 import yaml
@@ -39,7 +40,7 @@ def _arm_list(text: str) -> list[str]:
     return names
 
 
-def _fail(e: Exception) -> int:
+def _fail(e: Exception | str) -> int:
     print(f"etts: error: {e}", file=sys.stderr)
     return 2
 
@@ -51,24 +52,46 @@ def _warn_shadowed(plan: Any) -> None:
         print(f"etts: warning: {line}", file=sys.stderr)
 
 
+def _workers(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number of workers, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {n}")
+    return n
+
+
+#: `etts run` exit codes (docs/evaluation.md): 0 every episode ran; 2 nothing ran (bad config or
+#: flags, a store that is damaged, locked or holds another config); 3 the run ended with errored episodes.
+EXIT_OK, EXIT_REFUSED, EXIT_EPISODE_ERRORS = 0, 2, 3
+
+
 def run_main(argv: list[str]) -> int:
     """`etts run [CONFIG] [--set K=V]... [--arms A,B] [--out DIR] [--episodes N] [--runner local|ray] [--workers N] [--resume]`."""
-    p = argparse.ArgumentParser(prog="etts run", description="Run every arm of a config, print the table, write the report.")
+    p = argparse.ArgumentParser(prog="etts run", description="Run every arm of a config, print the table, write the report.",
+                                epilog="exit codes: 0 done; 2 refused (config, flags or store), nothing run; "
+                                       "3 done, but some episodes errored (listed in the report's Errors section)")
     _plan_args(p)
     p.add_argument("--out", help="output directory (default runs/<name>)")
     p.add_argument("--episodes", type=int, help="episodes per task (overrides the config)")
     p.add_argument("--runner", choices=["local", "ray"], default="local")
-    p.add_argument("--workers", type=int, default=None, help="parallel workers (ray runner; default: CPUs)")
+    p.add_argument("--workers", type=_workers, default=None, help="parallel workers (ray runner; default: CPUs)")
     p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
     p.add_argument("--gpus-per-worker", type=float, default=0.0, help="GPU share reserved per Ray worker")
     p.add_argument("--resume", action="store_true", help="skip episodes already in the store")
     p.add_argument("--retry-errors", action="store_true", help="with --resume, rerun episodes that failed")
+    p.add_argument("--reset-arm", action="append", default=[], metavar="NAME",
+                   help="with --resume, delete this arm's episodes and run them again (repeatable)")
     p.add_argument("--videos", type=int, default=None, metavar="K",
                    help="record MP4 rollouts of the first K episodes per arm and task")
     p.add_argument("--no-report", action="store_true", help="do not write report.md / report.html")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
-    from etts.eval.spec import load_plan, resolved_dict
+    for flag, given in (("--retry-errors", args.retry_errors), ("--reset-arm", bool(args.reset_arm))):
+        if given and not args.resume:
+            return _fail(ValueError(f"{flag} works on an existing store: add --resume"))
+    from etts.eval.spec import load_plan
 
     overrides = list(args.overrides) + ([f"videos={args.videos}"] if args.videos is not None else [])
     try:
@@ -76,39 +99,9 @@ def run_main(argv: list[str]) -> int:
     except (ConfigError, RegistryError) as e:
         return _fail(e)
     _warn_shadowed(plan)
-    out = plan.base.out_dir()
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.yaml").write_text(yaml.safe_dump(resolved_dict(plan), sort_keys=False))
-    from etts.eval.metrics import dump_summaries, format_table, summarize_store
-    from etts.eval.store import ResultsStore
+    from etts.eval.run_cli import execute
 
-    with ResultsStore(out / "results.sqlite") as store:
-        try:
-            kw = {"resume": args.resume, "progress": not args.no_progress, "retry_errors": args.retry_errors}
-            if args.runner == "ray":
-                from etts.eval.ray_runner import run_ray
-
-                run_ray(plan, store, workers=args.workers, address=args.address,
-                        gpus_per_worker=args.gpus_per_worker, **kw)
-            else:
-                from etts.eval.runner import run_local
-
-                run_local(plan, store, **kw)
-        except (RuntimeError, KeyError, ValueError) as e:
-            return _fail(e)
-        # with --arms, every arm in the store: a store filled a few arms at a time gets its whole table
-        summaries = summarize_store(store, None if args.arms else list(plan.arms), baseline=plan.baseline)
-    table = format_table(summaries)
-    (out / "summary.md").write_text(table + "\n")
-    (out / "summary.json").write_text(dump_summaries(summaries) + "\n")
-    print(f"\n{plan.base.name}: {out / 'results.sqlite'}\n")
-    print(table)
-    if not args.no_report:
-        from etts.eval.report import write_report
-
-        md, page = write_report(out)
-        print(f"\nreport: {md}  {page}")
-    return 0
+    return execute(plan, args)
 
 
 def report_main(argv: list[str]) -> int:
@@ -118,11 +111,16 @@ def report_main(argv: list[str]) -> int:
     p.add_argument("--max-videos", type=int, default=12, help="annotated rollouts to include (one per arm)")
     args = p.parse_args(argv)
     from etts.eval.report import write_report
+    from etts.eval.run_cli import damaged
 
     try:
         md, page = write_report(args.dir, max_videos=args.max_videos)
     except FileNotFoundError as e:
         return _fail(e)
+    except Exception as e:
+        if (msg := damaged(e, Path(args.dir) / "results.sqlite")) is None:
+            raise
+        return _fail(msg)
     print(f"{md}\n{page}")
     return 0
 

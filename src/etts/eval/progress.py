@@ -1,4 +1,9 @@
-"""The run's progress display: a bar with ETA, and a line with the running success rate per arm."""
+"""The run's progress display: a bar with ETA, and a line with the running success rate per arm.
+
+On a terminal it is a tqdm bar; when stderr is not one (a log file, a pipe, CI) it prints a plain
+line (done, rate, remaining time, errors, success per arm) after the first episode and then every
+`interval` seconds, instead of cursor codes.
+"""
 
 from __future__ import annotations
 
@@ -18,17 +23,24 @@ class Progress:
         total: episodes to run.
         arms: arm names in display order.
         enabled: when False (or nothing to run) nothing is drawn.
+        plain: plain lines instead of a bar (default: when stderr is not a terminal).
+        interval: seconds between plain lines.
     """
 
-    def __init__(self, total: int, arms: list[str], enabled: bool = True) -> None:
+    def __init__(self, total: int, arms: list[str], enabled: bool = True, plain: bool | None = None,
+                 interval: float = 30.0) -> None:
         self.arms = arms
+        self.total = total
         self.wins: Counter[str] = Counter()
         self.seen: Counter[str] = Counter()
         self.errors = 0
         self._bar: Any = None
         self._line: Any = None
         self._last = 0.0
-        if enabled and total > 0:
+        self._start = time.monotonic()
+        self.interval = interval
+        self.plain = enabled and total > 0 and (not sys.stderr.isatty() if plain is None else plain)
+        if enabled and total > 0 and not self.plain:
             from tqdm import tqdm
 
             self._bar = tqdm(total=total, desc="episodes", unit="ep", file=sys.stderr, dynamic_ncols=True,
@@ -40,11 +52,26 @@ class Progress:
         parts = [f"{a} {self.wins[a]}/{self.seen[a]}" for a in self.arms if self.seen[a]]
         return "SR  " + "  ".join(parts)
 
+    def plain_line(self) -> str:
+        """`etts: 12/68 episodes (18%), 0.52 ep/s, about 1m50s left, 0 errors | SR ...`."""
+        done = sum(self.seen.values())
+        elapsed = max(time.monotonic() - self._start, 1e-9)
+        rate = done / elapsed
+        left = f", about {_duration((self.total - done) / rate)} left" if done and done < self.total else ""
+        return (f"etts: {done}/{self.total} episodes ({100 * done / max(self.total, 1):.0f}%), {rate:.2f} ep/s"
+                f"{left}, {self.errors} errors | {self.status()}")
+
     def update(self, res: EpisodeResult) -> None:
         arm = res.key.arm
         self.seen[arm] += 1
         self.wins[arm] += int(res.success and res.status == "ok")
         self.errors += int(res.status != "ok")
+        if self.plain:
+            now = time.monotonic()
+            if sum(self.seen.values()) == 1 or now - self._last >= self.interval:
+                self._last = now
+                print(self.plain_line(), file=sys.stderr, flush=True)
+            return
         if self._bar is None:
             return
         if self.errors:
@@ -58,6 +85,9 @@ class Progress:
             self._line.set_description_str(text if len(text) <= width else text[: width - 1] + "…")
 
     def close(self) -> None:
+        if self.plain and sum(self.seen.values()) > 1:
+            print(self.plain_line(), file=sys.stderr, flush=True)
+            self.plain = False
         if self._bar is not None:
             self._line.set_description_str(self.status())
             self._bar.close()
@@ -68,3 +98,13 @@ class Progress:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _duration(seconds: float) -> str:
+    """`45s`, `3m05s`, `2h10m`."""
+    s = round(seconds)
+    if s < 60:
+        return f"{s}s"
+    if s < 3600:
+        return f"{s // 60}m{s % 60:02d}s"
+    return f"{s // 3600}h{s % 3600 // 60:02d}m"

@@ -17,7 +17,7 @@ import contextlib
 import os
 import traceback
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from typing import Any
 
 from etts.eval.progress import Progress
@@ -134,7 +134,7 @@ class _Pool:
 def run_ray(
     plan: RunPlan, store: ResultsStore, resume: bool = False, workers: int | None = None, progress: bool = True,
     on_result: Callable[[EpisodeResult], None] | None = None, retry_errors: bool = False,
-    address: str | None = None, gpus_per_worker: float = 0.0,
+    address: str | None = None, gpus_per_worker: float = 0.0, reset: Collection[str] = (),
 ) -> list[EpisodeResult]:
     """Runs every unfinished episode on `workers` Ray actors (default: one per CPU Ray sees).
 
@@ -154,7 +154,7 @@ def run_ray(
                 task_cache[arm] = ray.get(pool.actors[0].tasks.remote(arm))
             return task_cache[arm]
 
-        jobs = deque(start_run(plan, store, tasks, resume, retry_errors))
+        jobs = deque(start_run(plan, store, tasks, resume, retry_errors, reset))
         results: list[EpisodeResult] = []
         with Progress(len(jobs), list(plan.arms), enabled=progress) as bar:
             pool.fill(jobs)

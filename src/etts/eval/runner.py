@@ -14,7 +14,7 @@ import sys
 import time
 import traceback
 from collections import Counter
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,9 +23,10 @@ import numpy as np
 from etts.config import to_dict
 from etts.engine.tts_policy import TTSPolicy
 from etts.eval import provenance
+from etts.eval.binding import check_resume
 from etts.eval.progress import Progress
 from etts.eval.records import record_dict
-from etts.eval.spec import RunConfig, RunPlan, episode_seeds
+from etts.eval.spec import RunConfig, RunPlan, episode_seeds, resolved_dict
 from etts.eval.store import EpisodeKey, EpisodeResult, ResultsStore
 from etts.protocols import Env
 from etts.types import Observation, TaskSpec
@@ -210,27 +211,66 @@ def plan_jobs(
 
 def start_run(
     plan: RunPlan, store: ResultsStore, tasks: Callable[[str], list[tuple[int, TaskSpec]]],
-    resume: bool, retry_errors: bool = False,
+    resume: bool, retry_errors: bool = False, reset: Collection[str] = (),
 ) -> list[Job]:
-    """Checks the store, records the arms and the plan, and returns the jobs still to run."""
-    recorded = store.finished()
-    if recorded and not resume:
-        raise RuntimeError(
-            f"{store.path} already holds {len(recorded)} episodes; pass --resume to continue it "
-            "or choose another --out"
-        )
-    done = store.finished(include_errors=not retry_errors)
+    """Checks the plan against the store, then records the arms, the plan and `config.yaml`, and
+    returns the jobs still to run.
+
+    Nothing is written before every check passed: the arms' tasks exist, the store holds no
+    episodes unless `resume`, and every arm it holds episodes of was recorded with the same
+    episode config (`etts.eval.binding`). Arms in `reset` lose their episodes first.
+
+    Raises:
+        StoreMismatch: see `etts.eval.binding.check_resume`.
+        KeyError: an arm names a task its env does not have.
+    """
+    for arm in plan.arms:
+        tasks(arm)
+    configs = {arm: to_dict(cfg) for arm, cfg in plan.arms.items()}
+    check = check_resume(store.recorded_configs(), store.episode_counts(), configs, resume, reset, str(store.path))
+    for line in check.warnings:
+        print(f"etts: warning: {line}", file=sys.stderr)
+    for arm in reset:
+        for rel in store.reset_arm(arm):
+            (store.path.parent / rel).unlink(missing_ok=True)
     if changed := provenance.record(store):
         print(f"etts: warning: {store.path} was started under other package versions ({'; '.join(changed)}); "
               "episodes run now may differ from the same episodes run then", file=sys.stderr)
-    for pos, (arm, cfg) in enumerate(plan.arms.items()):
+    for pos, (arm, cfg) in enumerate(configs.items()):
         meta = plan.meta.get(arm)
-        store.save_arm(arm, to_dict(cfg), meta.__dict__ if meta else None, position=plan.positions.get(arm, pos))
+        store.save_arm(arm, cfg, meta.__dict__ if meta else None, position=plan.positions.get(arm, pos))
     store.set_meta("plan", {
         "name": plan.base.name, "arms": list(plan.arms), "baseline": plan.baseline,
         "reference": plan.reference,
     })
-    return plan_jobs(plan, tasks, done)
+    write_config_yaml(plan, store)
+    jobs = plan_jobs(plan, tasks, store.finished(include_errors=not retry_errors))
+    print(size_line(plan, tasks, len(jobs)), file=sys.stderr, flush=True)
+    return jobs
+
+
+def size_line(plan: RunPlan, tasks: Callable[[str], list[tuple[int, TaskSpec]]], to_run: int) -> str:
+    """`etts: NAME: 2 arms × 4 tasks × 10 episodes = 80 episodes; 12 already in the store, 68 to run`."""
+    shapes = {arm: (len(tasks(arm)), cfg.episodes) for arm, cfg in plan.arms.items()}
+    total = sum(t * e for t, e in shapes.values())
+    kinds = set(shapes.values())
+    if len(kinds) == 1:
+        t, e = kinds.pop()
+        shape = f"{len(shapes)} arm{'s' * (len(shapes) != 1)} × {t} task{'s' * (t != 1)} × {e} episode{'s' * (e != 1)}"
+    else:
+        shape = f"{len(shapes)} arms (tasks × episodes: " + ", ".join(f"{a} {t}×{e}" for a, (t, e) in shapes.items()) + ")"
+    return f"etts: {plan.base.name}: {shape} = {total} episodes; {total - to_run} already in the store, {to_run} to run"
+
+
+def write_config_yaml(plan: RunPlan, store: ResultsStore) -> None:
+    """`DIR/config.yaml`: this run's settings and every arm the store records, replaced atomically."""
+    import yaml
+
+    arms = {a["name"]: a["config"] for a in store.arms()}
+    path = store.path.parent / "config.yaml"
+    tmp = path.with_name(".config.yaml.part")
+    tmp.write_text(yaml.safe_dump(resolved_dict(plan, arms), sort_keys=False))
+    tmp.replace(path)
 
 
 def record_result(store: ResultsStore, res: EpisodeResult) -> None:
@@ -251,11 +291,15 @@ def record_result(store: ResultsStore, res: EpisodeResult) -> None:
 def run_local(
     plan: RunPlan, store: ResultsStore, resume: bool = False, progress: bool = True,
     on_result: Callable[[EpisodeResult], None] | None = None, retry_errors: bool = False,
+    reset: Collection[str] = (),
 ) -> list[EpisodeResult]:
-    """Runs every unfinished episode serially in this process, writing each result as it ends."""
+    """Runs every unfinished episode serially in this process, writing each result as it ends.
+
+    `reset` names arms whose recorded episodes are deleted and run again (`--reset-arm`).
+    """
     worker = EpisodeWorker(plan.arms)
     try:
-        jobs = start_run(plan, store, worker.tasks, resume, retry_errors)
+        jobs = start_run(plan, store, worker.tasks, resume, retry_errors, reset)
         results: list[EpisodeResult] = []
         with Progress(len(jobs), list(plan.arms), enabled=progress) as bar:
             for job in jobs:

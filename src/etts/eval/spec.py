@@ -20,6 +20,7 @@ YAML layout::
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -284,12 +285,27 @@ def _infer_group(include: list[str]) -> str:
     return "ablation" if any("ablations/" in str(i) for i in include) else "method"
 
 
-def resolved_dict(plan: RunPlan) -> dict[str, Any]:
-    """The plan as plain data: the base config and each arm's resolved sections."""
-    base = to_dict(plan.base)
-    base["arms"] = {name: {k: v for k, v in to_dict(cfg).items() if k not in ("arms", "sweep")}
-                    for name, cfg in plan.arms.items()}
-    return base
+_INPUT_KEYS = ("arms", "all_arms", "sweep")
+
+
+def resolved_dict(plan: RunPlan, arms: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
+    """The plan as plain data: what every arm runs with, and each arm's resolved config.
+
+    A top-level key is shown only when every arm runs with the same value, so a value that the
+    arms' presets or `all_arms` replace is never shown as if it applied. `arms` (name -> resolved
+    config) replaces the plan's arms, e.g. with every arm a store records.
+    """
+    resolved = {n: to_dict(c) for n, c in plan.arms.items()} if arms is None else arms
+    view = {n: {k: v for k, v in c.items() if k not in _INPUT_KEYS} for n, c in resolved.items()}
+    top: dict[str, Any] = {}
+    for k, v in to_dict(plan.base).items():
+        if k in _INPUT_KEYS:
+            continue
+        values = [a.get(k) for a in view.values()]
+        if not values or all(x == values[0] for x in values):
+            top[k] = copy.deepcopy(values[0] if values else v)  # no YAML anchors between top and arms
+    top["arms"] = view
+    return top
 
 
 def episode_seeds(seed: int, task_index: int, episode: int) -> tuple[int, int]:

@@ -1,7 +1,9 @@
 """The results store: SQLite in WAL mode, one row per episode and one per control step.
 
 An episode's rows are written in one transaction when it ends, so a run killed at any moment
-holds only whole episodes, and `--resume` redoes exactly the unfinished ones.
+holds only whole episodes, and `--resume` redoes exactly the unfinished ones. A file that is not
+a readable SQLite database (truncated, overwritten) raises `StoreError` with what is wrong and
+how to go on, never a bare `sqlite3` error.
 """
 
 from __future__ import annotations
@@ -12,6 +14,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from etts.eval.damage import StoreError, damage_message, is_damage
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS episodes (
@@ -27,12 +31,14 @@ CREATE TABLE IF NOT EXISTS decisions (
     total_s REAL, record TEXT NOT NULL,
     PRIMARY KEY (arm, task, episode, seed, step)
 );
-CREATE TABLE IF NOT EXISTS arms (name TEXT PRIMARY KEY, config TEXT NOT NULL, meta TEXT, position INTEGER);
+CREATE TABLE IF NOT EXISTS arms (name TEXT PRIMARY KEY, config TEXT NOT NULL, meta TEXT, position INTEGER,
+    config_hash TEXT);
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 """
 
 # Columns added after the first schema: (table, column, SQL type). Older stores are migrated on open.
-_ADDED_COLUMNS = [("episodes", "video", "TEXT"), ("arms", "meta", "TEXT"), ("arms", "position", "INTEGER")]
+_ADDED_COLUMNS = [("episodes", "video", "TEXT"), ("arms", "meta", "TEXT"), ("arms", "position", "INTEGER"),
+                  ("arms", "config_hash", "TEXT")]
 
 
 @dataclass(frozen=True)
@@ -81,16 +87,44 @@ class EpisodeResult:
 
 
 class ResultsStore:
-    """`DIR/results.sqlite`; safe to open from several processes (WAL, busy timeout)."""
+    """`DIR/results.sqlite`; safe to open from several processes (WAL, busy timeout).
 
-    def __init__(self, path: str | Path) -> None:
+    Args:
+        path: the database file.
+        readonly: open an existing store without writing to it (no schema, no migration, and
+            SQLite's `query_only`), to check it before a run touches it.
+
+    Raises:
+        StoreError: the file is not a readable SQLite database.
+    """
+
+    def __init__(self, path: str | Path, readonly: bool = False) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.readonly = readonly
+        if not readonly:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
         self.conn = sqlite3.connect(self.path, timeout=60.0)
-        self.conn.execute("PRAGMA journal_mode=WAL")
-        self.conn.execute("PRAGMA synchronous=NORMAL")
-        self.conn.executescript(SCHEMA)
-        self._migrate()
+        try:
+            if readonly:
+                self.conn.execute("PRAGMA query_only=1")
+            else:
+                self.conn.execute("PRAGMA journal_mode=WAL")
+                self.conn.execute("PRAGMA synchronous=NORMAL")
+                self.conn.executescript(SCHEMA)
+                self._migrate()
+            self._probe()
+        except sqlite3.DatabaseError as e:
+            self.conn.close()
+            if not is_damage(e):
+                raise
+            raise StoreError(damage_message(self.path, e)) from None
+
+    def _probe(self) -> None:
+        """Reads the schema and walks the episodes table, so a damaged file fails here, not mid-run."""
+        tables = {r[0] for r in self.conn.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        for table in ("episodes", "arms", "meta"):
+            if table in tables:
+                self.conn.execute(f"SELECT count(*) FROM {table}").fetchone()
 
     def _migrate(self) -> None:
         for table, col, sql_type in _ADDED_COLUMNS:
@@ -110,12 +144,40 @@ class ResultsStore:
 
     def save_arm(self, name: str, config: dict[str, Any], meta: dict[str, Any] | None = None,
                  position: int | None = None) -> None:
-        """Records an arm's resolved config and report metadata (group, family, sweep values)."""
+        """Records an arm's resolved config, its hash and report metadata (group, family, sweep values)."""
+        from etts.eval.binding import config_hash
+
         with self.conn:
             self.conn.execute(
-                "INSERT OR REPLACE INTO arms (name, config, meta, position) VALUES (?, ?, ?, ?)",
-                (name, json.dumps(config, default=str), json.dumps(meta or {}, default=str), position),
+                "INSERT OR REPLACE INTO arms (name, config, meta, position, config_hash) VALUES (?, ?, ?, ?, ?)",
+                (name, json.dumps(config, default=str), json.dumps(meta or {}, default=str), position,
+                 config_hash(config)),
             )
+
+    def _tables(self) -> set[str]:
+        return {r[0] for r in self.conn.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+
+    def recorded_configs(self) -> dict[str, dict[str, Any]]:
+        """arm -> the resolved config recorded for it (empty for a new or read-only empty store)."""
+        if "arms" not in self._tables():
+            return {}
+        return {n: json.loads(c) for n, c in self.conn.execute("SELECT name, config FROM arms")}
+
+    def episode_counts(self) -> dict[str, int]:
+        """arm -> episodes recorded (failed ones included)."""
+        if "episodes" not in self._tables():
+            return {}
+        return dict(self.conn.execute("SELECT arm, COUNT(*) FROM episodes GROUP BY arm").fetchall())
+
+    def reset_arm(self, name: str) -> list[str]:
+        """Deletes an arm's episodes, step rows and recorded config; returns its episodes' video paths."""
+        videos = [v for (v,) in self.conn.execute("SELECT video FROM episodes WHERE arm=? AND video IS NOT NULL",
+                                                  (name,))]
+        with self.conn:
+            for table in ("decisions", "episodes"):
+                self.conn.execute(f"DELETE FROM {table} WHERE arm=?", (name,))
+            self.conn.execute("DELETE FROM arms WHERE name=?", (name,))
+        return videos
 
     def arms(self) -> list[dict[str, Any]]:
         """Every recorded arm as {name, config, meta}, in plan order."""
@@ -127,11 +189,15 @@ class ResultsStore:
             self.conn.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, json.dumps(value, default=str)))
 
     def get_meta(self, key: str, default: Any = None) -> Any:
+        if self.readonly and "meta" not in self._tables():
+            return default
         row = self.conn.execute("SELECT value FROM meta WHERE key=?", (key,)).fetchone()
         return json.loads(row[0]) if row else default
 
     def finished(self, include_errors: bool = True) -> set[EpisodeKey]:
         """Keys of the recorded episodes (without the failed ones when `include_errors` is False)."""
+        if self.readonly and "episodes" not in self._tables():
+            return set()
         q = "SELECT arm, task, episode, seed FROM episodes" + ("" if include_errors else " WHERE status='ok'")
         return {EpisodeKey(*r) for r in self.conn.execute(q)}
 

@@ -1,0 +1,105 @@
+"""One writer per results store: `DIR/results.sqlite.lock`, an exclusive `flock` holding the writer's PID.
+
+The kernel drops a `flock` when its process ends, however it ends, so a lock file left by a run
+that was killed (`kill -9`, out of memory, a power cut) is stale the moment its process is gone:
+the next run takes it over and says whose it was. A run that holds the lock makes a second
+writer fail at once with the holder's PID, instead of both running every episode.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+import socket
+import time
+from pathlib import Path
+
+
+class StoreLocked(RuntimeError):
+    """Another live process writes this store."""
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _holder(text: str) -> tuple[int | None, str]:
+    """(PID, host) written in a lock file (None when unreadable)."""
+    parts = text.split()
+    try:
+        return int(parts[0]), (parts[1] if len(parts) > 1 else "")
+    except (IndexError, ValueError):
+        return None, ""
+
+
+class StoreLock:
+    """The write lock of the store at `db` (held from `acquire` to `release`).
+
+    Attributes:
+        path: the lock file, `<db>.lock`.
+        taken_over: the PID of a killed run whose stale lock this one took over, else None.
+    """
+
+    def __init__(self, db: str | Path) -> None:
+        self.db = Path(db)
+        self.path = self.db.with_name(self.db.name + ".lock")
+        self.taken_over: int | None = None
+        self._fd: int | None = None
+
+    def acquire(self) -> StoreLock:
+        """Takes the lock, or raises `StoreLocked` naming the PID that holds it."""
+        while True:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                pid, host = _holder(os.pread(fd, 256, 0).decode(errors="replace"))
+                os.close(fd)
+                who = f"PID {pid}" + (f" on {host}" if host and host != socket.gethostname() else "") if pid else "another process"
+                raise StoreLocked(
+                    f"{self.db} is being written by another etts run ({who}); wait for it to end, or stop it "
+                    f"(kill {pid if pid else '<PID>'}) and pass --resume, or choose another --out") from None
+            try:  # the holder may have removed the file between our open and flock: lock the file that is there
+                same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
+            except FileNotFoundError:
+                same = False
+            if not same:
+                os.close(fd)
+                continue
+            break
+        pid, _host = _holder(os.pread(fd, 256, 0).decode(errors="replace"))
+        if pid is not None and pid != os.getpid():
+            self.taken_over = pid
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()} {socket.gethostname()} {time.strftime('%Y-%m-%dT%H:%M:%S')}\n".encode(), 0)
+        self._fd = fd
+        return self
+
+    def stale_note(self) -> str | None:
+        """A line for the console when this lock was taken over from a killed run."""
+        if self.taken_over is None:
+            return None
+        state = "still running but not holding it" if _pid_alive(self.taken_over) else "no longer running"
+        return f"took over the lock of {self.db} left by PID {self.taken_over} ({state})"
+
+    def release(self) -> None:
+        """Removes the lock file and drops the lock (idempotent)."""
+        if self._fd is None:
+            return
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(self.path)
+        os.close(self._fd)
+        self._fd = None
+
+    def __enter__(self) -> StoreLock:
+        return self.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
