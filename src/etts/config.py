@@ -253,6 +253,30 @@ def set_dotted(data: dict[str, Any], dotted: str, value: Any) -> dict[str, Any]:
     return deep_merge(data, nested)
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """yaml's safe loader, refusing a mapping that repeats a key (plain YAML keeps the last silently)."""
+
+
+def _unique_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False) -> Any:
+    seen: dict[Any, int] = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r} (first on line {seen[key] + 1}); a mapping may hold each key once",
+                key_node.start_mark)
+        seen[key] = key_node.start_mark.line
+    return loader.construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _unique_mapping)
+
+
+def safe_load(text: Any) -> Any:
+    """`yaml.safe_load` (of a string or an open file) that refuses duplicate keys."""
+    return yaml.load(text, Loader=_UniqueKeyLoader)
+
+
 def parse_override(text: str) -> tuple[str, Any]:
     """Parses ``key.path=value``; the value is read as YAML (numbers, booleans, lists)."""
     if "=" not in text:
@@ -260,7 +284,9 @@ def parse_override(text: str) -> tuple[str, Any]:
     key, raw = text.split("=", 1)
     key = key.strip().lstrip("-")
     try:
-        value = yaml.safe_load(raw) if raw.strip() else ""
+        value = safe_load(raw) if raw.strip() else ""
+    except yaml.constructor.ConstructorError as e:
+        raise ConfigError(f"override {text!r}: {e.problem}") from None
     except yaml.YAMLError:
         value = raw
     return key, value
@@ -287,12 +313,21 @@ def resolve_config_path(name: str | Path, relative_to: Path | None = None) -> Pa
 
 
 def load_yaml(name: str | Path, relative_to: Path | None = None, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
-    """Loads a YAML config, resolving `include:` (a name or list of names, merged in order)."""
-    path = resolve_config_path(name, relative_to).resolve()
+    """Loads a YAML config, resolving `include:` (a name or list of names, merged in order).
+
+    A missing include names the file that includes it; a key given twice in one mapping is an error.
+    """
+    try:
+        path = resolve_config_path(name, relative_to).resolve()
+    except ConfigError as e:
+        if _seen:
+            raise ConfigError(f"{_seen[-1]}: include {str(name)!r}: {e}") from None
+        raise
     if path in _seen:
         raise ConfigError(f"config include cycle: {' -> '.join(str(p) for p in (*_seen, path))}")
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        with path.open() as f:
+            data = safe_load(f) or {}
     except yaml.YAMLError as e:
         raise ConfigError(f"{path}: not valid YAML: {e}") from None
     if not isinstance(data, dict):

@@ -176,3 +176,24 @@ def test_data_url_is_what_the_server_decodes():
     conv = parse_messages([{"role": "user", "content": [{"type": "text", "text": "a"},
                             {"type": "image_url", "image_url": {"url": image_to_data_url(img)}}]}])
     np.testing.assert_array_equal(conv[0].content[1], img)
+
+
+def test_a_request_that_waits_says_so_and_each_retry_says_why(caplog):
+    top = [{"token": "yes", "logprob": -0.1}]
+    srv = _Scripted([(503, b"warming up"), (200, _body(top))])
+    slow = srv.httpd.RequestHandlerClass.do_POST
+
+    def delayed(handler):
+        time.sleep(0.6)
+        slow(handler)
+
+    srv.httpd.RequestHandlerClass.do_POST = delayed
+    try:
+        with caplog.at_level("WARNING", logger="etts.backends.openai_http"):
+            [r] = OpenAIBackend(srv.url, "m", retries=2, backoff_s=0.01, wait_notice_s=0.2).score_yes_no([[user("hi")]])
+        assert r.ok
+        lines = [rec.getMessage() for rec in caplog.records]
+        assert any(f"still waiting for {srv.url}/chat/completions after 0.2 s (attempt 1 of 3" in ln for ln in lines)
+        assert any("server answered HTTP 503: warming up; retrying in 0.0 s (attempt 2 of 3)" in ln for ln in lines)
+    finally:
+        srv.close()

@@ -119,6 +119,7 @@ class OpenAIBackendConfig(VLMBackendConfig):
         backoff_s: first retry delay; doubles each attempt.
         top_logprobs: log-probabilities requested for the answer token.
         concurrency: requests in flight at once.
+        wait_notice_s: a request still waiting after this long logs a warning.
     """
 
     base_url: str = "http://127.0.0.1:8000/v1"
@@ -129,6 +130,7 @@ class OpenAIBackendConfig(VLMBackendConfig):
     backoff_s: float = knob(0.5, ge=0)
     top_logprobs: int = knob(20, ge=1, le=20)
     concurrency: int = knob(8, ge=1)
+    wait_notice_s: float = knob(10.0, gt=0)
 
     def _build(self) -> VLMBackend:
         import os
@@ -144,6 +146,7 @@ class OpenAIBackendConfig(VLMBackendConfig):
             backoff_s=self.backoff_s,
             top_logprobs=self.top_logprobs,
             concurrency=self.concurrency,
+            wait_notice_s=self.wait_notice_s,
         )
 
 

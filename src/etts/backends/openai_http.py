@@ -3,11 +3,15 @@
 P(yes) is read from `top_logprobs` of the first generated token (`max_tokens=1`,
 `temperature=0`). The server does the prefix caching (vLLM and SGLang do it by default).
 Connection errors, 429 and 5xx are retried with exponential backoff; other failures raise
-`BackendError` with a message that says what to check.
+`BackendError` with a message that says what to check. A request that has waited
+`wait_notice_s` logs a warning (and every retry logs why), so a server that hangs or is down
+is visible on the console long before the last attempt gives up.
 """
 
 from __future__ import annotations
 
+import logging
+import threading
 import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -24,6 +28,7 @@ from etts.backends.base import (
 )
 
 _RETRY_STATUS = {408, 429, 500, 502, 503, 504}
+log = logging.getLogger(__name__)
 
 
 def parse_top_logprobs(body: Any) -> list[tuple[str, float]]:
@@ -72,6 +77,7 @@ class OpenAIBackend(VLMBackend):
         backoff_s: first retry delay (doubles).
         top_logprobs: k for the answer token.
         concurrency: parallel requests per batch.
+        wait_notice_s: seconds a request may wait before a warning says so.
     """
 
     name = "openai"
@@ -86,6 +92,7 @@ class OpenAIBackend(VLMBackend):
         backoff_s: float = 0.5,
         top_logprobs: int = 20,
         concurrency: int = 8,
+        wait_notice_s: float = 10.0,
     ) -> None:
         try:
             import httpx
@@ -98,6 +105,8 @@ class OpenAIBackend(VLMBackend):
         self.backoff_s = backoff_s
         self.top_logprobs = top_logprobs
         self.concurrency = concurrency
+        self.timeout_s = timeout_s
+        self.wait_notice_s = wait_notice_s
         headers = {"Authorization": f"Bearer {api_key}"} if api_key else {}
         self._client = httpx.Client(timeout=timeout_s, headers=headers)
 
@@ -105,10 +114,17 @@ class OpenAIBackend(VLMBackend):
         url = f"{self.base_url}/chat/completions"
         httpx = self._httpx
         delay, last = self.backoff_s, ""
-        for attempt in range(self.retries + 1):
+        attempts = self.retries + 1
+        for attempt in range(attempts):
             if attempt:
+                log.warning("etts: %s; retrying in %.1f s (attempt %d of %d)", last, delay, attempt + 1, attempts)
                 time.sleep(delay)
                 delay *= 2
+            notice = threading.Timer(self.wait_notice_s, log.warning, (
+                "etts: still waiting for %s after %g s (attempt %d of %d, time-out %g s per attempt)",
+                url, self.wait_notice_s, attempt + 1, attempts, self.timeout_s))
+            notice.daemon = True
+            notice.start()
             try:
                 resp = self._client.post(url, json=payload)
             except (httpx.ConnectError, httpx.ConnectTimeout) as e:
@@ -119,6 +135,8 @@ class OpenAIBackend(VLMBackend):
                 continue
             except httpx.HTTPError as e:
                 raise BackendError(f"request to {url} failed: {e}") from None
+            finally:
+                notice.cancel()
             if resp.status_code in _RETRY_STATUS:
                 last = f"server answered HTTP {resp.status_code}: {resp.text[:200]}"
                 continue

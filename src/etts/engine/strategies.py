@@ -126,7 +126,8 @@ class EttsConfig(StrategyConfig):
     history: int = knob(3, ge=0, doc="K: history window (executed pairs) for the verifier")
     reasoning_samples: int = knob(20, ge=1, doc="M: maximum reasoning batches per decision")
     action_samples: int = knob(20, ge=1, doc="N: actions sampled per reasoning trace")
-    threshold: float = knob(0.4, doc="η: accept the best pair of a batch iff its score > η")
+    threshold: float = knob(0.4, ge=0.0, le=1.0, doc="η: accept the best pair of a batch iff its score > η "
+                            "(scores are S_c·Ŝ_a, both in [0, 1])")
     epsilon: float = knob(0.1, ge=0.0, le=1.0, doc="ε: exploration probability")
     normalizer: NormalizerName = "sigmoid"
     feedback: bool = True

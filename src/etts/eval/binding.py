@@ -22,7 +22,7 @@ from typing import Any
 #: Top-level keys of a resolved arm config that decide what an episode does.
 EPISODE_KEYS = ("env", "policy", "verifier", "action_verifier", "advisor", "strategy", "seed", "max_steps")
 #: Keys, at any depth under those, that only change how a remote model is reached.
-TRANSPORT_KEYS = frozenset({"timeout_s", "retries", "backoff_s", "concurrency", "api_key_env"})
+TRANSPORT_KEYS = frozenset({"timeout_s", "retries", "backoff_s", "concurrency", "api_key_env", "wait_notice_s"})
 
 
 class StoreMismatch(RuntimeError):

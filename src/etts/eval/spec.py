@@ -220,6 +220,10 @@ def load_plan(config: str | Path, overrides: list[str] | None = None, episodes: 
                 if merged is None:
                     merged = base_raw
                     for inc in arm.include:
+                        try:
+                            resolve_config_path(inc, config_dir)
+                        except ConfigError as e:
+                            raise ConfigError(f"include {inc!r} (in {resolve_config_path(config)}): {e}") from None
                         merged = deep_merge(merged, load_yaml(inc, config_dir))
                     merged = deep_merge(merged, common)
                     merged = deep_merge(merged, expand_dotted(arm.set))
