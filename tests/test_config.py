@@ -239,3 +239,32 @@ def test_default_tune_temperature_heats_only_the_reasoning_and_verifies_every_st
         assert base.policy.action_temperature == etts.policy.action_temperature == 1.0
         assert _changed(etts.strategy, default.arms["etts"].strategy) == {"interval"} and etts.strategy.interval == 1
         assert to_dict(base.strategy) == to_dict(default.arms["base"].strategy)
+
+
+@pytest.mark.parametrize("eta", [5, -1, 1.01])
+def test_threshold_is_a_normalised_score_threshold(tmp_path, eta):
+    with pytest.raises(ConfigError, match=rf"strategy\.threshold must be in \[0, 1\], got {eta:g}"):
+        plan(tmp_path, BASE + f"strategy: {{type: etts, threshold: {eta}}}\n")
+    for ok in (0, 0.4, 1):
+        assert next(iter(plan(tmp_path, BASE + f"strategy: {{type: etts, threshold: {ok}}}\n").arms.values())).strategy.threshold == ok
+
+
+def test_a_key_given_twice_is_an_error_naming_it_and_its_lines(tmp_path):
+    with pytest.raises(ConfigError, match=r"c\.yaml: not valid YAML: duplicate key 'episodes' \(first on line 3\)"):
+        plan(tmp_path, BASE + "episodes: 2\nstrategy: etts\nepisodes: 3\n")
+    with pytest.raises(ConfigError, match=r"duplicate key 'epsilon'"):
+        plan(tmp_path, BASE + "strategy:\n  type: etts\n  epsilon: 0.1\n  epsilon: 0.2\n")
+    with pytest.raises(ConfigError, match=r"override 'strategy=\{type: etts, epsilon: 0.1, epsilon: 0.2\}': duplicate key"):
+        parse_override("strategy={type: etts, epsilon: 0.1, epsilon: 0.2}")
+
+
+def test_a_missing_include_names_the_file_that_includes_it(tmp_path):
+    (tmp_path / "mid.yaml").write_text("include: [tabletop, not_there.yaml]\n")
+    top = tmp_path / "top.yaml"
+    top.write_text("include: mid.yaml\n")
+    with pytest.raises(ConfigError, match=rf"{tmp_path / 'mid.yaml'}: include 'not_there.yaml': config 'not_there.yaml' not found"):
+        load_yaml(top)
+    arm = tmp_path / "arm.yaml"
+    arm.write_text("include: tabletop\narms:\n  - {name: a, include: [strategies/etts_typo]}\n")
+    with pytest.raises(ConfigError, match=rf"arm 'a': include 'strategies/etts_typo' \(in {arm}\): config .* not found"):
+        load_plan(arm)

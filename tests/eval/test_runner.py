@@ -226,3 +226,41 @@ def test_progress_line_shows_running_success_per_arm():
     for arm, ok in (("etts", True), ("base", False), ("etts", False)):
         p.update(EpisodeResult(EpisodeKey(arm, "t", 0, 1), ok, 5, "ok", 0.1, {}))
     assert p.status() == "SR  base 0/1  etts 1/2"
+
+
+def test_a_run_whose_episodes_all_errored_exits_3_and_says_how_many_and_where(tmp_path, capsys):
+    args = ["run", "tabletop", "--out", str(tmp_path), "--episodes", "1", "--no-progress",
+            "--set", "policy.type=test_flaky", "--set", "policy.fail_on=", "--set", "policy.at_step=0"]
+    assert main(args) == 3
+    err = capsys.readouterr().err
+    assert "etts: 4 of 4 episodes errored (etts 4)" in err and "rerun them with --resume --retry-errors" in err
+    assert f"the Errors section of {tmp_path / 'report.md'}" in err and "(exit code 3)" in err
+    assert "## Errors (4 episodes)" in (tmp_path / "report.md").read_text()
+    assert main([*args, "--resume"]) == 3  # still errored: a resume that runs nothing says so too
+
+
+def test_off_a_terminal_progress_is_plain_lines_after_the_size_of_the_run(tmp_path, capsys):
+    assert main(["run", "tabletop_table", "--out", str(tmp_path), "--episodes", "1", "--no-report",
+                 "--set", "tasks=[tabletop/0, tabletop/1]", "--arms", "base,etts"]) == 0
+    err = capsys.readouterr().err
+    assert "\x1b[" not in err and "\r" not in err  # no cursor codes in a log
+    lines = [ln for ln in err.splitlines() if ln.startswith("etts: ")]
+    assert lines[0] == "etts: tabletop_table: 2 arms × 2 tasks × 1 episode = 4 episodes; 0 already in the store, 4 to run"
+    assert lines[1].startswith("etts: 1/4 episodes (25%), ") and " left, 0 errors | SR  " in lines[1]
+    assert lines[-1].startswith("etts: 4/4 episodes (100%), ")
+
+
+def test_plain_progress_prints_every_interval_with_the_remaining_time():
+    import contextlib
+    import io
+
+    from etts.eval.progress import Progress
+    from etts.eval.store import EpisodeKey, EpisodeResult
+
+    buf = io.StringIO()
+    with contextlib.redirect_stderr(buf), Progress(3, ["a"], plain=True, interval=0.0) as p:
+        for ep in range(3):
+            p.update(EpisodeResult(EpisodeKey("a", "t", ep, 1), ep != 1, 5, "ok" if ep else "error", 0.1, {}))
+    lines = buf.getvalue().splitlines()
+    assert len(lines) == 4 and "1 errors" in lines[0] and " left," in lines[1] and " left," not in lines[2]
+    assert lines[-1].endswith("SR  a 1/3")

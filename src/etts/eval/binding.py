@@ -69,6 +69,10 @@ def differences(old: Mapping[str, Any], new: Mapping[str, Any]) -> list[str]:
             for k in keys if a.get(k, _ABSENT) != b.get(k, _ABSENT)]
 
 
+def _n(count: int) -> str:
+    return f"{count} episode{'s' * (count != 1)}"
+
+
 @dataclass
 class ResumeCheck:
     """What `check_resume` found: warnings to print and arms whose episodes were adopted unchecked."""
@@ -101,7 +105,7 @@ def check_resume(
                             f"(arms: {', '.join(plan_arms)})")
     total = sum(n for a, n in episodes.items() if a not in reset)
     if total and not resume:
-        raise StoreMismatch(f"{where} already holds {total} episodes; pass --resume to continue it "
+        raise StoreMismatch(f"{where} already holds {_n(total)}; pass --resume to continue it "
                             "or choose another --out")
     out = ResumeCheck()
     for arm, cfg in plan_arms.items():
@@ -110,7 +114,7 @@ def check_resume(
         if arm not in recorded:
             out.adopted.append(arm)
             out.warnings.append(
-                f"{where} holds {episodes[arm]} episodes of arm {arm!r} without a recorded config (a store written "
+                f"{where} holds {_n(episodes[arm])} of arm {arm!r} without a recorded config (a store written "
                 f"before etts recorded arm configs); they are kept as this config's. Pass --reset-arm {arm} "
                 "to run them again")
             continue
@@ -118,7 +122,7 @@ def check_resume(
         if diff:
             shown = "; ".join(diff[:3]) + (f"; and {len(diff) - 3} more" if len(diff) > 3 else "")
             raise StoreMismatch(
-                f"arm {arm!r}: {where} holds {episodes[arm]} episodes run with another config ({shown}). "
+                f"arm {arm!r}: {where} holds {_n(episodes[arm])} run with another config ({shown}). "
                 f"Resuming would put episodes of two configs in one arm: pass --resume --reset-arm {arm} to "
                 "delete that arm's episodes and run them again, or choose another --out")
     return out

@@ -1,0 +1,74 @@
+"""Damaged stores: a message with the path, what is wrong and the way on, exit 2, no traceback."""
+
+from __future__ import annotations
+
+import shutil
+import sqlite3
+import subprocess
+import sys
+
+import pytest
+
+from etts.cli import main
+
+ARGS = ["run", "tabletop", "--episodes", "2", "--no-progress", "--no-report"]
+
+
+@pytest.fixture(scope="module")
+def good(tmp_path_factory):
+    out = tmp_path_factory.mktemp("good")
+    assert main([*ARGS, "--out", str(out)]) == 0
+    return out
+
+
+def _damage(good, tmp_path, how: str):
+    out = tmp_path / how
+    shutil.copytree(good, out)
+    db = out / "results.sqlite"
+    data = db.read_bytes()
+    db.write_bytes(data[: len(data) // 3] if how == "truncated" else b"not a database, just text\n" * 200)
+    return out
+
+
+@pytest.mark.parametrize(("how", "what"), [
+    ("truncated", "truncated: "),
+    ("garbage", "it does not start with the SQLite header"),
+])
+@pytest.mark.parametrize("command", ["report", "resume"])
+def test_a_damaged_store_gives_the_path_what_is_wrong_and_how_to_go_on(good, tmp_path, capsys, how, what, command):
+    out = _damage(good, tmp_path, how)
+    argv = ["report", str(out)] if command == "report" else [*ARGS, "--out", str(out), "--resume"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"{out / 'results.sqlite'} is damaged (" in err and what in err and "another --out" in err
+    assert ("etts recover" in err) == (how == "truncated")  # a file that is no database has nothing to copy
+
+
+def test_no_traceback_from_the_command_line(good, tmp_path):
+    out = _damage(good, tmp_path, "truncated")
+    r = subprocess.run([sys.executable, "-m", "etts.cli", "report", str(out)], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "is damaged" in r.stderr
+
+
+def test_recover_copies_the_whole_readable_episodes_and_a_resume_completes_the_run(good, tmp_path, capsys):
+    out, new = _damage(good, tmp_path, "truncated"), tmp_path / "new"
+    assert main(["recover", str(out), str(new)]) == 0
+    con = sqlite3.connect(new / "results.sqlite")
+    kept = con.execute("SELECT arm, task, episode, steps FROM episodes").fetchall()
+    assert 0 < len(kept) < 8
+    for arm, task, ep, steps in kept:  # only episodes with every step row
+        n = con.execute("SELECT COUNT(*) FROM decisions WHERE arm=? AND task=? AND episode=?", (arm, task, ep))
+        assert n.fetchone()[0] == steps
+    assert f"{len(kept)} episodes recovered" in capsys.readouterr().out
+    assert main([*ARGS, "--out", str(new), "--resume"]) == 0
+    assert f"{len(kept)} already in the store, {8 - len(kept)} to run" in capsys.readouterr().err
+    ref = sqlite3.connect(good / "results.sqlite")
+    q = "SELECT arm, task, episode, success, steps FROM episodes ORDER BY arm, task, episode"
+    assert con.execute(q).fetchall() == ref.execute(q).fetchall()
+
+
+def test_recover_refuses_a_file_with_nothing_readable(good, tmp_path, capsys):
+    out = _damage(good, tmp_path, "garbage")
+    assert main(["recover", str(out), str(tmp_path / "new")]) == 2
+    assert "nothing in" in capsys.readouterr().err and not (tmp_path / "new" / "results.sqlite").exists()
