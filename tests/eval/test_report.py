@@ -131,7 +131,8 @@ def test_report_of_a_run_where_every_episode_failed(tmp_path):
     out = tmp_path / "bad"
     rc = main(["run", "tabletop", "--out", str(out), "--episodes", "1", "--no-progress", "--videos", "1",
                "--set", "policy.action_noise=.nan"])  # non-finite actions: the env refuses them
-    assert rc == 0
+    assert rc == 3  # ran, every episode errored
     md = (out / "report.md").read_text()
     assert "## Errors (4 episodes)" in md and "ValueError" in md
+    assert "sr_vs_latency.png" not in md and "No episode finished without an error" in md  # no empty plot
     _Checker().feed((out / "report.html").read_text())

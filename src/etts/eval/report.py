@@ -75,6 +75,10 @@ def _sweep_blocks(summaries: list[ArmSummary]) -> list[Block]:
     return blocks
 
 
+def _n(count: int, word: str) -> str:
+    return f"{count} {word}{'s' * (count != 1)}"
+
+
 def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "_"
 
@@ -170,15 +174,19 @@ def build_blocks(store: ResultsStore, run_dir: Path, max_videos: int = 12) -> li
     episodes = store.episodes()
     tasks = sorted({e["task"] for e in episodes}, key=_natural)
     b: list[Block] = [Block("h1", f"Run {plan.get('name', run_dir.name)}")]
-    b.append(Block("p", f"{len(summaries)} arms, {len(tasks)} tasks, {len(episodes)} episodes "
-                        f"({sum(s.errors for s in summaries)} errors). Baseline: {plan.get('baseline', '–')}."))
+    b.append(Block("p", f"{_n(len(summaries), 'arm')}, {_n(len(tasks), 'task')}, {_n(len(episodes), 'episode')} "
+                        f"({_n(sum(s.errors for s in summaries), 'error')}). Baseline: {plan.get('baseline', '–')}."))
     if head := _headline(summaries, plan.get("reference")):
         b.append(Block("p", head))
     b += _environment_blocks(provenance.environments(store))
     b += _task_blocks(summaries, tasks, episodes, plan.get("reference"))
-    b += [Block("h2", "Efficiency"), Block("table", table=tables.efficiency_table(summaries)),
-          Block("img", "SR vs latency", data=plots.sr_vs_latency(summaries), path="report_files/sr_vs_latency.png"),
-          Block("h3", "Time per component"), Block("table", table=tables.component_table(summaries))]
+    b += [Block("h2", "Efficiency"), Block("table", table=tables.efficiency_table(summaries))]
+    if any(s.episodes for s in summaries):
+        b.append(Block("img", "SR vs latency", data=plots.sr_vs_latency(summaries), path="report_files/sr_vs_latency.png"))
+    else:
+        b.append(Block("p", "No episode finished without an error, so there is no success rate to plot against "
+                            "latency; the Errors section below lists what failed."))
+    b += [Block("h3", "Time per component"), Block("table", table=tables.component_table(summaries))]
     if sweeps := _sweep_blocks(summaries):
         b += [Block("h2", "Parameter sweeps"), *sweeps]
     b += _diagnostic_blocks(store)
@@ -207,10 +215,23 @@ def render_markdown(blocks: list[Block]) -> str:
     return "\n\n".join(out) + "\n"
 
 
-CSS = """body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}
-table{border-collapse:collapse;margin:.8em 0;font-size:13px}td,th{border:1px solid #ccc;padding:3px 7px;text-align:right}
-td:first-child,th:first-child{text-align:left}th{background:#f3f3f3}.note{color:#666;font-size:12px}
-figure{display:inline-block;margin:.5em}img{max-width:100%}figcaption{font-size:12px;color:#555}"""
+CSS = """body{font-family:system-ui,sans-serif;max-width:1360px;margin:1.5em auto;padding:0 1em;color:#222}
+.tbl{max-width:100%;overflow-x:auto;margin:.8em 0}table{border-collapse:collapse;font-size:11.5px}
+td,th{border:1px solid #ccc;padding:2px 4px;text-align:right}td{white-space:nowrap}td.t{text-align:left;white-space:normal}
+th{background:#f3f3f3;vertical-align:bottom;max-width:10em}th.t{text-align:left}.note{color:#666;font-size:12px}
+figure{display:inline-block;margin:.5em;vertical-align:top}img{max-width:100%}figcaption{font-size:12px;color:#555}
+figure.rollout figcaption{max-width:320px}.vc{display:flex;gap:6px;align-items:center;font-size:12px}.vc input{flex:1}"""
+
+#: The rollouts' own controls, under each video: native controls would cover the annotation panel.
+VIDEO_JS = """for (const f of document.querySelectorAll('figure.rollout')) {
+  const v = f.querySelector('video'), b = f.querySelector('button'), r = f.querySelector('input');
+  b.textContent = v.paused ? 'play' : 'pause';
+  b.onclick = () => { if (v.paused) { v.play().catch(() => {}); } else { v.pause(); } };
+  v.onplay = () => { b.textContent = 'pause'; };
+  v.onpause = () => { b.textContent = 'play'; };
+  v.ontimeupdate = () => { if (v.duration) { r.value = Math.round(1000 * v.currentTime / v.duration); } };
+  r.oninput = () => { v.pause(); if (v.duration) { v.currentTime = r.value / 1000 * v.duration; } };
+}"""
 
 
 def render_html(blocks: list[Block], title: str) -> str:
@@ -228,11 +249,15 @@ def render_html(blocks: list[Block], title: str) -> str:
             parts.append(f'<figure><img src="{src}" alt="{t}"></figure>')
         elif bl.kind == "video":
             src = "data:video/mp4;base64," + base64.b64encode(bl.data).decode()
-            parts.append(f'<figure><video controls loop muted src="{src}"></video><figcaption>{t}</figcaption></figure>')
+            parts.append(f'<figure class="rollout"><video autoplay loop muted playsinline src="{src}"></video>'
+                         '<div class="vc"><button type="button">play</button><input type="range" min="0" max="1000" '
+                         f'value="0" aria-label="position"></div><figcaption>{t}</figcaption></figure>')
     stamp = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
     return (f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
             f"<style>{CSS}</style></head><body>\n" + "\n".join(parts)
-            + f"\n<p class='note'>Generated by etts report, {stamp}.</p></body></html>\n")
+            + f"\n<p class='note'>Generated by etts report, {stamp}.</p>\n"
+            + (f"<script>\n{VIDEO_JS}\n</script>\n" if any(bl.kind == "video" for bl in blocks) else "")
+            + "</body></html>\n")
 
 
 def write_report(run_dir: str | Path, max_videos: int = 12) -> tuple[Path, Path]:

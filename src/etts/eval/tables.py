@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import html
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -32,17 +33,40 @@ class Table:
             lines += ["", self.note]
         return "\n".join(lines)
 
+    def text_columns(self) -> set[int]:
+        """Columns holding words rather than numbers (left-aligned in HTML; prose may wrap)."""
+        return {c for c in range(len(self.headers)) if c == 0 or any(
+            len(row) > c and _WORDS.search(row[c]) for row in self.rows)}
+
     def to_html(self) -> str:
-        head = "".join(f"<th>{html.escape(h)}</th>" for h in self.headers)
+        """A `<table>` in a `<div class="tbl">` that scrolls sideways rather than run off the page."""
+        text = self.text_columns()
+        head = "".join(f"<th class='t'>{html.escape(h)}</th>" if c in text else f"<th>{html.escape(h)}</th>"
+                       for c, h in enumerate(self.headers))
         body = []
         for r, row in enumerate(self.rows):
             cells = []
             for c, v in enumerate(row):
-                text = html.escape(v)
-                cells.append(f"<td><b>{text}</b></td>" if (r, c) in self.bold else f"<td>{text}</td>")
+                inner = f"<b>{html.escape(v)}</b>" if (r, c) in self.bold else html.escape(v)
+                cells.append(f"<td class='t'>{inner}</td>" if c in text else f"<td>{inner}</td>")
             body.append("<tr>" + "".join(cells) + "</tr>")
         note = f"<p class='note'>{html.escape(self.note)}</p>" if self.note else ""
-        return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>{note}"
+        return f"<div class='tbl'><table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table></div>{note}"
+
+
+_WORDS = re.compile(r"[A-Za-z]{3,}")
+
+
+#: From this many task columns on, a task table drops the tasks' common `suite/` prefix from its headers.
+SHORT_HEADERS_FROM = 5
+
+
+def common_prefix(tasks: Sequence[str]) -> str:
+    """`libero_object/` when every task name starts with it (and something follows), else ``."""
+    if len(tasks) < SHORT_HEADERS_FROM:
+        return ""
+    head = tasks[0].rsplit("/", 1)[0] + "/" if "/" in tasks[0] else ""
+    return head if head and all(t.startswith(head) and len(t) > len(head) for t in tasks) else ""
 
 
 def _pct(x: float | None, signed: bool = False) -> str:
@@ -74,7 +98,8 @@ def task_table(summaries: Sequence[ArmSummary], tasks: Sequence[str], reference:
     """Method × task SR (%) and the average, best of each column in bold; with `reference`, the
     change of the average against it (the ablation table), and with `paired` (arm → its paired
     comparison with `reference`) the episodes won and lost against it."""
-    headers = ["Method", *tasks, "Average"] + (["Δ avg vs " + reference.arm] if reference else [])
+    prefix = common_prefix(tasks)
+    headers = ["Method", *(t.removeprefix(prefix) for t in tasks), "Average"] + (["Δ avg vs " + reference.arm] if reference else [])
     if reference and paired is not None:
         headers.append(f"paired vs {reference.arm}: won / lost (p)")
     values = [[s.task_rate(t) for t in tasks] + [average_sr(s, tasks)] for s in summaries]
@@ -87,7 +112,8 @@ def task_table(summaries: Sequence[ArmSummary], tasks: Sequence[str], reference:
             if paired is not None:
                 row.append(paired[s.arm].cell() if s.arm in paired else "–")
         rows.append(row)
-    return Table(headers, rows, _bold_best(values), note="Success rate (%) per task; best of each column in bold.")
+    named = f"; column k is task {prefix}k" if prefix else ""
+    return Table(headers, rows, _bold_best(values), note=f"Success rate (%) per task{named}; best of each column in bold.")
 
 
 def efficiency_table(summaries: Sequence[ArmSummary]) -> Table:
@@ -139,7 +165,12 @@ def diagnostics_table(diags: Sequence[ScoreDiagnostic]) -> Table:
 
 
 def critique_table(stats: Sequence[CritiqueStat]) -> Table:
+    """Critiques per arm; the columns about the embedded advisor's templated phrasing only when
+    some critique has it (a tabletop or VLM advisor's free text never does)."""
     rows = [[str(x) for x in st.row()] for st in stats]
+    if not any(st.templated for st in stats):
+        return Table(["Arm", "decisions with critiques", "critiques"], [r[:3] for r in rows],
+                     note="Decision steps with at least one critique, and critiques written.")
     return Table(["Arm", "decisions with critiques", "critiques", "templated", "restate the trace", "change the subtask"], rows,
                  note="Templated: names a subtask and a move (the embedded advisor's phrasing). A critique that restates "
                       "the rejected trace's own subtask and move gives the policy nothing new to sample.")
