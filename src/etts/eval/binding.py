@@ -17,7 +17,11 @@ import hashlib
 import json
 from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from etts.eval.spec import RunPlan
+    from etts.eval.store import ResultsStore
 
 #: Top-level keys of a resolved arm config that decide what an episode does.
 EPISODE_KEYS = ("env", "policy", "verifier", "action_verifier", "advisor", "strategy", "seed", "max_steps")
@@ -126,3 +130,16 @@ def check_resume(
                 f"Resuming would put episodes of two configs in one arm: pass --resume --reset-arm {arm} to "
                 "delete that arm's episodes and run them again, or choose another --out")
     return out
+
+
+def write_config_yaml(plan: RunPlan, store: ResultsStore) -> None:
+    """`DIR/config.yaml`: this run's settings and every arm the store records, replaced atomically."""
+    import yaml
+
+    from etts.eval.spec import resolved_dict
+
+    arms = {a["name"]: a["config"] for a in store.arms()}
+    path = store.path.parent / "config.yaml"
+    tmp = path.with_name(".config.yaml.part")
+    tmp.write_text(yaml.safe_dump(resolved_dict(plan, arms), sort_keys=False))
+    tmp.replace(path)

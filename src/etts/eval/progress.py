@@ -11,9 +11,13 @@ import shutil
 import sys
 import time
 from collections import Counter
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 from etts.eval.store import EpisodeResult
+
+if TYPE_CHECKING:
+    from etts.eval.spec import RunPlan
 
 
 class Progress:
@@ -108,3 +112,25 @@ def _duration(seconds: float) -> str:
     if s < 3600:
         return f"{s // 60}m{s % 60:02d}s"
     return f"{s // 3600}h{s % 3600 // 60:02d}m"
+
+
+def size_line(plan: RunPlan, tasks: Callable[[str], list[Any]], total: int, to_run: int) -> str:
+    """`etts: NAME: 2 arms × 4 tasks × 10 episodes = 80 episodes; 12 already in the store, 68 to run`.
+
+    `total` is the plan's number of episodes (more than arms × tasks × episodes when every
+    episode runs under several seeds).
+    """
+    shapes = {arm: (len(tasks(arm)), cfg.episodes) for arm, cfg in plan.arms.items()}
+    kinds = set(shapes.values())
+    if len(kinds) == 1:
+        t, e = kinds.pop()
+        shape = f"{_n(len(shapes), 'arm')} × {_n(t, 'task')} × {_n(e, 'episode')}"
+    else:
+        shape = f"{_n(len(shapes), 'arm')} (tasks × episodes: " + ", ".join(f"{a} {t}×{e}" for a, (t, e) in shapes.items()) + ")"
+    if (product := sum(t * e for t, e in shapes.values())) and total != product:
+        shape += f" × {total // product} seeds"
+    return f"etts: {plan.base.name}: {shape} = {_n(total, 'episode')}; {total - to_run} already in the store, {to_run} to run"
+
+
+def _n(count: int, word: str) -> str:
+    return f"{count} {word}{'s' * (count != 1)}"

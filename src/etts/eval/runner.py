@@ -23,10 +23,10 @@ import numpy as np
 from etts.config import to_dict
 from etts.engine.tts_policy import TTSPolicy
 from etts.eval import provenance
-from etts.eval.binding import check_resume
-from etts.eval.progress import Progress
+from etts.eval.binding import check_resume, write_config_yaml
+from etts.eval.progress import Progress, size_line
 from etts.eval.records import record_dict
-from etts.eval.spec import RunConfig, RunPlan, episode_seeds, resolved_dict
+from etts.eval.spec import RunConfig, RunPlan, episode_seeds
 from etts.eval.store import EpisodeKey, EpisodeResult, ResultsStore
 from etts.protocols import Env
 from etts.types import Observation, TaskSpec
@@ -245,32 +245,8 @@ def start_run(
     })
     write_config_yaml(plan, store)
     jobs = plan_jobs(plan, tasks, store.finished(include_errors=not retry_errors))
-    print(size_line(plan, tasks, len(jobs)), file=sys.stderr, flush=True)
+    print(size_line(plan, tasks, len(plan_jobs(plan, tasks, set())), len(jobs)), file=sys.stderr, flush=True)
     return jobs
-
-
-def size_line(plan: RunPlan, tasks: Callable[[str], list[tuple[int, TaskSpec]]], to_run: int) -> str:
-    """`etts: NAME: 2 arms × 4 tasks × 10 episodes = 80 episodes; 12 already in the store, 68 to run`."""
-    shapes = {arm: (len(tasks(arm)), cfg.episodes) for arm, cfg in plan.arms.items()}
-    total = sum(t * e for t, e in shapes.values())
-    kinds = set(shapes.values())
-    if len(kinds) == 1:
-        t, e = kinds.pop()
-        shape = f"{len(shapes)} arm{'s' * (len(shapes) != 1)} × {t} task{'s' * (t != 1)} × {e} episode{'s' * (e != 1)}"
-    else:
-        shape = f"{len(shapes)} arms (tasks × episodes: " + ", ".join(f"{a} {t}×{e}" for a, (t, e) in shapes.items()) + ")"
-    return f"etts: {plan.base.name}: {shape} = {total} episodes; {total - to_run} already in the store, {to_run} to run"
-
-
-def write_config_yaml(plan: RunPlan, store: ResultsStore) -> None:
-    """`DIR/config.yaml`: this run's settings and every arm the store records, replaced atomically."""
-    import yaml
-
-    arms = {a["name"]: a["config"] for a in store.arms()}
-    path = store.path.parent / "config.yaml"
-    tmp = path.with_name(".config.yaml.part")
-    tmp.write_text(yaml.safe_dump(resolved_dict(plan, arms), sort_keys=False))
-    tmp.replace(path)
 
 
 def record_result(store: ResultsStore, res: EpisodeResult) -> None:
