@@ -25,12 +25,16 @@ from etts.registry import POLICIES
 from etts.types import Observation, Prompt, Reasoning
 
 BUILDS: list[str] = []
+#: Instructions whose episodes crash from step `at_step` on: outside the config, like a server
+#: that is down, so that the same config can be resumed once it is "fixed".
+CRASH_ON: set[str] = set()
 
 
 @POLICIES.register("test_flaky")
 @dataclass
 class FlakyConfig(TabletopScriptedConfig):
-    """The scripted tabletop policy, crashing from step `at_step` on tasks whose instruction has `fail_on`."""
+    """The scripted tabletop policy, crashing from step `at_step` on tasks whose instruction has
+    `fail_on` or is in `CRASH_ON`."""
 
     fail_on: str = "\x00never"
     at_step: int = 3
@@ -44,7 +48,8 @@ class FlakyPolicy(TabletopScriptedPolicy):
     config: FlakyConfig
 
     def sample_reasoning(self, obs: Observation, prompt: Prompt, n: int, rng: np.random.Generator) -> list[Reasoning]:
-        if self.config.fail_on in obs.instruction and obs.step >= self.config.at_step:
+        crash = self.config.fail_on in obs.instruction or obs.instruction in CRASH_ON
+        if crash and obs.step >= self.config.at_step:
             raise RuntimeError("simulated model crash")
         return super().sample_reasoning(obs, prompt, n, rng)
 
@@ -56,9 +61,13 @@ def _plan(tmp_path, *sets, episodes=2):
 def test_error_episodes_are_recorded_with_traceback_and_the_run_goes_on(tmp_path):
     env_tasks = EpisodeWorker(_plan(tmp_path).arms).tasks("etts")
     bad = env_tasks[1][1]
-    plan = _plan(tmp_path, f"policy.fail_on='{bad.instruction}'")
+    plan = _plan(tmp_path)
+    CRASH_ON.add(bad.instruction)
     with ResultsStore(tmp_path / "results.sqlite") as store:
-        run_local(plan, store, progress=False)
+        try:
+            run_local(plan, store, progress=False)
+        finally:
+            CRASH_ON.clear()
         eps = store.episodes()
         errors = [e for e in eps if e["status"] == "error"]
         assert len(eps) == 8 and {e["task"] for e in errors} == {bad.name} and len(errors) == 2
@@ -66,8 +75,7 @@ def test_error_episodes_are_recorded_with_traceback_and_the_run_goes_on(tmp_path
         assert all(e["error"] is None and e["steps"] > 3 for e in eps if e["status"] == "ok")
         # resume keeps failures; --retry-errors reruns exactly those
         assert run_local(plan, store, resume=True, progress=False) == []
-        fixed = _plan(tmp_path)
-        rerun = run_local(fixed, store, resume=True, retry_errors=True, progress=False)
+        rerun = run_local(plan, store, resume=True, retry_errors=True, progress=False)
         assert sorted((r.key.task, r.key.episode) for r in rerun) == [(bad.name, 0), (bad.name, 1)]
         assert all(e["status"] == "ok" for e in store.episodes()) and len(store.episodes()) == 8
 
@@ -218,3 +226,41 @@ def test_progress_line_shows_running_success_per_arm():
     for arm, ok in (("etts", True), ("base", False), ("etts", False)):
         p.update(EpisodeResult(EpisodeKey(arm, "t", 0, 1), ok, 5, "ok", 0.1, {}))
     assert p.status() == "SR  base 0/1  etts 1/2"
+
+
+def test_a_run_whose_episodes_all_errored_exits_3_and_says_how_many_and_where(tmp_path, capsys):
+    args = ["run", "tabletop", "--out", str(tmp_path), "--episodes", "1", "--no-progress",
+            "--set", "policy.type=test_flaky", "--set", "policy.fail_on=", "--set", "policy.at_step=0"]
+    assert main(args) == 3
+    err = capsys.readouterr().err
+    assert "etts: 4 of 4 episodes errored (etts 4)" in err and "rerun them with --resume --retry-errors" in err
+    assert f"the Errors section of {tmp_path / 'report.md'}" in err and "(exit code 3)" in err
+    assert "## Errors (4 episodes)" in (tmp_path / "report.md").read_text()
+    assert main([*args, "--resume"]) == 3  # still errored: a resume that runs nothing says so too
+
+
+def test_off_a_terminal_progress_is_plain_lines_after_the_size_of_the_run(tmp_path, capsys):
+    assert main(["run", "tabletop_table", "--out", str(tmp_path), "--episodes", "1", "--no-report",
+                 "--set", "tasks=[tabletop/0, tabletop/1]", "--arms", "base,etts"]) == 0
+    err = capsys.readouterr().err
+    assert "\x1b[" not in err and "\r" not in err  # no cursor codes in a log
+    lines = [ln for ln in err.splitlines() if ln.startswith("etts: ")]
+    assert lines[0] == "etts: tabletop_table: 2 arms × 2 tasks × 1 episode = 4 episodes; 0 already in the store, 4 to run"
+    assert lines[1].startswith("etts: 1/4 episodes (25%), ") and " left, 0 errors | SR  " in lines[1]
+    assert lines[-1].startswith("etts: 4/4 episodes (100%), ")
+
+
+def test_plain_progress_prints_every_interval_with_the_remaining_time():
+    import contextlib
+    import io
+
+    from etts.eval.progress import Progress
+    from etts.eval.store import EpisodeKey, EpisodeResult
+
+    buf = io.StringIO()
+    with contextlib.redirect_stderr(buf), Progress(3, ["a"], plain=True, interval=0.0) as p:
+        for ep in range(3):
+            p.update(EpisodeResult(EpisodeKey("a", "t", ep, 1), ep != 1, 5, "ok" if ep else "error", 0.1, {}))
+    lines = buf.getvalue().splitlines()
+    assert len(lines) == 4 and "1 errors" in lines[0] and " left," in lines[1] and " left," not in lines[2]
+    assert lines[-1].endswith("SR  a 1/3")

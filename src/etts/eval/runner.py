@@ -14,7 +14,7 @@ import sys
 import time
 import traceback
 from collections import Counter
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,7 +23,8 @@ import numpy as np
 from etts.config import to_dict
 from etts.engine.tts_policy import TTSPolicy
 from etts.eval import provenance
-from etts.eval.progress import Progress
+from etts.eval.binding import check_resume, write_config_yaml
+from etts.eval.progress import Progress, size_line
 from etts.eval.records import record_dict
 from etts.eval.spec import RunConfig, RunPlan, episode_seeds
 from etts.eval.store import EpisodeKey, EpisodeResult, ResultsStore
@@ -208,27 +209,42 @@ def plan_jobs(
 
 def start_run(
     plan: RunPlan, store: ResultsStore, tasks: Callable[[str], list[tuple[int, TaskSpec]]],
-    resume: bool, retry_errors: bool = False,
+    resume: bool, retry_errors: bool = False, reset: Collection[str] = (),
 ) -> list[Job]:
-    """Checks the store, records the arms and the plan, and returns the jobs still to run."""
-    recorded = store.finished()
-    if recorded and not resume:
-        raise RuntimeError(
-            f"{store.path} already holds {len(recorded)} episodes; pass --resume to continue it "
-            "or choose another --out"
-        )
-    done = store.finished(include_errors=not retry_errors)
+    """Checks the plan against the store, then records the arms, the plan and `config.yaml`, and
+    returns the jobs still to run.
+
+    Nothing is written before every check passed: the arms' tasks exist, the store holds no
+    episodes unless `resume`, and every arm it holds episodes of was recorded with the same
+    episode config (`etts.eval.binding`). Arms in `reset` lose their episodes first.
+
+    Raises:
+        StoreMismatch: see `etts.eval.binding.check_resume`.
+        KeyError: an arm names a task its env does not have.
+    """
+    for arm in plan.arms:
+        tasks(arm)
+    configs = {arm: to_dict(cfg) for arm, cfg in plan.arms.items()}
+    check = check_resume(store.recorded_configs(), store.episode_counts(), configs, resume, reset, str(store.path))
+    for line in check.warnings:
+        print(f"etts: warning: {line}", file=sys.stderr)
+    for arm in reset:
+        for rel in store.reset_arm(arm):
+            (store.path.parent / rel).unlink(missing_ok=True)
     if changed := provenance.record(store):
         print(f"etts: warning: {store.path} was started under other package versions ({'; '.join(changed)}); "
               "episodes run now may differ from the same episodes run then", file=sys.stderr)
-    for pos, (arm, cfg) in enumerate(plan.arms.items()):
+    for pos, (arm, cfg) in enumerate(configs.items()):
         meta = plan.meta.get(arm)
-        store.save_arm(arm, to_dict(cfg), meta.__dict__ if meta else None, position=plan.positions.get(arm, pos))
+        store.save_arm(arm, cfg, meta.__dict__ if meta else None, position=plan.positions.get(arm, pos))
     store.set_meta("plan", {
         "name": plan.base.name, "arms": list(plan.arms), "baseline": plan.baseline,
         "reference": plan.reference,
     })
-    return plan_jobs(plan, tasks, done)
+    write_config_yaml(plan, store)
+    jobs = plan_jobs(plan, tasks, store.finished(include_errors=not retry_errors))
+    print(size_line(plan, tasks, len(plan_jobs(plan, tasks, set())), len(jobs)), file=sys.stderr, flush=True)
+    return jobs
 
 
 def record_result(store: ResultsStore, res: EpisodeResult) -> None:
@@ -249,11 +265,15 @@ def record_result(store: ResultsStore, res: EpisodeResult) -> None:
 def run_local(
     plan: RunPlan, store: ResultsStore, resume: bool = False, progress: bool = True,
     on_result: Callable[[EpisodeResult], None] | None = None, retry_errors: bool = False,
+    reset: Collection[str] = (),
 ) -> list[EpisodeResult]:
-    """Runs every unfinished episode serially in this process, writing each result as it ends."""
+    """Runs every unfinished episode serially in this process, writing each result as it ends.
+
+    `reset` names arms whose recorded episodes are deleted and run again (`--reset-arm`).
+    """
     worker = EpisodeWorker(plan.arms)
     try:
-        jobs = start_run(plan, store, worker.tasks, resume, retry_errors)
+        jobs = start_run(plan, store, worker.tasks, resume, retry_errors, reset)
         results: list[EpisodeResult] = []
         with Progress(len(jobs), list(plan.arms), enabled=progress) as bar:
             for job in jobs:
