@@ -89,6 +89,23 @@ def test_paper_preset_values():
     s = parse(EttsConfig, {k: v for k, v in raw["strategy"].items() if k != "type"}, "strategy")
     assert (s.interval, s.epsilon, s.threshold, s.action_samples, s.reasoning_samples, s.history) == (10, 0.1, 0.4, 20, 20, 3)
     assert raw["seed"] == 42
+    assert s.epsilon_scope == "batch"  # Algorithm 1: u drawn at every batch
+
+
+def test_a_verifier_history_that_differs_from_k_is_an_error_naming_both_keys(tmp_path):
+    text = BASE + "verifier: {type: vlm, history: 2}\nstrategy: {type: etts, history: 3}\n"
+    with pytest.raises(ConfigError, match=r"verifier\.history \(2\) and strategy\.history \(3\) disagree"):
+        plan(tmp_path, text)
+    same = plan(tmp_path, BASE + "verifier: {type: vlm, history: 3}\nstrategy: {type: etts, history: 3}\n")
+    assert next(iter(same.arms.values())).strategy.history == 3
+    unset = plan(tmp_path, BASE + "verifier: {type: vlm}\nstrategy: {type: etts, history: 3}\n")
+    assert next(iter(unset.arms.values())).verifier.history is None  # K comes from the strategy alone
+    # the baselines keep no history: a component's K does not conflict with them
+    plan(tmp_path, BASE + "verifier: {type: vlm, history: 2}\nstrategy: {type: best_of_n}\n")
+    # an arm's sweep over K reaches the error too, naming the arm
+    with pytest.raises(ConfigError, match=r"arm 'etts'.*verifier\.history \(3\) and strategy\.history \(1\)"):
+        plan(tmp_path, BASE + "verifier: {type: vlm, history: 3}\narms:\n  - {name: etts, include: [strategies/etts.yaml],"
+             " sweep: {strategy.history: [1, 3]}}\n")
 
 
 def test_ablations_only_change_etts_knobs():

@@ -193,3 +193,51 @@ def test_interval_and_base_steps_between_decisions():
     assert flags == [False, False, False, True, False, False, True, False, False, True]
     assert tts.last_record is not None and tts.last_record.mode == "greedy"
     assert policy.resets == 1
+
+
+# χ² critical values at p = 0.001 (df -> value), so a correct rule fails one seed in a thousand
+CHI2_999 = {1: 10.828, 2: 13.816, 3: 16.266, 4: 18.467, 5: 20.515}
+
+
+def _chi2(observed: list[int], probs: list[float]) -> float:
+    n = sum(observed)
+    return sum((o - n * p) ** 2 / (n * p) for o, p in zip(observed, probs, strict=True))
+
+
+def _explore_batches(scope: str, eps: float, m: int, decisions: int) -> list[int]:
+    """Per decision: the batch that explored, or 0 for a fallback (every batch below η)."""
+    tts, *_ = make_tts([0.05], [0.0], advisor=False, seed=7, epsilon=eps, threshold=0.99, action_samples=2,
+                       reasoning_samples=m, epsilon_scope=scope)
+    out = []
+    for t in range(decisions):
+        d = tts.step(make_obs(step=t)).decision
+        assert d.mode in ("explore", "fallback")
+        out.append(d.batches if d.mode == "explore" else 0)
+    return out
+
+
+def test_epsilon_per_batch_frequencies_match_algorithm_1():
+    """`epsilon_scope: batch`: batch k explores with probability (1-ε)^(k-1)·ε; all M rejected: (1-ε)^M."""
+    eps, m, n = 0.2, 4, 3000
+    got = _explore_batches("batch", eps, m, n)
+    probs = [(1 - eps) ** m] + [(1 - eps) ** (k - 1) * eps for k in range(1, m + 1)]
+    observed = [got.count(k) for k in range(m + 1)]
+    assert _chi2(observed, probs) < CHI2_999[m]
+    assert abs(1 - observed[0] / n - (1 - (1 - eps) ** m)) < 0.04  # ≈ 59% of the decisions are random pairs
+
+
+def test_epsilon_per_decision_frequencies():
+    """`epsilon_scope: decision`: one draw per decision, so it explores with probability ε, at batch 1 only."""
+    eps, m, n = 0.2, 4, 3000
+    got = _explore_batches("decision", eps, m, n)
+    assert set(got) <= {0, 1}
+    assert _chi2([got.count(0), got.count(1)], [1 - eps, eps]) < CHI2_999[1]
+
+
+def test_epsilon_scope_decision_keeps_batch_one_identical():
+    """Both scopes draw u at the first batch the same way: an accepting first batch decides alike."""
+    a, *_ = make_tts([0.9], [3.0], advisor=False, seed=3, epsilon=0.3, threshold=0.1, epsilon_scope="batch")
+    b, *_ = make_tts([0.9], [3.0], advisor=False, seed=3, epsilon=0.3, threshold=0.1, epsilon_scope="decision")
+    for t in range(50):
+        da, db = a.step(make_obs(step=t)).decision, b.step(make_obs(step=t)).decision
+        assert (da.mode, da.executed) == (db.mode, db.executed)

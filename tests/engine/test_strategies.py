@@ -62,6 +62,83 @@ def test_majority_vote_tie_keeps_first_sample():
     assert majority_vote(np.array([-1.0, 1.0])) == -1.0
 
 
+def test_majority_vote_on_plus_minus_one_grippers():
+    """LIBERO's gripper: -1 / +1, threshold 0; the vote returns one of the two values."""
+    assert majority_vote(np.array([0.9, 0.2, -0.7]), (-1.0, 1.0)) == 1.0
+    assert majority_vote(np.array([-0.9, -0.2, 0.7]), (-1.0, 1.0)) == -1.0
+
+
+def test_majority_vote_on_unit_interval_grippers():
+    """Bridge / E-CoT grippers in [0, 1]: threshold 0.5 (a sign vote would call both samples closed)."""
+    assert majority_vote(np.array([0.0078, 0.996, 0.02]), (0.0, 1.0)) == 0.0
+    assert majority_vote(np.array([0.996, 0.97, 0.0078]), (0.0, 1.0)) == 1.0
+    assert majority_vote(np.array([0.0078, 0.996]), (0.0, 1.0)) == 0.0  # a tie keeps the first sample's side
+    rng = np.random.default_rng(0)
+    acts = np.concatenate([rng.normal(size=(3, 6)), np.array([[0.1], [0.2], [0.9]])], axis=1)
+    out = gaussian_resample(acts, 5, (-1,), 1e-6, rng, (0.0, 1.0))
+    assert np.all(out[:, -1] == 0.0)
+
+
+class UnitGripperPolicy(RecordingPolicy):
+    """A policy whose action space puts the gripper in [0, 1] (as Bridge E-CoT decodes it)."""
+
+    gripper_range = (0.0, 1.0)
+
+    def sample_actions(self, obs, prompt, reasoning, n, rng):
+        a = super().sample_actions(obs, prompt, reasoning, n, rng)
+        a[:, -1] = np.where(np.arange(n) == 0, 0.0078, 0.996)  # first sample open, the rest closed
+        return a
+
+
+def test_robomonkey_takes_the_gripper_range_from_the_policy():
+    av = FixedActionVerifier([0.0, 1.0, 2.0])
+    cfg = RoboMonkeyConfig(initial_samples=3, resamples=4, interval=1, verify_first_step=True)
+    tts = TTSPolicy(UnitGripperPolicy(), cfg.build(), None, av, None)
+    tts.reset(0)
+    grips = {float(c.pair.action[-1]) for c in tts.step(make_obs()).decision.candidates}
+    assert grips == {1.0}  # 2 of 3 samples above 0.5
+    from etts.engine.strategies import gripper_range_of
+
+    assert gripper_range_of(RecordingPolicy()) == (-1.0, 1.0)  # no range: LIBERO's
+    assert gripper_range_of(UnitGripperPolicy(), (-2.0, 2.0)) == (-2.0, 2.0)  # the config's wins
+
+
+def test_robomonkey_scales_only_actions_one_trace_per_decision():
+    """The published RoboMonkey: one reasoning trace, N̂ actions conditioned on it."""
+    policy = RecordingPolicy()
+    av = FixedActionVerifier([0.0, 3.0, 1.0])
+    cfg = RoboMonkeyConfig(initial_samples=4, resamples=6, interval=1, verify_first_step=True)
+    tts = TTSPolicy(policy, cfg.build(), None, av, None)
+    tts.reset(1)
+    rec = tts.step(make_obs())
+    texts = {c.pair.reasoning.text for c in rec.decision.candidates}
+    assert texts == {"r0"} and len(rec.decision.candidates) == 6
+    assert rec.calls["reasoning_samples"] == 1 and rec.calls["action_samples"] == 4 and rec.calls["policy_calls"] == 2
+    from etts.eval.records import record_dict
+
+    assert len(record_dict(rec)["reasonings"]) == 1  # the store holds the one trace once
+
+
+def test_robomonkey_independent_traces_as_an_option():
+    policy = RecordingPolicy()
+    cfg = RoboMonkeyConfig(initial_samples=3, resamples=20, interval=1, verify_first_step=True, reasoning="independent")
+    tts = TTSPolicy(policy, cfg.build(), None, FixedActionVerifier([0.0]), None)
+    tts.reset(1)
+    rec = tts.step(make_obs())
+    assert rec.calls["reasoning_samples"] == 3 and rec.calls["action_samples"] == 3
+    assert {c.pair.reasoning.text for c in rec.decision.candidates} <= {"r0", "r1", "r2"}
+
+
+def test_robomonkey_gripper_range_config_is_validated():
+    from etts.config import ConfigError, parse_component
+    from etts.engine.strategies import StrategyConfig
+
+    with pytest.raises(ConfigError, match="gripper_range"):
+        parse_component(StrategyConfig, {"type": "robomonkey", "gripper_range": [1.0, 1.0]}, "strategy")
+    with pytest.raises(ConfigError, match="strategy.reasoning must be one of"):
+        parse_component(StrategyConfig, {"type": "robomonkey", "reasoning": "joint"}, "strategy")
+
+
 def test_gaussian_resample_matches_moments():
     rng = np.random.default_rng(0)
     base = rng.normal(size=(50, 7)) * np.array([1, 2, 3, 0.5, 0.1, 1, 0]) + np.arange(7)

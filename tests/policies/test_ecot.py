@@ -98,3 +98,11 @@ def test_statistics_selection():
         _hf.select_stats(NORM_STATS, "libero")
     with pytest.raises(ValueError, match="set unnorm_key"):
         _hf.select_stats({"a": {}, "b": {}}, None)
+
+
+def test_gripper_range_comes_from_the_action_statistics():
+    """The gripper vote's two values: q01/q99 where the stats un-normalise the gripper, else (-1, 1)."""
+    stats = {"q01": [-0.1, -0.2, 0.0], "q99": [0.1, 0.2, 1.0], "mask": [True, True, True]}
+    assert _hf.gripper_range(stats) == (0.0, 1.0)
+    assert _hf.gripper_range({**stats, "mask": [True, True, False]}) == (-1.0, 1.0)  # left normalised
+    assert _hf.gripper_range(None) == (-1.0, 1.0)

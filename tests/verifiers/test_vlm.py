@@ -87,11 +87,11 @@ def test_scores_equal_plain_batch(verifier):
 
 
 def test_textual_prompt_has_history_images_and_visual_prompt(verifier):
-    msg = verifier.prompt(_obs(0), INSTR, _ecot(0), _history(5))
+    msg = verifier.prompt(_obs(0), INSTR, _ecot(0), _history(5)[-2:])  # the strategy passes its last K=2
     text = _text(msg)
     assert text.startswith("You are an expert robot task supervisor.")
     assert f'**Overall Objective:**\n"{INSTR}"' in text
-    assert "**Recent Action History:**" in text and text.count("Historical observation (step") == 2  # last K=2
+    assert "**Recent Action History:**" in text and text.count("Historical observation (step") == 2
     assert "Step 30: Reasoning:" in text and "Step 40: Reasoning:" in text and "Step 20: Reasoning" not in text
     assert _images(msg) == 2 + 1 + 1  # history, current, visual prompt
     plain = Reasoning("TASK: just text", format="text")
@@ -113,7 +113,7 @@ def test_spatial_prompt_for_traces_with_examples(tmp_path):
         {"instruction": "open the drawer", "image": str(ex), "answer": "no"}]}, "verifier")
     v = VLMReasoningVerifier(cfg, backend())
     trace = Reasoning("<depth_3> [[10, 20], [200, 100]]", format="molmoact", fields={"points": [[10, 20], [200, 100]]})
-    msg = v.prompt(_obs(0), INSTR, trace, _history(3))
+    msg = v.prompt(_obs(0), INSTR, trace, _history(1))
     text = _text(msg)
     assert "We draw the robot's reasoning on the image with points and lines." in text
     assert "**Example 1:**\nInstruction: open the drawer\nObservation: " in text and "Answer: no" in text
@@ -174,6 +174,42 @@ def test_feedback_prompt_reward_section():
     assert "4. How can" not in without and "Reward" not in without
     assert without.rstrip().endswith("(Low score indicates potential issues with the current plan)")
     assert _images(adv.prompt(_obs(0), INSTR, pair, 0.4, None)) == 1
+
+
+def test_feedback_prompt_holds_the_history_block():
+    """Algorithm 1's f(H_t, J*, O_t, I): the verifier's history block, and H_t's images, go in."""
+    pair = JointPair(_ecot(0), np.zeros(7), 1, 0)
+    adv = VLMFeedbackAdvisor(VLMAdvisorConfig(), backend())
+    hist = _history(2)
+    msg = adv.prompt(_obs(0), INSTR, pair, 0.3, None, hist)
+    text = _text(msg)
+    block = "**Recent Action History:**\nStep 0: Reasoning: " + _ecot(0).text
+    assert block in text and "Step 10: Reasoning: " + _ecot(1).text in text
+    assert text.index(f"**Overall Objective:**\n{INSTR}\n") < text.index(block) < text.index("**Robot's Current Reasoning:**")
+    assert _images(msg) == 2 + 1 and adv.uses_history and adv.sends_history_images()
+    no_images = VLMFeedbackAdvisor(VLMAdvisorConfig(history_images=False), backend())
+    assert _images(no_images.prompt(_obs(0), INSTR, pair, 0.3, None, hist)) == 1
+    off = VLMFeedbackAdvisor(VLMAdvisorConfig(history=False), backend())
+    msg_off = off.prompt(_obs(0), INSTR, pair, 0.3, None, hist)
+    assert "Recent Action History" not in _text(msg_off) and _images(msg_off) == 1
+    assert _text(msg_off) == _text(adv.prompt(_obs(0), INSTR, pair, 0.3, None, ()))
+
+
+def test_history_images_are_counted_in_the_step_calls():
+    """The step record says how many past pairs and images went to the verifier and the advisor."""
+    from etts.engine.meter import Components, Meter, MeteredCalls
+
+    meter = Meter()
+    v = VLMReasoningVerifier(VLMReasoningVerifierConfig(history_images=False), backend())
+    calls = MeteredCalls(Components(policy=None, reasoning_verifier=v,  # type: ignore[arg-type]
+                                    advisor=VLMFeedbackAdvisor(VLMAdvisorConfig(max_new_tokens=4), backend())), meter)
+    calls.score_reasoning(_obs(0), INSTR, [_ecot(0), _ecot(1)], _history(2))
+    assert meter.calls["history_pairs"] == 4 and meter.calls["history_images"] == 0
+    spatial = Reasoning("<depth_3> [[10, 20], [200, 100]]", format="molmoact", fields={"points": [[10, 20], [200, 100]]})
+    calls.score_reasoning(_obs(0), INSTR, [spatial], _history(2))  # the spatial prompt shows H_t as images
+    assert meter.calls["history_pairs"] == 6 and meter.calls["history_images"] == 2
+    calls.feedback(_obs(0), INSTR, JointPair(_ecot(0), np.zeros(7), 1, 0), 0.2, None, _history(3))
+    assert meter.calls["history_pairs"] == 9 and meter.calls["history_images"] == 5
 
 
 def test_feedback_generation_and_garbage_handling():

@@ -16,8 +16,7 @@ verifier:
   type: vlm
   backend: {type: transformers, model: etts:weights/reasoning_verifier}
   prompt: textual
-  history: 2
-  history_images: false
+  history_images: false  # trained on prompts without past images; K is strategy.history
   visual_prompt: true
   camera: agentview
 advisor:
@@ -26,6 +25,7 @@ advisor:
   max_new_tokens: 64
   temperature: 0.0
   visual_prompt: true
+  history: false  # trained on feedback prompts without the history block (Algorithm 1 has it: `true`)
 action_verifier:
   type: reward_model
   path: etts:weights/action_verifier

@@ -50,7 +50,10 @@ class MeteredCalls:
 
     Counts: `reasoning_samples` and `action_samples` (samples drawn), `policy_calls`,
     `reasoning_verifier` (traces scored), `reasoning_verifier_calls` (invocations),
-    `action_verifier` (batched invocations), `action_verifier_items`, `feedback`.
+    `action_verifier` (batched invocations), `action_verifier_items`, `feedback`; and what of the
+    history buffer H_t went in: `history_pairs` (executed pairs shown, summed over the prompts of
+    the verifier and the advisor) and `history_images` (past observations sent as images, for
+    components that say so through `sends_history_images`).
     """
 
     def __init__(self, components: Components, meter: Meter) -> None:
@@ -95,6 +98,11 @@ class MeteredCalls:
             raise RuntimeError(f"reasoning verifier returned shape {s.shape}, expected ({len(reasonings)},)")
         self.meter.calls["reasoning_verifier"] += len(reasonings)
         self.meter.calls["reasoning_verifier_calls"] += 1
+        if history:
+            sends = getattr(self.c.reasoning_verifier, "sends_history_images", None)
+            self.meter.calls["history_pairs"] += len(history) * len(reasonings)
+            if sends is not None:
+                self.meter.calls["history_images"] += len(history) * sum(bool(sends(r)) for r in reasonings)
         return np.nan_to_num(np.clip(s, 0.0, 1.0), nan=0.0)
 
     def score_actions(
@@ -126,4 +134,9 @@ class MeteredCalls:
         with self.meter.time("feedback"):
             raw = self.c.advisor.feedback(obs, instruction, pair, score, action_score, history)
         self.meter.calls["feedback"] += 1
+        if history and getattr(self.c.advisor, "uses_history", True):
+            self.meter.calls["history_pairs"] += len(history)
+            sends = getattr(self.c.advisor, "sends_history_images", None)
+            if sends is not None and sends():
+                self.meter.calls["history_images"] += len(history)
         return raw if isinstance(raw, str) else ""

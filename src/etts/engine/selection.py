@@ -27,7 +27,8 @@ class BatchVerdict:
 
 
 def judge_batch(
-    select_keys: np.ndarray, accept_score: float, epsilon: float, threshold: float, rng: np.random.Generator
+    select_keys: np.ndarray, accept_score: float, epsilon: float, threshold: float, rng: np.random.Generator,
+    draw: bool = True,
 ) -> BatchVerdict:
     """Applies the paper's rule to one batch.
 
@@ -37,9 +38,11 @@ def judge_batch(
         epsilon: exploration probability ε.
         threshold: acceptance threshold η (strict: accept iff score > η).
         rng: the step's generator (one `random()` draw, plus one `integers()` when exploring).
+        draw: draw u for this batch (Algorithm 1: every batch); False skips exploration (u = ∞,
+            no draw): `epsilon_scope: decision` draws only at a decision's first batch.
     """
     best = int(np.argmax(select_keys))
-    u = float(rng.random())
+    u = float(rng.random()) if draw else float("inf")
     if u <= epsilon:
         return BatchVerdict("explore", int(rng.integers(len(select_keys))), best, u)
     if accept_score > threshold:

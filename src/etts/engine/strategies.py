@@ -115,6 +115,10 @@ class EttsConfig(StrategyConfig):
         action_samples: N, actions sampled per reasoning trace.
         threshold: η; the best pair of a batch is accepted iff its score > η.
         epsilon: ε; probability of executing a uniformly random pair of the batch.
+        epsilon_scope: `batch` draws u ~ U(0, 1) at every batch (Algorithm 1), so a decision whose
+            batches keep being rejected explores with probability 1 - (1 - ε)^M; `decision` draws
+            it once, at the first batch (Section 3.3.3's "at each timestep t"), so a decision
+            explores with probability ε.
         normalizer: maps raw action scores S_a to Ŝ_a.
         feedback: generate feedback for rejected batches and condition the next batch on it.
         joint_scoring: select on S = S_c·Ŝ_a; if false, accept on S_c alone, pick the action by Ŝ_a
@@ -128,6 +132,7 @@ class EttsConfig(StrategyConfig):
     action_samples: int = knob(20, ge=1, doc="N: actions sampled per reasoning trace")
     threshold: float = knob(0.4, doc="η: accept the best pair of a batch iff its score > η")
     epsilon: float = knob(0.1, ge=0.0, le=1.0, doc="ε: exploration probability")
+    epsilon_scope: Literal["batch", "decision"] = "batch"
     normalizer: NormalizerName = "sigmoid"
     feedback: bool = True
     joint_scoring: bool = True
@@ -165,11 +170,12 @@ class EttsStrategy(Strategy):
                         float(s[j]),
                     )
                 )
+            draw = cfg.epsilon_scope == "batch" or i == 1
             if cfg.joint_scoring:
-                verdict = judge_batch(s, float(s.max()), cfg.epsilon, cfg.threshold, rng)
+                verdict = judge_batch(s, float(s.max()), cfg.epsilon, cfg.threshold, rng, draw)
                 key: tuple[float, ...] = (float(s[verdict.best]),)
             else:
-                verdict = judge_batch(s_hat, s_c, cfg.epsilon, cfg.threshold, rng)
+                verdict = judge_batch(s_hat, s_c, cfg.epsilon, cfg.threshold, rng, draw)
                 key = (s_c, float(s_hat[verdict.best]))
             if verdict.kind == "explore":
                 return Decision(offset + verdict.index, tuple(candidates), "explore", i, tuple(feedback))
@@ -242,39 +248,62 @@ class BestOfNStrategy(Strategy):
 @STRATEGIES.register("robomonkey")
 @dataclass
 class RoboMonkeyConfig(StrategyConfig):
-    """RoboMonkey: N̂ samples → Gaussian on the continuous dims, gripper by majority vote → K̂
-    resampled actions → action-verifier argmax.
+    """RoboMonkey: N̂ action samples → Gaussian on the continuous dims, gripper by majority vote →
+    K̂ resampled actions → action-verifier argmax. It scales actions only: one reasoning trace per
+    decision, the N̂ actions all conditioned on it (the paper: "RoboMonkey scales only actions").
 
     Attributes:
         initial_samples: N̂ (2 for E-CoT in the paper).
         resamples: K̂ (10 for E-CoT in the paper).
+        reasoning: `shared` (one trace per decision, as published) or `independent` (N̂
+            independent (trace, action) pairs: the Gaussian then also spans reasoning diversity).
         gripper_dims: action dimensions decided by majority vote (default: the last one).
+        gripper_range: (a, b), the two gripper values; the vote's threshold is their midpoint and
+            it outputs one of them. Null: the policy's `gripper_range` (LIBERO's (-1, 1) when the
+            policy has none).
         jitter: added to the covariance diagonal (N̂ = 2 gives a rank-1 covariance).
     """
 
     initial_samples: int = knob(2, ge=1, doc="N̂ initial policy samples")
     resamples: int = knob(10, ge=1, doc="K̂ actions resampled from the fitted Gaussian")
+    reasoning: Literal["shared", "independent"] = "shared"
     gripper_dims: tuple[int, ...] = (-1,)
+    gripper_range: tuple[float, float] | None = None
     jitter: float = knob(1e-6, ge=0.0, doc="covariance ridge")
+
+    def __post_init__(self) -> None:
+        if self.gripper_range is not None and (len(self.gripper_range) != 2 or self.gripper_range[0] == self.gripper_range[1]):
+            raise ValueError(f"gripper_range: two distinct values (open, closed), got {self.gripper_range}")
 
     def build(self, **context: object) -> Strategy:
         return RoboMonkeyStrategy(self)
 
 
-def majority_vote(values: np.ndarray) -> float:
-    """Majority over gripper values by sign (open ≤ 0 < close); a tie keeps the first sample's
-    side. Returns the mean of the winning side's values."""
-    closed = values > 0
-    n_closed = int(closed.sum())
-    if 2 * n_closed == len(values):
-        side = bool(closed[0])
-    else:
-        side = 2 * n_closed > len(values)
-    return float(values[closed == side].mean())
+DEFAULT_GRIPPER_RANGE = (-1.0, 1.0)
+"""LIBERO's gripper command values (open -1, closed +1): the range a policy without one gets."""
+
+
+def gripper_range_of(policy: object, override: tuple[float, float] | None = None) -> tuple[float, float]:
+    """The two gripper values of a policy's action space: `override`, else the policy's
+    `gripper_range` attribute, else LIBERO's (-1, 1)."""
+    rng = override if override is not None else getattr(policy, "gripper_range", None)
+    lo, hi = rng if rng is not None else DEFAULT_GRIPPER_RANGE
+    return float(lo), float(hi)
+
+
+def majority_vote(values: np.ndarray, gripper_range: tuple[float, float] = DEFAULT_GRIPPER_RANGE) -> float:
+    """Majority over gripper values split at the midpoint of `gripper_range`; returns the winning
+    side's end of the range. A tie keeps the first sample's side."""
+    lo, hi = sorted(gripper_range)
+    high = np.asarray(values, dtype=np.float64) > (lo + hi) / 2
+    n_high = int(high.sum())
+    side = bool(high[0]) if 2 * n_high == len(high) else 2 * n_high > len(high)
+    return hi if side else lo
 
 
 def gaussian_resample(
-    actions: np.ndarray, k: int, gripper_dims: Sequence[int], jitter: float, rng: np.random.Generator
+    actions: np.ndarray, k: int, gripper_dims: Sequence[int], jitter: float, rng: np.random.Generator,
+    gripper_range: tuple[float, float] = DEFAULT_GRIPPER_RANGE,
 ) -> np.ndarray:
     """K̂ actions from a Gaussian fitted to the continuous dims; gripper dims by majority vote."""
     if actions.ndim != 2:
@@ -290,7 +319,7 @@ def gaussian_resample(
         cov = np.atleast_2d(cov) + jitter * np.eye(len(cont))
         out[:, cont] = rng.multivariate_normal(mu, cov, size=k, method="eigh")
     for g in grip:
-        out[:, g] = majority_vote(actions[:, g])
+        out[:, g] = majority_vote(actions[:, g], gripper_range)
     return out.astype(actions.dtype, copy=False)
 
 
@@ -301,9 +330,15 @@ class RoboMonkeyStrategy(Strategy):
     def decide(self, ctx: StepContext) -> Decision:
         cfg = self.config
         prompt = Prompt(ctx.instruction)
-        reasonings = ctx.calls.sample_reasoning(ctx.obs, prompt, cfg.initial_samples, ctx.rng)
-        initial = np.stack([ctx.calls.sample_actions(ctx.obs, prompt, r, 1, ctx.rng)[0] for r in reasonings])
-        resampled = gaussian_resample(initial, cfg.resamples, cfg.gripper_dims, cfg.jitter, ctx.rng)
+        if cfg.reasoning == "shared":
+            trace = ctx.calls.sample_reasoning(ctx.obs, prompt, 1, ctx.rng)[0]
+            reasonings = [trace] * cfg.initial_samples
+            initial = ctx.calls.sample_actions(ctx.obs, prompt, trace, cfg.initial_samples, ctx.rng)
+        else:
+            reasonings = ctx.calls.sample_reasoning(ctx.obs, prompt, cfg.initial_samples, ctx.rng)
+            initial = np.stack([ctx.calls.sample_actions(ctx.obs, prompt, r, 1, ctx.rng)[0] for r in reasonings])
+        grip = gripper_range_of(ctx.calls.c.policy, cfg.gripper_range)
+        resampled = gaussian_resample(initial, cfg.resamples, cfg.gripper_dims, cfg.jitter, ctx.rng, grip)
         s_a = ctx.calls.score_actions(ctx.obs, ctx.instruction, None, resampled)
         assert s_a is not None  # `requires` guarantees an action verifier
         # Each resampled action is attributed to the reasoning of its nearest initial sample.

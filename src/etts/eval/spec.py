@@ -226,6 +226,7 @@ def load_plan(config: str | Path, overrides: list[str] | None = None, episodes: 
                         if key.split(".")[0] not in ("arms", "all_arms", "sweep") and _get_dotted(merged, key) != value:
                             shadowed.setdefault(key, []).append(arm.name)
                 arms[name] = parse(RunConfig, deep_merge(merged, expand_dotted(point.overrides)))
+                check_history_window(arms[name])
                 meta[name] = every[name]
         except ConfigError as e:
             raise ConfigError(f"arm {arm.name!r}: {e}") from None
@@ -245,6 +246,19 @@ def load_plan(config: str | Path, overrides: list[str] | None = None, episodes: 
         base = replace(base, baseline=baseline, reference=reference)
     return RunPlan(base=base, arms=arms, raw=raw, meta=meta, shadowed=shadowed,
                    positions={n: i for i, n in enumerate(names) if n in arms})
+
+
+def check_history_window(cfg: RunConfig) -> None:
+    """K means K: `strategy.history` sets the window; a component's own `history` number that
+    differs from it is a config error naming both keys (no silent cap)."""
+    if not isinstance(cfg.strategy, EttsConfig):
+        return  # the baselines keep no history; a component's K is unused there
+    k = cfg.strategy.history
+    for section in ("verifier", "advisor"):
+        own = getattr(getattr(cfg, section), "history", None)
+        if isinstance(own, int) and not isinstance(own, bool) and own != k:
+            raise ConfigError(f"{section}.history ({own}) and strategy.history ({k}) disagree: the history window K "
+                              f"is set once, by strategy.history; drop {section}.history or set both to the same value")
 
 
 def _check_selection(names: list[str], meta: dict[str, ArmMeta], only: list[str]) -> None:

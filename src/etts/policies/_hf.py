@@ -66,6 +66,18 @@ def decode_action_tokens(
     return np.where(mask, 0.5 * (normalized + 1.0) * (q99 - q01) + q01, normalized)
 
 
+def gripper_range(stats: Mapping[str, Any] | None, dim: int = -1) -> tuple[float, float]:
+    """The two values the gripper dimension decodes to: (q01, q99) where `stats` un-normalises it,
+    else the normalised range (-1, 1) (`decode_action_tokens` leaves masked-out dims normalised)."""
+    if not stats:
+        return (-1.0, 1.0)
+    q01, q99 = np.asarray(stats["q01"], dtype=np.float64), np.asarray(stats["q99"], dtype=np.float64)
+    mask = np.asarray(stats.get("mask", np.ones_like(q01, dtype=bool)), dtype=bool)
+    if mask[dim] and q99[dim] > q01[dim]:
+        return (float(q01[dim]), float(q99[dim]))
+    return (-1.0, 1.0)
+
+
 def select_stats(norm_stats: Mapping[str, Any] | None, unnorm_key: str | None) -> Mapping[str, Any] | None:
     """The `action` statistics for `unnorm_key` (the only key when None), as OpenVLA resolves them."""
     if not norm_stats:

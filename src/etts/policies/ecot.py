@@ -94,6 +94,7 @@ class ECoTPolicy:
         if self.stats is None:
             raise ValueError(f"{config.checkpoint}: no action statistics (norm_stats); set norm_stats_path")
         self.action_dim = len(self.stats["q01"])
+        self.gripper_range = _hf.gripper_range(self.stats)  # the action space's two gripper values
         # reasoning text -> the generated token ids of that trace up to and including "ACTION:"
         self._prefixes: OrderedDict[tuple[str, str], list[int]] = OrderedDict()
 

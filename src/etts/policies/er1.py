@@ -150,6 +150,7 @@ class ER1Policy:
         self.config, self.model, self.processor = config, model, processor
         self.tokenizer = _hf.tokenizer_of(processor)
         self.executor = PointExecutor(config)
+        self.gripper_range = (config.gripper_open, config.gripper_close)
 
     def reset(self) -> None:
         pass

@@ -92,6 +92,12 @@ Provide concise, actionable feedback in 2-3 sentences. Be constructive and speci
 
 {reward_section}"""
 
+# Ours: where the history block goes in the feedback prompt (Algorithm 1 gives the advisor H_t;
+# the paper's feedback template has no slot for it): right after the objective.
+FEEDBACK_OBJECTIVE_END = """**Overall Objective:**
+{instruction}
+"""
+
 FEEDBACK_REWARD_QUESTION = "4. How can the action quality (reward) be improved?"
 
 # Ours: the paper's template names `{reward_section}` without giving its text.

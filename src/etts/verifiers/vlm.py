@@ -59,6 +59,16 @@ def build_user_message(text: str, images: Sequence[np.ndarray]) -> Message:
     return Message("user", tuple(parts))
 
 
+def history_block(history: Sequence[HistoryEntry], max_chars: int) -> str:
+    """The `{history_context}` text: each executed pair of H_t, oldest first ("" when empty)."""
+    if not history:
+        return ""
+    return "**Recent Action History:**\n" + "".join(
+        f"Step {h.step}: Reasoning: {P.sanitize(h.pair.reasoning.text)[:max_chars]}\nAction: {format_action(h.pair.action)}\n"
+        for h in history
+    )
+
+
 class _Recorder:
     def __init__(self, size: int = 1000) -> None:
         self.records: deque[dict[str, Any]] = deque(maxlen=size)
@@ -77,6 +87,17 @@ class VLMReasoningVerifier(_Recorder):
         self.config = config
         self.backend = backend
         self._examples = [(ex, _load_image(ex.image)) for ex in config.examples]
+
+    def style(self, reasoning: Reasoning) -> str:
+        """`spatial` or `textual`: the prompt used for `reasoning` (`auto` picks by its format)."""
+        if self.config.prompt != "auto":
+            return self.config.prompt
+        return "spatial" if reasoning.format in SPATIAL_FORMATS else "textual"
+
+    def sends_history_images(self, reasoning: Reasoning) -> bool:
+        """Whether the prompt for `reasoning` shows past observations as images (the textual
+        prompt's `history_images` knob; the spatial prompt always does)."""
+        return self.style(reasoning) == "spatial" or self.config.history_images
 
     def _image(self, obs: Observation) -> np.ndarray:
         cam = self.config.camera
@@ -99,12 +120,7 @@ class VLMReasoningVerifier(_Recorder):
         else:
             desc = f"**Current Observation:**\n{P.IMAGE}"
         images.append(self._image(obs))
-        ctx = ""
-        if history:
-            ctx = "**Recent Action History:**\n" + "".join(
-                f"Step {h.step}: Reasoning: {self._text(h.pair.reasoning)}\nAction: {format_action(h.pair.action)}\n"
-                for h in history
-            )
+        ctx = history_block(history, self.config.max_reasoning_chars)
         body = self._text(reasoning)
         drawn = self._drawn(obs, reasoning)
         if drawn is not None:
@@ -143,11 +159,7 @@ class VLMReasoningVerifier(_Recorder):
 
     def prompt(self, obs: Observation, instruction: str, reasoning: Reasoning, history: Sequence[HistoryEntry]) -> Message:
         """The user message asking about `reasoning` (prompt style per `config.prompt`)."""
-        style = self.config.prompt
-        if style == "auto":
-            style = "spatial" if reasoning.format in SPATIAL_FORMATS else "textual"
-        history = list(history)[-self.config.history :] if self.config.history else []
-        build = self.spatial if style == "spatial" else self.textual
+        build = self.spatial if self.style(reasoning) == "spatial" else self.textual
         return build(obs, instruction, reasoning, history)
 
     def score(
@@ -187,9 +199,27 @@ class VLMFeedbackAdvisor(_Recorder):
         self.backend = backend
         self._calls = 0
 
-    def prompt(self, obs: Observation, instruction: str, pair: JointPair, score: float, action_score: float | None) -> Message:
-        """The feedback request for the rejected best pair."""
+    @property
+    def uses_history(self) -> bool:
+        """Whether the prompt shows H_t (`config.history`)."""
+        return self.config.history
+
+    def sends_history_images(self) -> bool:
+        """Whether past observations go to the backend as images."""
+        return self.config.history and self.config.history_images
+
+    def prompt(
+        self, obs: Observation, instruction: str, pair: JointPair, score: float, action_score: float | None,
+        history: Sequence[HistoryEntry] = (),
+    ) -> Message:
+        """The feedback request for the rejected best pair: f(H_t, J*, O_t, I) of Algorithm 1.
+
+        With `config.history`, the history block of the verifier's prompt (the executed pairs of
+        H_t) follows the objective, and with `history_images` their observations precede the
+        current one, oldest first.
+        """
         reward = action_score is not None and np.isfinite(action_score)
+        history = list(history) if self.config.history else []
         text = P.FEEDBACK_PROMPT.format(
             reward_question=P.FEEDBACK_REWARD_QUESTION if reward else "",
             instruction=instruction,
@@ -201,10 +231,15 @@ class VLMFeedbackAdvisor(_Recorder):
                 else ""
             ),
         ).rstrip()
+        if history:
+            text = text.replace(P.FEEDBACK_OBJECTIVE_END.format(instruction=instruction),
+                                P.FEEDBACK_OBJECTIVE_END.format(instruction=instruction)
+                                + history_block(history, self.config.max_reasoning_chars), 1)
         image = np.asarray(obs.image)
         if self.config.visual_prompt and has_visual_prompt(pair.reasoning.fields):
             image = draw_visual_prompt(image, pair.reasoning.fields)
-        return Message("user", (image, text))
+        past = [np.asarray(h.observation.image) for h in history] if self.sends_history_images() else []
+        return Message("user", (*past, image, text))
 
     def feedback(
         self,
@@ -216,7 +251,7 @@ class VLMFeedbackAdvisor(_Recorder):
         history: Sequence[HistoryEntry],
     ) -> str:
         """Raw generated feedback ("" on an engine failure when `on_error: fail`)."""
-        conv = [self.prompt(obs, instruction, pair, score, action_score)]
+        conv = [self.prompt(obs, instruction, pair, score, action_score, history)]
         seed = self.config.seed + self._calls
         self._calls += 1
         try:
@@ -239,8 +274,11 @@ class VLMReasoningVerifierConfig(ReasoningVerifierConfig):
     Attributes:
         backend: the engine, `{type: transformers|vllm|openai, ...}`.
         prompt: `auto` picks the spatial prompt for MolmoAct traces, the textual one otherwise.
-        history: at most this many executed pairs (the strategy's window K also applies).
-        history_images: include the historical observations as images.
+        history: null (default): the strategy's window K, every entry it passes. A number must
+            equal the strategy's K (`strategy.history`); a different one is a config error, so
+            that one place sets K.
+        history_images: include the historical observations as images (the textual prompt;
+            the spatial prompt always shows them, the history being images with traces drawn).
         visual_prompt: draw the trace's boxes/points on the observation.
         camera: which `Observation.images` entry to show (empty: the primary camera).
         examples: few-shot examples of the spatial prompt (omitted when empty).
@@ -250,7 +288,7 @@ class VLMReasoningVerifierConfig(ReasoningVerifierConfig):
 
     backend: VLMBackendConfig = field(default_factory=TransformersBackendConfig)
     prompt: Literal["auto", "textual", "spatial"] = "auto"
-    history: int = knob(4, ge=0, doc="max executed pairs shown to the verifier")
+    history: int | None = knob(None, ge=0, doc="K, when set: must equal strategy.history")
     history_images: bool = True
     visual_prompt: bool = True
     camera: str = ""
@@ -273,6 +311,9 @@ class VLMAdvisorConfig(AdvisorConfig):
         temperature: 0 for greedy decoding.
         seed: base seed of sampled feedback (incremented per call).
         visual_prompt: draw the rejected trace's boxes/points on the observation.
+        history: put the history block (H_t's executed pairs, as in the verifier's prompt) into
+            the feedback prompt (Algorithm 1's f(H_t, J*, O_t, I)).
+        history_images: also send H_t's observations as images, before the current one.
         max_reasoning_chars: traces are cut to this length.
         on_error: `raise` engine errors or return "" (no feedback) and record it.
     """
@@ -282,6 +323,8 @@ class VLMAdvisorConfig(AdvisorConfig):
     temperature: float = knob(0.0, ge=0)
     seed: int = 0
     visual_prompt: bool = True
+    history: bool = True
+    history_images: bool = True
     max_reasoning_chars: int = knob(4000, ge=1)
     on_error: Literal["raise", "fail"] = "raise"
 
