@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench serve": ("etts.serve.bench:main", "served vs in-process latency per call (JSON last line)"),
     "reasoning parse": ("etts.reasoning.cli:parse_main", "parse raw VLA reasoning output to JSON fields"),
     "train action-verifier": ("etts.train.action_verifier:main", "train the reward-model action verifier (graded BT)"),
+    "train calibrate-action-verifier": ("etts.train.calibration:main", "fit the action verifier's calibrated Ŝ_a on held-out pairs"),
     "train policy": ("etts.train.policy:main", "BC-train the embedded reasoning VLA on LIBERO demos (resumable)"),
     "train reasoning-verifier": ("etts.train.reasoning_verifier:main", "train the tiny VLM reasoning verifier (yes/no CE)"),
     "train feedback": ("etts.train.feedback:main", "train the tiny VLM feedback advisor (critique LM)"),

@@ -7,6 +7,7 @@ from collections import Counter, defaultdict
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -118,6 +119,10 @@ class MeteredCalls:
         self.meter.calls["action_verifier"] += 1
         self.meter.calls["action_verifier_items"] += len(actions)
         return np.nan_to_num(s, nan=-np.inf)
+
+    def calibration(self) -> Any:
+        """The action verifier's fitted Ŝ_a calibration (`etts.engine.scoring.Calibration`), if any."""
+        return getattr(self.c.action_verifier, "calibration", None)
 
     def feedback(
         self,

@@ -1,10 +1,66 @@
-"""Action-score normalisers and the joint score S = S_c · Ŝ_a."""
+"""Action-score normalisers and the joint score S = S_c · Ŝ_a.
+
+The paper normalises the raw reward S_a to Ŝ_a without saying how. `sigmoid` reads the raw
+score as a logit (right only for a reward head whose scale happens to be calibrated), `minmax`
+and `rank` are relative to the batch (its best action gets 1, so η then thresholds S_c alone),
+`softmax` sums to 1 over the batch, and `calibrated` is σ(a·S_a + b) with (a, b) fitted on
+held-out preference data (`etts train calibrate-action-verifier`), saved as `calibration.json`
+next to the action verifier's weights: an absolute probability that the action is good.
+"""
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
+
+CALIBRATION_FILE = "calibration.json"
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Ŝ_a = σ(scale · S_a + bias), fitted on held-out data.
+
+    Attributes:
+        scale: a (1 / temperature).
+        bias: b.
+        method: `platt` (logistic fit to "this action is good" labels) or `temperature` (a from
+            the pairwise Bradley-Terry likelihood, b so that the median policy sample maps to 0.5).
+        info: how it was fitted (data, label threshold, held-out metrics, the command).
+    """
+
+    scale: float
+    bias: float
+    method: str = "platt"
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return sigmoid(self.scale * np.asarray(x, dtype=np.float64) + self.bias)
+
+    def save(self, folder: str | Path) -> Path:
+        """Writes `folder/calibration.json`; returns its path."""
+        path = Path(folder) / CALIBRATION_FILE if Path(folder).suffix != ".json" else Path(folder)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(asdict(self), indent=2) + "\n")
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> Calibration:
+        """Reads a `calibration.json` (or the one in folder `path`)."""
+        p = Path(path)
+        p = p / CALIBRATION_FILE if p.is_dir() else p
+        d = json.loads(p.read_text())
+        return cls(float(d["scale"]), float(d["bias"]), str(d.get("method", "platt")), dict(d.get("info", {})))
+
+    @classmethod
+    def find(cls, folder: str | Path) -> Calibration | None:
+        """The calibration saved in `folder`, or None."""
+        p = Path(folder) / CALIBRATION_FILE
+        return cls.load(p) if p.is_file() else None
 
 Normalizer = Callable[[np.ndarray], np.ndarray]
 
@@ -55,14 +111,25 @@ def rank(x: np.ndarray) -> np.ndarray:
 
 
 NORMALIZERS: dict[str, Normalizer] = {"sigmoid": sigmoid, "softmax": softmax, "minmax": minmax, "rank": rank}
+ALLOWED = (*NORMALIZERS, "calibrated")
 
 
-def normalize(name: str, scores: np.ndarray) -> np.ndarray:
-    """Applies the named normaliser; unknown names list the allowed ones."""
+class MissingCalibrationError(ValueError):
+    """`normalizer: calibrated` with an action verifier that has no fitted calibration."""
+
+
+def normalize(name: str, scores: np.ndarray, calibration: Calibration | None = None) -> np.ndarray:
+    """Applies the named normaliser (`calibrated` needs `calibration`); unknown names list the allowed ones."""
+    if name == "calibrated":
+        if calibration is None:
+            raise MissingCalibrationError(
+                "normalizer 'calibrated' needs an action verifier with a calibration.json next to its weights "
+                "(fit one with `etts train calibrate-action-verifier --model DIR --data PAIRS.npz`)")
+        return calibration(scores)
     try:
         fn = NORMALIZERS[name]
     except KeyError:
-        raise ValueError(f"unknown normalizer {name!r} (allowed: {', '.join(NORMALIZERS)})") from None
+        raise ValueError(f"unknown normalizer {name!r} (allowed: {', '.join(ALLOWED)})") from None
     return fn(scores)
 
 

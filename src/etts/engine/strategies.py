@@ -20,7 +20,7 @@ from etts.engine.selection import argmax_lexicographic, clean_feedback, judge_ba
 from etts.registry import STRATEGIES
 from etts.types import Candidate, Decision, FeedbackRecord, HistoryEntry, JointPair, Observation, Prompt
 
-NormalizerName = Literal["sigmoid", "softmax", "minmax", "rank"]
+NormalizerName = Literal["sigmoid", "softmax", "minmax", "rank", "calibrated"]
 
 
 @dataclass
@@ -119,7 +119,9 @@ class EttsConfig(StrategyConfig):
             batches keep being rejected explores with probability 1 - (1 - ε)^M; `decision` draws
             it once, at the first batch (Section 3.3.3's "at each timestep t"), so a decision
             explores with probability ε.
-        normalizer: maps raw action scores S_a to Ŝ_a.
+        normalizer: maps raw action scores S_a to Ŝ_a (the paper does not say how; see
+            `etts.engine.scoring`): `sigmoid`, `softmax`, `minmax`, `rank`, or `calibrated` (the
+            action verifier's fitted calibration).
         feedback: generate feedback for rejected batches and condition the next batch on it.
         joint_scoring: select on S = S_c·Ŝ_a; if false, accept on S_c alone, pick the action by Ŝ_a
             and fall back to the best reasoning by S_c first, then Ŝ_a.
@@ -157,7 +159,7 @@ class EttsStrategy(Strategy):
             actions = calls.sample_actions(obs, prompt, reasoning, cfg.action_samples, rng)
             s_c = float(calls.score_reasoning(obs, instr, [reasoning], ctx.history)[0])
             s_a = calls.score_actions(obs, instr, reasoning, actions)
-            s_hat = normalize(cfg.normalizer, s_a) if s_a is not None else np.ones(len(actions))
+            s_hat = normalize(cfg.normalizer, s_a, calls.calibration()) if s_a is not None else np.ones(len(actions))
             s = joint_scores(s_c, s_hat)
             offset = len(candidates)
             for j in range(len(actions)):
@@ -227,7 +229,7 @@ class BestOfNStrategy(Strategy):
         actions = np.stack([ctx.calls.sample_actions(ctx.obs, prompt, r, 1, ctx.rng)[0] for r in reasonings])
         s_c = ctx.calls.score_reasoning(ctx.obs, ctx.instruction, reasonings, ())
         s_a = ctx.calls.score_actions(ctx.obs, ctx.instruction, None, actions) if cfg.score == "joint" else None
-        s_hat = normalize(cfg.normalizer, s_a) if s_a is not None else None
+        s_hat = normalize(cfg.normalizer, s_a, ctx.calls.calibration()) if s_a is not None else None
         scores = s_c * s_hat if s_hat is not None else s_c
         cands = tuple(
             Candidate(

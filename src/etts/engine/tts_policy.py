@@ -47,6 +47,12 @@ class TTSPolicy:
                 raise MissingComponentError(
                     f"strategy '{strategy.name}' needs a {name.replace('_', ' ')}; configure `{name}:`"
                 )
+        if (getattr(strategy.config, "normalizer", None) == "calibrated" and action_verifier is not None
+                and getattr(action_verifier, "calibration", None) is None):
+            raise MissingComponentError(
+                f"strategy '{strategy.name}' has normalizer: calibrated but its action verifier has no calibration; "
+                "fit one with `etts train calibrate-action-verifier --model DIR --data PAIRS.npz` (it writes "
+                "DIR/calibration.json) or choose another normalizer")
         self.strategy = strategy
         self.seed = seed
         self.history = HistoryBuffer(strategy.config.history)

@@ -17,6 +17,7 @@ from typing import Any, Literal
 import numpy as np
 
 from etts.config import knob
+from etts.engine.scoring import Calibration
 from etts.registry import ACTION_VERIFIERS
 from etts.types import Observation, Reasoning
 from etts.verifiers.base import ActionVerifierConfig
@@ -67,11 +68,15 @@ class ActionBins:
 
 
 class RewardModelVerifier:
-    """ActionVerifier over a trained `RewardNet` checkpoint (raw, unbounded scores)."""
+    """ActionVerifier over a trained `RewardNet` checkpoint (raw, unbounded scores).
 
-    def __init__(self, net: Any, use_reasoning: bool) -> None:
+    `calibration` is the fitted Ŝ_a map saved next to the weights (`calibration.json`), or None.
+    """
+
+    def __init__(self, net: Any, use_reasoning: bool, calibration: Calibration | None = None) -> None:
         self.net = net
         self.use_reasoning = use_reasoning
+        self.calibration = calibration
 
     def score(self, obs: Observation, instruction: str, reasoning: Reasoning | None, actions: np.ndarray) -> np.ndarray:
         """One raw score per action, in one batched (prefix-cached) call."""
@@ -91,6 +96,8 @@ class RewardModelConfig(ActionVerifierConfig):
         use_reasoning: also show the reasoning trace (the paper's V_a(o, I, a) does not).
         prefix_cache: encode the shared observation/instruction prefix once per call.
         max_batch: actions per forward pass.
+        calibration: a `calibration.json` for `normalizer: calibrated`; empty: the one in `path`
+            when present (`etts train calibrate-action-verifier` writes it).
     """
 
     path: str = "runs/action_verifier"
@@ -99,13 +106,16 @@ class RewardModelConfig(ActionVerifierConfig):
     use_reasoning: bool = False
     prefix_cache: bool = True
     max_batch: int = knob(64, ge=1)
+    calibration: str = ""
 
     def build(self, **context: Any) -> RewardModelVerifier:
         try:
             from etts.verifiers.reward_net import RewardNet
         except ImportError as e:  # pragma: no cover - CI installs the extra
             raise ImportError(f"the reward-model action verifier needs `pip install 'etts[hf]'` ({e})") from e
-        net = RewardNet.load(resolve(self.path), device=self.device, dtype=self.dtype)
+        root = resolve(self.path)
+        net = RewardNet.load(root, device=self.device, dtype=self.dtype)
         net.backend.prefix_cache = self.prefix_cache
         net.backend.max_batch = self.max_batch
-        return RewardModelVerifier(net, self.use_reasoning)
+        cal = Calibration.load(resolve(self.calibration)) if self.calibration else Calibration.find(root)
+        return RewardModelVerifier(net, self.use_reasoning, cal)
