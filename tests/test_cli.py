@@ -27,6 +27,41 @@ def test_run_all_strategies_prints_table_and_writes_store(tmp_path, capsys):
     assert (out / "config.yaml").is_file() and (out / "summary.md").is_file()
 
 
+def test_repeats_run_every_arm_with_the_same_three_seeds_and_report_mean_sd(tmp_path, capsys):
+    import json
+
+    from etts.eval.spec import repeat_seed
+
+    out = tmp_path / "rep"
+    rc = main(["run", "tabletop", "--out", str(out), "--episodes", "2", "--repeats", "3", "--no-progress",
+               "--set", "tasks=[tabletop/0]", "--set", "arms=[{name: base, include: [strategies/base.yaml]}, "
+               "{name: etts, include: [strategies/etts.yaml]}]"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    con = sqlite3.connect(out / "results.sqlite")
+    seeds = {arm: sorted({s for (s,) in con.execute("SELECT DISTINCT seed FROM episodes WHERE arm=?", (arm,))})
+             for arm in ("base", "etts")}
+    assert seeds["base"] == seeds["etts"] == sorted([42, repeat_seed(42, 1), repeat_seed(42, 2)])
+    assert con.execute("SELECT COUNT(*) FROM episodes").fetchone()[0] == 2 * 3 * 2
+    assert "SR mean ± s.d. (repeats)" in text and "(3) |" in text
+    summary = json.loads((out / "summary.json").read_text())
+    assert all(len(s["repeat_sr"]) == 3 for s in summary)
+    assert "SR mean ± s.d. (repeats)" in (out / "report.md").read_text()
+
+
+def test_run_summary_shows_the_share_of_decisions_per_mode(tmp_path, capsys):
+    """accept / explore / fallback shares of the verified decisions, counted from the store."""
+    out = tmp_path / "modes"
+    assert main(["run", "tabletop", "--out", str(out), "--episodes", "1", "--no-progress", "--no-report",
+                 "--set", "tasks=[tabletop/0]"]) == 0
+    text = capsys.readouterr().out
+    con = sqlite3.connect(out / "results.sqlite")
+    counts = dict(con.execute("SELECT mode, COUNT(*) FROM decisions WHERE is_decision=1 GROUP BY mode").fetchall())
+    n = sum(counts.values())
+    cell = " / ".join(f"{100 * counts.get(m, 0) / n:.0f}" for m in ("greedy", "explore", "fallback"))
+    assert "accept / explore / fallback (%)" in text and f"| {cell} |" in text
+
+
 def test_run_refuses_to_mix_into_existing_store_without_resume(tmp_path, capsys):
     args = ["run", "tabletop", "--out", str(tmp_path), "--episodes", "1", "--set", "tasks=[tabletop/1]",
             "--no-progress"]

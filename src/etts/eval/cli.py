@@ -57,6 +57,8 @@ def run_main(argv: list[str]) -> int:
     _plan_args(p)
     p.add_argument("--out", help="output directory (default runs/<name>)")
     p.add_argument("--episodes", type=int, help="episodes per task (overrides the config)")
+    p.add_argument("--repeats", type=int, default=None, metavar="R",
+                   help="run every episode with R seeds derived from the config seed (the same for every arm)")
     p.add_argument("--runner", choices=["local", "ray"], default="local")
     p.add_argument("--workers", type=int, default=None, help="parallel workers (ray runner; default: CPUs)")
     p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
@@ -71,6 +73,7 @@ def run_main(argv: list[str]) -> int:
     from etts.eval.spec import load_plan, resolved_dict
 
     overrides = list(args.overrides) + ([f"videos={args.videos}"] if args.videos is not None else [])
+    overrides += [f"repeats={args.repeats}"] if args.repeats is not None else []
     try:
         plan = load_plan(args.config, overrides, episodes=args.episodes, out=args.out, only=args.arms)
     except (ConfigError, RegistryError) as e:

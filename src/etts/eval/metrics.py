@@ -50,6 +50,9 @@ class ArmSummary:
     `per_task` maps task -> [successes, ok episodes]; `rel_sr_gain` and `rel_latency_increase`
     are fractions relative to `baseline` (None for the baseline itself or when undefined);
     `paired` compares the arm with `baseline` episode by episode (`etts.eval.paired`).
+    `modes` counts the verified decisions by how the executed pair was chosen (`greedy` =
+    accepted above η, `explore`, `fallback`); `repeat_sr` is the success rate of each repeat
+    (episodes grouped by their master seed), in seed order of first appearance.
     """
 
     arm: str
@@ -79,6 +82,25 @@ class ArmSummary:
     rel_sr_gain: float | None = None
     rel_latency_increase: float | None = None
     paired: Paired | None = None
+    modes: dict[str, int] = field(default_factory=dict)
+    repeat_sr: list[float] = field(default_factory=list)
+
+    @property
+    def repeats(self) -> int:
+        return len(self.repeat_sr)
+
+    def repeat_mean_sd(self) -> tuple[float, float]:
+        """Mean and sample standard deviation of the per-repeat success rates (s.d. NaN for R = 1)."""
+        x = np.asarray(self.repeat_sr, dtype=float)
+        if not x.size:
+            return float("nan"), float("nan")
+        return float(x.mean()), float(x.std(ddof=1)) if x.size > 1 else float("nan")
+
+    def mode_shares(self) -> dict[str, float]:
+        """Share of the verified decisions per mode: accept (greedy), explore, fallback."""
+        n = sum(self.modes.values())
+        return {m: (self.modes.get(k, 0) / n if n else float("nan"))
+                for m, k in (("accept", "greedy"), ("explore", "explore"), ("fallback", "fallback"))}
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -105,6 +127,9 @@ def summarize(
     for e in ok:
         per_task[e["task"]][0] += int(e["success"])
         per_task[e["task"]][1] += 1
+    seeds: dict[int, list[int]] = {}
+    for e in ok:
+        seeds.setdefault(int(e.get("seed", 0)), []).append(int(e["success"]))
     dec = [s for s in steps if s[0]]
     scope = "decision" if dec else "all steps"
     used = dec or steps
@@ -139,6 +164,7 @@ def summarize(
         model_calls_per_decision=sum(calls[k] for k in MODEL_CALLS) / n,
         component_ms={k: 1e3 * comp[k] / n for k in COMPONENTS},
         per_task={k: list(v) for k, v in sorted(per_task.items())},
+        repeat_sr=[sum(v) / len(v) for v in seeds.values()],
     )
 
 
@@ -173,11 +199,34 @@ def summarize_store(store: Any, arms: list[str] | None = None, baseline: str | N
         meta = recorded.get(arm, {})
         s = summarize(arm, [e for e in eps if e["arm"] == arm], store.step_stats(arm), meta.get("group", "method"))
         s.sweep, s.family = dict(meta.get("sweep", {})), meta.get("family", arm)
+        s.modes = mode_counts(store, arm)
         out.append(s)
     plan = store.get_meta("plan", {}) or {}
     add_relative(out, baseline if baseline is not None else plan.get("baseline"))
     add_paired(out, eps)
     return out
+
+
+def mode_counts(store: Any, arm: str) -> dict[str, int]:
+    """Verified decisions of `arm` per selection mode, from the store's decision rows."""
+    q = "SELECT mode, COUNT(*) FROM decisions WHERE arm=? AND is_decision=1 GROUP BY mode"
+    return {str(m): int(n) for m, n in store.conn.execute(q, (arm,))}
+
+
+def mode_cell(s: ArmSummary) -> str:
+    """`accept / explore / fallback` shares in %, or – for arms without verified decisions."""
+    sh = s.mode_shares()
+    if not s.modes or not any(s.modes.get(k) for k in ("greedy", "explore", "fallback")):
+        return "–"
+    return " / ".join(f"{100 * sh[k]:.0f}" for k in ("accept", "explore", "fallback"))
+
+
+def repeat_cell(s: ArmSummary) -> str:
+    """`mean ± s.d. (R)` of the per-repeat SR in %."""
+    mean, sd = s.repeat_mean_sd()
+    if not math.isfinite(mean):
+        return "–"
+    return f"{100 * mean:.1f} ± {100 * sd:.1f} ({s.repeats})" if math.isfinite(sd) else f"{100 * mean:.1f} (1)"
 
 
 def _pct(x: float | None, signed: bool = False) -> str:
@@ -192,23 +241,28 @@ def format_table(summaries: list[ArmSummary]) -> str:
     base = next((s.baseline for s in summaries if s.baseline), None)
     rel = f"vs {base}: SR / latency" if base else "relative SR / latency"
     paired = f"paired vs {base}: won / lost (McNemar p)" if base else "paired"
-    head = (f"| arm | success | SR | 95% CI | mean steps | decision ms (mean / p50 / p95) | step ms | "
-            f"samples/decision (R / A) | calls/decision | {rel} | {paired} | errors |")
-    lines = [head, "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    reps = any(s.repeats > 1 for s in summaries)
+    rep_head = " SR mean ± s.d. (repeats) |" if reps else ""
+    head = (f"| arm | success | SR | 95% CI |{rep_head} mean steps | decision ms (mean / p50 / p95) | step ms | "
+            f"samples/decision (R / A) | calls/decision | accept / explore / fallback (%) | {rel} | {paired} | errors |")
+    lines = [head, "|---|---|---|---|" + ("---|" if reps else "") + "---|---|---|---|---|---|---|---|---|"]
     for s in summaries:
         star = "*" if s.latency_scope != "decision" else ""
         lines.append(
             f"| {s.arm} | {s.successes}/{s.episodes} | {_pct(s.success_rate)} | "
-            f"[{100 * s.ci[0]:.1f}, {100 * s.ci[1]:.1f}] | {s.mean_steps:.1f} | "
+            f"[{100 * s.ci[0]:.1f}, {100 * s.ci[1]:.1f}] | " + (f"{repeat_cell(s)} | " if reps else "")
+            + f"{s.mean_steps:.1f} | "
             f"{1e3 * s.decision_latency_mean:.2f} / {1e3 * s.decision_latency_p50:.2f} / "
             f"{1e3 * s.decision_latency_p95:.2f}{star} | {1e3 * s.step_latency_mean:.2f} | "
             f"{s.reasoning_samples_per_decision:.1f} / {s.samples_per_decision:.1f} | "
-            f"{s.model_calls_per_decision:.1f} | "
+            f"{s.model_calls_per_decision:.1f} | {mode_cell(s)} | "
             f"{_pct(s.rel_sr_gain, True)} / {_pct(s.rel_latency_increase, True)} | "
             f"{s.paired.cell() if s.paired else '–'} | {s.errors} |"
         )
     if any(s.latency_scope != "decision" for s in summaries):
         lines.append("\n\\* no verified decision steps: latency and per-decision counts over all steps.")
+    if reps:
+        lines.append("\nSR and 95% CI pool every repeat's episodes (Wilson); mean ± s.d. is over the repeats' SRs.")
     return "\n".join(lines)
 
 

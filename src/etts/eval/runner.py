@@ -199,11 +199,12 @@ def plan_jobs(
     jobs = []
     for arm, cfg in plan.arms.items():
         for ti, spec in tasks(arm):
-            for k in range(cfg.episodes):
-                ep = cfg.first_episode + k
-                job = Job(arm, ti, spec, ep, cfg.seed, k < cfg.videos, cfg.video_fps)
-                if job.key not in done:
-                    jobs.append(job)
+            for r, seed in enumerate(cfg.repeat_seeds()):
+                for k in range(cfg.episodes):
+                    ep = cfg.first_episode + k
+                    job = Job(arm, ti, spec, ep, seed, r == 0 and k < cfg.videos, cfg.video_fps)
+                    if job.key not in done:
+                        jobs.append(job)
     order = {a: i for i, a in enumerate(plan.arms)}
     return sorted(jobs, key=lambda j: (j.episode, j.task_index, order[j.arm]))
 

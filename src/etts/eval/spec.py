@@ -88,6 +88,8 @@ class RunConfig:
         first_episode: index of the first episode, so a run can use init states that another
             never does (tune on 40-49, report on 0-9).
         seed: master seed; per-episode env and policy seeds derive from (seed, task, episode).
+        repeats: R, how many times every episode runs, with the seeds `repeat_seeds()` (the
+            first is `seed` itself; the same for every arm); tables give mean ± s.d. across them.
         max_steps: overrides the env's per-task step limit when set.
         out: output directory (default `runs/<name>`).
         arms: the compared methods; empty means a single arm named after the strategy.
@@ -112,6 +114,7 @@ class RunConfig:
     episodes: int = knob(5, ge=1)
     first_episode: int = knob(0, ge=0, doc="episodes first_episode .. first_episode + episodes - 1 (init state indices)")
     seed: int = 42
+    repeats: int = knob(1, ge=1, doc="R: run every episode with R seeds derived from `seed`")
     max_steps: int | None = knob(None, ge=1)
     out: str | None = None
     arms: list[ArmConfig] = field(default_factory=list)
@@ -124,6 +127,10 @@ class RunConfig:
 
     def out_dir(self) -> Path:
         return Path(self.out or f"runs/{self.name}")
+
+    def repeat_seeds(self) -> list[int]:
+        """The R master seeds: `seed`, then seeds derived from (seed, r) for r = 1..R-1."""
+        return [self.seed] + [repeat_seed(self.seed, r) for r in range(1, self.repeats)]
 
 
 @dataclass
@@ -304,6 +311,11 @@ def resolved_dict(plan: RunPlan) -> dict[str, Any]:
     base["arms"] = {name: {k: v for k, v in to_dict(cfg).items() if k not in ("arms", "sweep")}
                     for name, cfg in plan.arms.items()}
     return base
+
+
+def repeat_seed(seed: int, r: int) -> int:
+    """The master seed of repeat r ≥ 1 (31 bits, so it fits every store and generator)."""
+    return int(np.random.SeedSequence([seed, 1_000_003, r]).generate_state(1)[0] & 0x7FFFFFFF)
 
 
 def episode_seeds(seed: int, task_index: int, episode: int) -> tuple[int, int]:

@@ -8,7 +8,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from etts.eval.diagnostics import CritiqueStat, ScoreDiagnostic
-from etts.eval.metrics import COMPONENTS, ArmSummary
+from etts.eval.metrics import COMPONENTS, ArmSummary, mode_cell, repeat_cell
 from etts.eval.paired import Paired
 
 
@@ -93,25 +93,30 @@ def task_table(summaries: Sequence[ArmSummary], tasks: Sequence[str], reference:
 def efficiency_table(summaries: Sequence[ArmSummary]) -> Table:
     """SR with CI, steps, latency, samples and calls per decision, and the gains vs the baseline."""
     base = next((s.baseline for s in summaries if s.baseline), None)
-    headers = ["Arm", "SR (%)", "95% CI", "episodes", "mean steps", "decision ms mean", "p50", "p95",
+    reps = any(s.repeats > 1 for s in summaries)
+    headers = ["Arm", "SR (%)", "95% CI", *(["SR mean ± s.d. (repeats)"] if reps else []), "episodes", "mean steps", "decision ms mean", "p50", "p95",
                "step ms", "R samples/dec", "A samples/dec", "model calls/dec",
                f"rel. SR vs {base}" if base else "rel. SR", "rel. latency",
-               f"paired vs {base}: won / lost (p)" if base else "paired", "errors"]
+               f"paired vs {base}: won / lost (p)" if base else "paired", "accept / explore / fallback (%)", "errors"]
     rows = []
     for s in summaries:
         star = "*" if s.latency_scope != "decision" else ""
         rows.append([
-            s.arm, _pct(s.success_rate), f"[{100 * s.ci[0]:.1f}, {100 * s.ci[1]:.1f}]", str(s.episodes),
+            s.arm, _pct(s.success_rate), f"[{100 * s.ci[0]:.1f}, {100 * s.ci[1]:.1f}]",
+            *([repeat_cell(s)] if reps else []), str(s.episodes),
             "–" if math.isnan(s.mean_steps) else f"{s.mean_steps:.1f}", f"{1e3 * s.decision_latency_mean:.2f}{star}", f"{1e3 * s.decision_latency_p50:.2f}",
             f"{1e3 * s.decision_latency_p95:.2f}", f"{1e3 * s.step_latency_mean:.2f}",
             f"{s.reasoning_samples_per_decision:.1f}", f"{s.samples_per_decision:.1f}",
             f"{s.model_calls_per_decision:.1f}", _pct(s.rel_sr_gain, True), _pct(s.rel_latency_increase, True),
-            s.paired.cell() if s.paired else "–", str(s.errors),
+            s.paired.cell() if s.paired else "–", mode_cell(s), str(s.errors),
         ])
     note = ("Decision latency over verified decision steps (* = no decision steps: over all steps). "
             "Step ms: mean over every control step; the relative latency increase is computed on it. "
             "Paired: episodes (same task, init state and seeds) this arm solved and the baseline did not / "
-            "the reverse, with the exact two-sided McNemar p-value.")
+            "the reverse, with the exact two-sided McNemar p-value. Accept / explore / fallback: share of the "
+            "verified decisions whose executed pair was accepted above η, a random ε pick, or the best of all "
+            "batches after M rejections (the baselines' argmax counts as accept)."
+            + (" SR and 95% CI pool every repeat's episodes; mean ± s.d. is over the repeats' SRs." if reps else ""))
     return Table(headers, rows, note=note)
 
 
