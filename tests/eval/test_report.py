@@ -72,7 +72,8 @@ def test_html_is_self_contained_and_parses(run_dir, tmp_path):
     c.feed(page)
     c.close()
     assert c.stack == []
-    assert len(c.images) == 2  # SR vs latency, reliability (no sweep here)
+    frames = page.count('alt="frame: ')  # the representative batches' frames
+    assert frames > 0 and len(c.images) == 2 + frames  # SR vs latency, reliability (no sweep here), frames
     for png in c.images:
         Image.open(io.BytesIO(png)).verify()
     assert len(c.videos) == 10  # one annotated rollout per arm
@@ -102,6 +103,41 @@ def test_markdown_has_paper_tables_and_files(run_dir):
             im.verify()
     assert "AUROC" in md and "reasoning label" in md
     assert "### Critiques" in md and "| etts |" in md.split("### Critiques")[1]
+
+
+def test_report_holds_the_papers_representative_batches_table(run_dir):
+    import json
+    import sqlite3
+
+    md = (run_dir / "report.md").read_text()
+    section = md.split("## Representative batches")[1].split("\n## ")[0]
+    header = "| Step-Batch | S_c (reasoning) | best action S_a | Ŝ_a | joint S | passed η | outcome | feedback |"
+    assert header in section and "first exploration:" in section and "first multi-batch accept:" in section
+    # a fallback with several batches: one row per batch, with the store's numbers
+    con = sqlite3.connect(run_dir / "results.sqlite")
+    arms = [a for (a,) in con.execute("SELECT name FROM arms ORDER BY position")]
+    fallbacks = {}
+    for arm in arms:
+        row = con.execute(
+            "SELECT d.record FROM decisions d JOIN episodes e USING (arm, task, episode, seed) WHERE d.arm=? AND "
+            "d.is_decision=1 AND d.mode='fallback' ORDER BY e.video IS NULL, d.episode, d.task, d.seed, d.step LIMIT 1",
+            (arm,)).fetchone()
+        if row and f"### {arm}, first fallback:" in section:
+            fallbacks[arm] = json.loads(row[0])
+    arm, rec = next((a, r) for a, r in fallbacks.items() if r["batches"] > 1)
+    table = section.split(f"### {arm}, first fallback:")[1].split("###")[0]
+    rows = [ln for ln in table.splitlines() if ln.startswith(f"| {rec['step']}-")]
+    assert len(rows) == rec["batches"]
+    first = [c for c in rec["candidates"] if c["batch"] == 1]
+    best = max(first, key=lambda c: c["score"])
+    cells = [x.strip() for x in rows[0].strip("|").split("|")]
+    assert cells[1] == f"{best['s_c']:.4f}" and cells[4] == f"{best['score']:.4f}" and cells[5] == "no"
+    feedback = [f["text"] for f in rec["feedback"] if f["batch"] == 1]
+    assert cells[7] == (feedback[0] if feedback else "–")
+    assert "executed as the best of all batches" in table
+    framed = f"](report_files/batches_{arm}_first_fallback.png)" in section
+    assert framed != ("No video of this episode" in table)  # the frame where the episode has a video
+    assert "### best_of_n" not in section and "### robomonkey" not in section  # E-TTS arms only
 
 
 def test_sweep_report_has_a_plot_per_axis(tmp_path):

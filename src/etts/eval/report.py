@@ -142,6 +142,34 @@ def _diagnostic_blocks(store: ResultsStore) -> list[Block]:
     return b
 
 
+def _png(frame: Any) -> bytes:
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(frame).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def _batch_blocks(store: ResultsStore, run_dir: Path) -> list[Block]:
+    """The paper's representative-batches table for picked decisions of every E-TTS arm."""
+    from etts.eval.batches import representative_batches
+
+    picked = representative_batches(store, run_dir)
+    if not picked:
+        return []
+    b = [Block("h2", "Representative batches"),
+         Block("p", "Per picked decision of each E-TTS arm, one row per sampled batch: the trace's S_c, the "
+                    "batch-best action's raw S_a and normalised Ŝ_a, the joint score S, whether it passed η, "
+                    "what happened, and the feedback written after the batch (the paper's appendix table).")]
+    for bt in picked:
+        b += [Block("h3", bt.caption), Block("table", table=bt.table)]
+        if bt.frame is not None:
+            b.append(Block("img", f"frame: {bt.caption}", data=_png(bt.frame), path=f"report_files/batches_{_slug(bt.slug)}.png"))
+    return b
+
+
 def _error_blocks(episodes: list[dict[str, Any]]) -> list[Block]:
     errors = [e for e in episodes if e["status"] != "ok"]
     if not errors:
@@ -182,6 +210,7 @@ def build_blocks(store: ResultsStore, run_dir: Path, max_videos: int = 12) -> li
     if sweeps := _sweep_blocks(summaries):
         b += [Block("h2", "Parameter sweeps"), *sweeps]
     b += _diagnostic_blocks(store)
+    b += _batch_blocks(store, run_dir)
     b += _error_blocks(episodes)
     if videos := _video_blocks(store, run_dir, max_videos):
         b.append(Block("h2", "Rollouts"))
