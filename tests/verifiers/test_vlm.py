@@ -234,3 +234,21 @@ def test_build_from_config_shares_the_engine():
         assert v.backend is a.backend
     finally:
         release_shared()
+
+
+def test_spatial_prompt_has_the_shipped_examples_by_default():
+    """The paper's spatial prompt is complete by default: three examples, two "yes" and one "no"."""
+    cfg = VLMReasoningVerifierConfig()
+    assert [e.answer for e in cfg.examples] == ["yes", "yes", "no"]
+    v = VLMReasoningVerifier(cfg, backend())
+    trace = Reasoning("<depth_3> [[10, 20], [200, 100]]", format="molmoact", fields={"points": [[10, 20], [200, 100]]})
+    msg = v.prompt(_obs(0), INSTR, trace, ())
+    text = _text(msg)
+    assert "**Below are several examples for reference:**" in text
+    for k, answer in ((1, "yes"), (2, "yes"), (3, "no")):
+        assert f"**Example {k}:**\nInstruction: pick up the " in text and f"Answer: {answer}" in text
+    images = [p for p in msg.content if not isinstance(p, str)]
+    assert len(images) == 3 + 1 and all(im.shape == (224, 224, 3) for im in images[:3])
+    # the textual prompt (E-CoT traces) does not carry them
+    assert "Example 1" not in _text(v.prompt(_obs(0), INSTR, _ecot(0), ()))
+    assert VLMReasoningVerifierConfig(examples=[]).examples == []

@@ -28,6 +28,7 @@ from etts.types import HistoryEntry, JointPair, Observation, Reasoning
 from etts.verifiers import prompts as P
 from etts.verifiers.base import AdvisorConfig, ReasoningVerifierConfig
 from etts.verifiers.overlay import draw_visual_prompt, has_visual_prompt
+from etts.weights import resolve
 
 SPATIAL_FORMATS = ("molmoact",)
 
@@ -37,8 +38,22 @@ class SpatialExample:
     """A few-shot example of the spatial prompt: an image with a trace drawn on it."""
 
     instruction: str
-    image: str = knob("", doc="path to an RGB image file")
+    image: str = knob("", doc="path to an RGB image file (`etts:assets/...` for shipped ones)")
     answer: Literal["yes", "no"] = "yes"
+
+
+SHIPPED_EXAMPLES = "etts:assets/spatial_examples"
+
+
+def shipped_examples() -> list[SpatialExample]:
+    """The three examples shipped with the package (`etts data spatial-examples` renders them):
+    two well-aligned traces and a misaligned one on LIBERO-Object scenes, as in the paper."""
+    import json
+    from pathlib import Path
+
+    root = Path(resolve(SHIPPED_EXAMPLES))
+    items = json.loads((root / "examples.json").read_text())
+    return [SpatialExample(e["instruction"], f"{SHIPPED_EXAMPLES}/{e['image']}", e["answer"]) for e in items]
 
 
 def format_action(action: np.ndarray) -> str:
@@ -185,7 +200,7 @@ def _load_image(path: str) -> np.ndarray:
     from PIL import Image
 
     try:
-        return np.asarray(Image.open(path).convert("RGB"))
+        return np.asarray(Image.open(resolve(path)).convert("RGB"))
     except OSError as e:
         raise ValueError(f"spatial example image {path!r} cannot be read: {e}") from None
 
@@ -281,7 +296,8 @@ class VLMReasoningVerifierConfig(ReasoningVerifierConfig):
             the spatial prompt always shows them, the history being images with traces drawn).
         visual_prompt: draw the trace's boxes/points on the observation.
         camera: which `Observation.images` entry to show (empty: the primary camera).
-        examples: few-shot examples of the spatial prompt (omitted when empty).
+        examples: few-shot examples of the spatial prompt (default: the three shipped ones,
+            rendered from LIBERO-Object scenes; `[]` omits the block).
         max_reasoning_chars: traces are cut to this length.
         on_error: `raise` engine errors (server down...) or score the batch 0 and record it.
     """
@@ -292,7 +308,7 @@ class VLMReasoningVerifierConfig(ReasoningVerifierConfig):
     history_images: bool = True
     visual_prompt: bool = True
     camera: str = ""
-    examples: list[SpatialExample] = field(default_factory=list)
+    examples: list[SpatialExample] = field(default_factory=shipped_examples)
     max_reasoning_chars: int = knob(4000, ge=1)
     on_error: Literal["raise", "fail"] = "raise"
 
