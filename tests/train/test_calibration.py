@@ -119,7 +119,7 @@ def test_the_command_writes_a_recreatable_calibration_next_to_a_copy_of_the_weig
     path = data.save(tmp_path / "held_out.npz")
     assert main(["--model", str(model), "--data", str(path), "--seed", "3"]) == 0
     saved = json.loads((model / "calibration.json").read_text())
-    assert saved["method"] == "platt" and "--data held_out.npz" in saved["info"]["command"]
+    assert saved["method"] == "temperature" and "--data held_out.npz" in saved["info"]["command"]
     assert main(["--model", str(model), "--data", str(path), "--seed", "3", "--out", str(tmp_path / "again.json")]) == 0
     again = json.loads((tmp_path / "again.json").read_text())
     assert (again["scale"], again["bias"]) == (saved["scale"], saved["bias"])  # the same command, the same fit

@@ -28,14 +28,14 @@ class Calibration:
     Attributes:
         scale: a (1 / temperature).
         bias: b.
-        method: `platt` (logistic fit to "this action is good" labels) or `temperature` (a from
-            the pairwise Bradley-Terry likelihood, b so that the median policy sample maps to 0.5).
+        method: `temperature` (a from the pairwise Bradley-Terry likelihood, b so that the median
+            policy sample maps to 0.5) or `platt` (logistic fit to "this action is good" labels).
         info: how it was fitted (data, label threshold, held-out metrics, the command).
     """
 
     scale: float
     bias: float
-    method: str = "platt"
+    method: str = "temperature"
     info: dict[str, Any] = field(default_factory=dict)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
@@ -54,7 +54,7 @@ class Calibration:
         p = Path(path)
         p = p / CALIBRATION_FILE if p.is_dir() else p
         d = json.loads(p.read_text())
-        return cls(float(d["scale"]), float(d["bias"]), str(d.get("method", "platt")), dict(d.get("info", {})))
+        return cls(float(d["scale"]), float(d["bias"]), str(d.get("method", "temperature")), dict(d.get("info", {})))
 
     @classmethod
     def find(cls, folder: str | Path) -> Calibration | None:

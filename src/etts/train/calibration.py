@@ -9,11 +9,14 @@ rest reports how calibrated it is, and `calibration.json` is written next to the
 
 Two fits:
 
-* `platt` (default): a logistic regression of "this action is good" on S_a, where good means a
+* `temperature` (default): a from the pairwise Bradley-Terry likelihood of the data's (winner,
+  loser) pairs, P(w ≻ l) = σ(a·(S_w − S_l)); b puts the median policy sample at 0.5, so Ŝ_a =
+  P(the action beats a typical policy sample), calibrated on the pairs. This is what a verifier
+  trained on preferences can say; absolute "good action" labels need scores comparable across
+  states, which a pairwise loss does not ask for.
+* `platt`: a logistic regression of "this action is good" on S_a, where good means a
   normalised RMSE to the expert at most the `--label-quantile` of the fit split's policy-sample
-  errors (the median by default: Ŝ_a = P(the action is better than a typical policy sample)).
-* `temperature`: a from the pairwise Bradley-Terry likelihood of the data's (winner, loser) pairs,
-  P(w ≻ l) = σ(a·(S_w − S_l)); b puts the median policy sample at 0.5.
+  errors (the median by default).
 
 A scale a < 0 (a verifier worse than chance on this data) is clipped to 0: Ŝ_a is then a
 constant and S = S_c·Ŝ_a ranks by S_c alone.
@@ -79,7 +82,7 @@ def calibration_metrics(prob: np.ndarray, labels: np.ndarray, bins: int = 10) ->
 
 
 def fit_calibration(scores: np.ndarray, errors: np.ndarray, policy: np.ndarray, pairs: np.ndarray,
-                    fit: np.ndarray, method: str = "platt", label_quantile: float = 0.5) -> Calibration:
+                    fit: np.ndarray, method: str = "temperature", label_quantile: float = 0.5) -> Calibration:
     """Fits on samples `fit` and reports on the others.
 
     Args:
@@ -88,7 +91,7 @@ def fit_calibration(scores: np.ndarray, errors: np.ndarray, policy: np.ndarray, 
         policy: (S, K) bool, the candidates that are policy samples (what Ŝ_a is applied to).
         pairs: (P, 3) rows (sample, winner, loser).
         fit: (S,) bool, the samples the fit uses; the rest is held out for the metrics.
-        method: `platt` or `temperature`.
+        method: `temperature` or `platt`.
         label_quantile: the "good action" error threshold, as a quantile of the fit split's
             policy-sample errors.
     """
@@ -135,7 +138,7 @@ def main(argv: list[str]) -> int:
                                  description="fit the action verifier's Ŝ_a calibration on held-out preference data")
     ap.add_argument("--model", default="etts:weights/action_verifier", help="action-verifier folder")
     ap.add_argument("--data", required=True, nargs="+", help="preference .npz file(s) the verifier was not trained on")
-    ap.add_argument("--method", choices=["platt", "temperature"], default="platt")
+    ap.add_argument("--method", choices=["platt", "temperature"], default="temperature")
     ap.add_argument("--label-quantile", type=float, default=0.5, help="platt: good = error at most this quantile")
     ap.add_argument("--fit-fraction", type=float, default=0.7, help="episodes used to fit; the rest reports")
     ap.add_argument("--seed", type=int, default=0)
