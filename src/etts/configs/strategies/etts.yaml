@@ -8,6 +8,7 @@ strategy:
   action_samples: 20
   reasoning_samples: 20
   history: 3
-  normalizer: sigmoid
+  normalizer: sigmoid   # the paper does not specify Ŝ_a's normalisation: our choice (calibrated: see docs/architecture.md)
+  epsilon_scope: batch  # Algorithm 1: u ~ U(0, 1) drawn at every batch (Section 3.3.3 reads once per decision)
   feedback: true
   joint_scoring: true

@@ -2,9 +2,9 @@
 # history K=2 (the paper: M=N=20, Δ=10, K=3 — strategies/etts.yaml). Fewer samples keep the
 # default run under 30 minutes; Δ=5 because the small policy's episodes are short (~100-280 steps).
 #
-# Ŝ_a = min-max over each batch's N actions (the paper's sigmoid is for its reward model's scale):
-# the embedded action verifier's Bradley-Terry logits sit within about ±0.3 of 0, so their sigmoid
-# is ≈ 0.5 and S = S_c · Ŝ_a stayed below η = 0.4 in the first default run (431 decisions: best S
+# Ŝ_a = min-max over each batch's N actions (the paper does not say how it normalises S_a; the
+# paper preset's sigmoid is our choice): the embedded action verifier's Bradley-Terry logits sit
+# within about ±0.3 of 0, so their sigmoid is ≈ 0.5 and S = S_c · Ŝ_a stayed below η = 0.4 in the first default run (431 decisions: best S
 # at most 0.37, none accepted; 266 fell back after 4 batches and 3 critiques). With min-max the
 # best action of a batch has Ŝ_a = 1, so η becomes a threshold on the reasoning verifier's P(yes).
 include: etts.yaml
