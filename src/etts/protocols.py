@@ -33,6 +33,9 @@ class ReasoningPolicy(Protocol):
     Attributes:
         reasoning_format: the format of the traces it emits (`ecot`, `molmoact`, `er1`, `text`...).
         action_dim: dimension of one action.
+
+    Optionally `gripper_range: (a, b)`, the two values of its gripper dimension (RoboMonkey's
+    majority vote splits at their midpoint); without it LIBERO's (-1, 1) is assumed.
     """
 
     reasoning_format: str
