@@ -1,7 +1,7 @@
 # The method-fidelity knobs on the tabletop world: when ε is drawn (Algorithm 1's per batch vs once per
 # decision), how Ŝ_a is normalised, and RoboMonkey's one trace per decision vs independent traces
-include: ../tabletop.yaml
-name: sweep_fidelity
+include: tabletop.yaml
+name: tabletop_fidelity
 baseline: base
 arms:
   - {name: base, include: [strategies/base.yaml]}
