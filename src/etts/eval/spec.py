@@ -89,6 +89,8 @@ class RunConfig:
         first_episode: index of the first episode, so a run can use init states that another
             never does (tune on 40-49, report on 0-9).
         seed: master seed; per-episode env and policy seeds derive from (seed, task, episode).
+        repeats: R, how many times every episode runs, with the seeds `repeat_seeds()` (the
+            first is `seed` itself; the same for every arm); tables give mean ± s.d. across them.
         max_steps: overrides the env's per-task step limit when set.
         out: output directory (default `runs/<name>`).
         arms: the compared methods; empty means a single arm named after the strategy.
@@ -113,6 +115,7 @@ class RunConfig:
     episodes: int = knob(5, ge=1)
     first_episode: int = knob(0, ge=0, doc="episodes first_episode .. first_episode + episodes - 1 (init state indices)")
     seed: int = 42
+    repeats: int = knob(1, ge=1, doc="R: run every episode with R seeds derived from `seed`")
     max_steps: int | None = knob(None, ge=1)
     out: str | None = None
     arms: list[ArmConfig] = field(default_factory=list)
@@ -125,6 +128,10 @@ class RunConfig:
 
     def out_dir(self) -> Path:
         return Path(self.out or f"runs/{self.name}")
+
+    def repeat_seeds(self) -> list[int]:
+        """The R master seeds: `seed`, then seeds derived from (seed, r) for r = 1..R-1."""
+        return [self.seed] + [repeat_seed(self.seed, r) for r in range(1, self.repeats)]
 
 
 @dataclass
@@ -231,6 +238,7 @@ def load_plan(config: str | Path, overrides: list[str] | None = None, episodes: 
                         if key.split(".")[0] not in ("arms", "all_arms", "sweep") and _get_dotted(merged, key) != value:
                             shadowed.setdefault(key, []).append(arm.name)
                 arms[name] = parse(RunConfig, deep_merge(merged, expand_dotted(point.overrides)))
+                check_history_window(arms[name])
                 meta[name] = every[name]
         except ConfigError as e:
             raise ConfigError(f"arm {arm.name!r}: {e}") from None
@@ -250,6 +258,19 @@ def load_plan(config: str | Path, overrides: list[str] | None = None, episodes: 
         base = replace(base, baseline=baseline, reference=reference)
     return RunPlan(base=base, arms=arms, raw=raw, meta=meta, shadowed=shadowed,
                    positions={n: i for i, n in enumerate(names) if n in arms})
+
+
+def check_history_window(cfg: RunConfig) -> None:
+    """K means K: `strategy.history` sets the window; a component's own `history` number that
+    differs from it is a config error naming both keys (no silent cap)."""
+    if not isinstance(cfg.strategy, EttsConfig):
+        return  # the baselines keep no history; a component's K is unused there
+    k = cfg.strategy.history
+    for section in ("verifier", "advisor"):
+        own = getattr(getattr(cfg, section), "history", None)
+        if isinstance(own, int) and not isinstance(own, bool) and own != k:
+            raise ConfigError(f"{section}.history ({own}) and strategy.history ({k}) disagree: the history window K "
+                              f"is set once, by strategy.history; drop {section}.history or set both to the same value")
 
 
 def _check_selection(names: list[str], meta: dict[str, ArmMeta], only: list[str]) -> None:
@@ -310,6 +331,11 @@ def resolved_dict(plan: RunPlan, arms: dict[str, dict[str, Any]] | None = None) 
             top[k] = copy.deepcopy(values[0] if values else v)  # no YAML anchors between top and arms
     top["arms"] = view
     return top
+
+
+def repeat_seed(seed: int, r: int) -> int:
+    """The master seed of repeat r ≥ 1 (31 bits, so it fits every store and generator)."""
+    return int(np.random.SeedSequence([seed, 1_000_003, r]).generate_state(1)[0] & 0x7FFFFFFF)
 
 
 def episode_seeds(seed: int, task_index: int, episode: int) -> tuple[int, int]:
