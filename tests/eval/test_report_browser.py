@@ -109,9 +109,13 @@ def test_nothing_is_wider_than_the_page_at_1400_px(pages, kind):
 
 def test_the_reports_have_what_their_kind_needs(pages):
     methods, sweep, errors = pages["methods"], pages["sweep"], pages["errors"]
-    assert len(methods["videos"]) == 3 and len(methods["images"]) == 2  # SR vs latency, reliability
+    plots = [i["alt"] for i in methods["images"] if not i["alt"].startswith("frame:")]
+    frames = [i for i in methods["images"] if i["alt"].startswith("frame:")]
+    assert len(methods["videos"]) == 3 and sorted(plots) == ["SR vs latency", "reliability"]
+    assert frames and "Representative batches" in methods["text"]  # the paper's batch table, with its frames
     assert "Ablations" in methods["headings"] and "column k is task tabletop/k" in methods["text"]  # 10 short headers
-    assert len(sweep["images"]) == 3 and "etts: threshold" in sweep["headings"]
+    assert len([i for i in sweep["images"] if not i["alt"].startswith("frame:")]) == 3
+    assert "etts: threshold" in sweep["headings"]
     # the tabletop advisor writes free text: no columns about the embedded advisor's phrasing
     assert "templated" not in methods["text"] and "restate the trace" not in methods["text"]
     # every episode errored: no empty plot, the errors listed
