@@ -81,6 +81,7 @@ BUILTIN_MODULES = (
     "etts.engine.strategies",
     "etts.envs.tabletop",
     "etts.envs.libero",
+    "etts.envs.libero.plus",
     "etts.policies.tabletop",
     "etts.policies.ecot",
     "etts.policies.molmoact",

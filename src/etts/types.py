@@ -243,9 +243,12 @@ class TaskSpec:
         instruction: natural-language instruction.
         max_steps: episode step limit.
         num_episodes: number of distinct initial states available (None = unlimited, seeded).
+        info: JSON-able task metadata stored with each of its episodes (LIBERO-Plus: the
+            perturbation's category, level and parameters); empty for most envs.
     """
 
     name: str
     instruction: str
     max_steps: int
     num_episodes: int | None = None
+    info: Mapping[str, Any] = field(default_factory=dict, compare=False)
