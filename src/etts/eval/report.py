@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from etts.eval import plots, provenance, tables
+from etts.eval import groups, plots, provenance, tables
 from etts.eval.diagnostics import critique_stats, verifier_diagnostics
 from etts.eval.metrics import ArmSummary, summarize_store
 from etts.eval.paired import compare, format_p
@@ -176,6 +176,8 @@ def build_blocks(store: ResultsStore, run_dir: Path, max_videos: int = 12) -> li
         b.append(Block("p", head))
     b += _environment_blocks(provenance.environments(store))
     b += _task_blocks(summaries, tasks, episodes, plan.get("reference"))
+    for title, table in groups.group_tables(episodes):
+        b += [Block("h2", title), Block("table", table=table)]
     b += [Block("h2", "Efficiency"), Block("table", table=tables.efficiency_table(summaries)),
           Block("img", "SR vs latency", data=plots.sr_vs_latency(summaries), path="report_files/sr_vs_latency.png"),
           Block("h3", "Time per component"), Block("table", table=tables.component_table(summaries))]

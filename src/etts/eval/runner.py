@@ -106,6 +106,7 @@ def run_episode(
     return EpisodeResult(
         key=key, success=success, steps=steps, status=status, wall_s=time.perf_counter() - t0,
         calls=dict(calls), instruction=spec.instruction, error=error, decisions=decisions,
+        info=dict(spec.info) or None,
     )
 
 

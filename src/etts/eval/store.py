@@ -18,7 +18,7 @@ CREATE TABLE IF NOT EXISTS episodes (
     arm TEXT NOT NULL, task TEXT NOT NULL, episode INTEGER NOT NULL, seed INTEGER NOT NULL,
     success INTEGER, steps INTEGER, status TEXT NOT NULL, wall_s REAL,
     decisions INTEGER, calls TEXT, error TEXT, instruction TEXT, finished_at TEXT DEFAULT CURRENT_TIMESTAMP,
-    video TEXT,
+    video TEXT, info TEXT,
     PRIMARY KEY (arm, task, episode, seed)
 );
 CREATE TABLE IF NOT EXISTS decisions (
@@ -32,7 +32,8 @@ CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 """
 
 # Columns added after the first schema: (table, column, SQL type). Older stores are migrated on open.
-_ADDED_COLUMNS = [("episodes", "video", "TEXT"), ("arms", "meta", "TEXT"), ("arms", "position", "INTEGER")]
+_ADDED_COLUMNS = [("episodes", "video", "TEXT"), ("arms", "meta", "TEXT"), ("arms", "position", "INTEGER"),
+                  ("episodes", "info", "TEXT")]
 
 
 @dataclass(frozen=True)
@@ -63,6 +64,7 @@ class EpisodeResult:
     video: bytes | None = None  # encoded MP4 from the worker; the driver writes it to `video_path`
     video_path: str | None = None  # relative to the run directory
     step_rows: list[StepRow] | None = None  # `decisions` already encoded (see `encode_steps`)
+    info: dict[str, Any] | None = None  # the task's `TaskSpec.info` (e.g. LIBERO-Plus perturbation metadata)
 
     def encode_steps(self) -> None:
         """Encodes `decisions` to store rows and drops the dicts.
@@ -151,10 +153,10 @@ class ResultsStore:
             )
             self.conn.execute(
                 "INSERT OR REPLACE INTO episodes (arm, task, episode, seed, success, steps, status, wall_s,"
-                " decisions, calls, error, instruction, video) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                " decisions, calls, error, instruction, video, info) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                 (k.arm, k.task, k.episode, k.seed, int(res.success), res.steps, res.status, res.wall_s,
                  sum(row[1] for row in rows), json.dumps(res.calls), res.error,
-                 res.instruction, res.video_path),
+                 res.instruction, res.video_path, json.dumps(res.info) if res.info else None),
             )
 
     def episodes(self, arms: Iterable[str] | None = None) -> list[dict[str, Any]]:

@@ -54,17 +54,20 @@ class LiberoPlusEnv(LiberoEnv):
         suites = pt.parse_list(cfg.suite, pt.SUITES, "env.suite")
         categories = pt.parse_list(cfg.category, pt.CATEGORIES, "env.category")
         exclude = cfg.missing_assets == "exclude"
-        candidates = pt.select(suites, categories, 0 if exclude else cfg.first)
-        chosen, missing, count = [], {}, dict.fromkeys(((s, c) for s in suites for c in categories), 0)
+        candidates = pt.select(suites, categories, 0 if exclude else cfg.first, cfg.first_of)
+        chosen: list[pt.PlusTask] = []
+        missing: dict[str, list[str]] = {}
+        count: dict[tuple[str, str], int] = {}
         for t in candidates:
-            if exclude and cfg.first and count[(t.suite, t.category)] >= cfg.first:
+            group = (t.suite, t.category if cfg.first_of == "category" else "")
+            if exclude and cfg.first and count.get(group, 0) >= cfg.first:
                 continue
             files = sim.missing_files(t)
             if files:
                 missing[t.task_name] = files
                 continue
             chosen.append(t)
-            count[(t.suite, t.category)] += 1
+            count[group] = count.get(group, 0) + 1
         if missing:
             lines = [f"  {name}: {', '.join(files)}" for name, files in missing.items()]
             head = f"{len(missing)} selected LIBERO-Plus tasks need files missing from {sim.asset_root()}"

@@ -213,7 +213,7 @@ def missing_files(task: PlusTask) -> list[str]:
     except _Loaded as e:
         missing = [f for f in _model_files(e.model.root) if not os.path.isfile(f)]
     except FileNotFoundError as e:
-        missing = [str(e.filename)] + _missing_object_xmls(bddl)
+        missing = [str(e.filename), *_missing_object_xmls(bddl)]
     finally:
         TASK_MAPPING[problem] = cls
     return sorted({os.path.relpath(f, root) for f in missing})
@@ -231,7 +231,7 @@ def _missing_object_xmls(bddl: str) -> list[str]:
     from liberoplus.liberoplus.envs import bddl_utils
     from liberoplus.liberoplus.envs.base_object import OBJECTS_DICT
 
-    parsed = bddl_utils.robosuite_parse_problem(bddl)
+    parsed = bddl_utils._core_robosuite_parse_problem(bddl)  # the public one falls back to another file
     out = []
     for group in ("fixtures", "objects"):
         for category in parsed.get(group, {}):
@@ -239,6 +239,6 @@ def _missing_object_xmls(bddl: str) -> list[str]:
                 OBJECTS_DICT[category](name=f"{category}_probe")
             except FileNotFoundError as e:
                 out.append(str(e.filename))
-            except Exception:  # noqa: S112 - objects needing extra arguments are checked by the full build
+            except Exception:
                 continue
     return out

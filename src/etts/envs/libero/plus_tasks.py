@@ -168,7 +168,7 @@ def classify(suite: str, name: str, bases: list[str] | None = None) -> tuple[str
     raise ValueError(f"{suite} task {name!r}: unknown perturbation suffix {name[len(base):]!r}")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def suite_tasks(suite: str) -> tuple[PlusTask, ...]:
     """Every LIBERO-Plus task of `suite`, in the package's order."""
     if suite not in SUITES:
@@ -201,16 +201,18 @@ def parse_list(value: str, allowed: tuple[str, ...], key: str) -> tuple[str, ...
     return tuple(v for v in allowed if v in items)
 
 
-def select(suites: tuple[str, ...], categories: tuple[str, ...], first: int) -> list[PlusTask]:
-    """The first `first` tasks (0 = all) of each (suite, category), suites and categories in `SUITES`/`CATEGORIES` order."""
+def select(suites: tuple[str, ...], categories: tuple[str, ...], first: int, first_of: str = "category") -> list[PlusTask]:
+    """The first `first` tasks (0 = all) of each (suite, category), or of each suite with
+    `first_of="suite"`, in the benchmark's order; suites and categories in `SUITES`/`CATEGORIES` order."""
     out = []
     for suite in suites:
-        by_cat: dict[str, list[PlusTask]] = {c: [] for c in categories}
-        for t in suite_tasks(suite):
-            if t.category in by_cat and (not first or len(by_cat[t.category]) < first):
-                by_cat[t.category].append(t)
+        chosen = [t for t in suite_tasks(suite) if t.category in categories]
+        if first_of == "suite":
+            out.extend(chosen[:first] if first else chosen)
+            continue
         for c in categories:
-            out.extend(by_cat[c])
+            of_c = [t for t in chosen if t.category == c]
+            out.extend(of_c[:first] if first else of_c)
     return out
 
 
