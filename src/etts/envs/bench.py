@@ -1,6 +1,8 @@
 """`etts bench env`: env steps/s of a vector of workers; prints a JSON line last.
 
-Example: `etts bench env --suite libero_object --size 128 --steps 200 --workers 2`.
+Example: `etts bench env --suite libero_object --size 128 --steps 200 --workers 2`; LIBERO-Plus:
+`etts bench env --env libero_plus --category camera --suite libero_object ...` (its first 10 tasks of
+that category).
 """
 
 from __future__ import annotations
@@ -13,7 +15,9 @@ import sys
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="etts bench env", description=__doc__)
+    p.add_argument("--env", choices=("libero", "libero_plus"), default="libero")
     p.add_argument("--suite", default="libero_object")
+    p.add_argument("--category", default="camera", help="libero_plus: the perturbation category to time")
     p.add_argument("--size", type=int, default=128, help="image height and width (px)")
     p.add_argument("--steps", type=int, default=200, help="control steps per worker")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="env processes (default: one per core)")
@@ -35,8 +39,16 @@ def main(argv: list[str]) -> int:
     from etts.envs.libero import LiberoConfig
     from etts.envs.libero.bench import run_bench
 
-    extra = {} if args.mesh_detail is None else {"mesh_detail": args.mesh_detail}
-    config = LiberoConfig(
+    extra: dict = {} if args.mesh_detail is None else {"mesh_detail": args.mesh_detail}
+    tasks = None
+    cls: type = LiberoConfig
+    if args.env == "libero_plus":
+        from etts.envs.libero import plus_tasks
+        from etts.envs.libero.plus import LiberoPlusConfig
+
+        cls, extra = LiberoPlusConfig, {**extra, "category": args.category}
+        tasks = [t.task_name for t in plus_tasks.select((args.suite,), (args.category,), 10)]
+    config = cls(
         suite=args.suite,
         image_size=args.size,
         cameras=tuple(c for c in args.cameras.split(",") if c),
@@ -48,6 +60,6 @@ def main(argv: list[str]) -> int:
         **extra,
     )
     print(f"load average before: {os.getloadavg()}", file=sys.stderr)
-    result = run_bench(config, args.workers, args.steps, args.mode, args.seed)
+    result = run_bench(config, args.workers, args.steps, args.mode, args.seed, tasks)
     print(json.dumps(result))
     return 0

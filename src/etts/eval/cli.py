@@ -178,4 +178,7 @@ def list_main(argv: list[str]) -> int:
     for title, reg in groups[args.kind]:
         print(f"{title}:")
         print("\n".join(_describe(reg)))
+        for name in reg.names() if args.kind == "envs" else []:  # envs may add rows (LIBERO-Plus: asset coverage)
+            if hasattr(cls := reg.get(name), "listing"):
+                print(f"  {name}:", *cls.listing(), sep="\n")
     return 0

@@ -30,7 +30,8 @@ def _free_run(env: Any, task: str, steps: int, seed: int) -> dict[str, float]:
     return {"reset_s": t1 - t0, "steps": steps, "step_s": time.perf_counter() - t1}
 
 
-def run_bench(config: Any, workers: int, steps: int, mode: str = "lockstep", seed: int = 0) -> dict[str, Any]:
+def run_bench(config: Any, workers: int, steps: int, mode: str = "lockstep", seed: int = 0,
+              tasks: list[str] | None = None) -> dict[str, Any]:
     """Measures aggregate and per-worker env steps/s.
 
     Args:
@@ -40,11 +41,12 @@ def run_bench(config: Any, workers: int, steps: int, mode: str = "lockstep", see
         mode: `lockstep` (the parent sends one action to every worker per step and waits for all
             observations, as a batched policy would) or `free` (each worker loops on its own).
         seed: seeds the random actions.
+        tasks: the task names the workers cycle through (default: the suite's first 10).
 
     Returns:
         A JSON-able dict with `steps_per_s`, `per_worker_steps_per_s` and the settings.
     """
-    suite_tasks = [f"{config.suite}/{i}" for i in range(10)]
+    suite_tasks = tasks or [f"{config.suite}/{i}" for i in range(10)]
     t_start = time.perf_counter()
     with EnvVector(config, workers) as vec:
         t_up = time.perf_counter() - t_start
@@ -68,7 +70,9 @@ def run_bench(config: Any, workers: int, steps: int, mode: str = "lockstep", see
             wall = time.perf_counter() - t0
             per = [steps / wall] * workers
     return {
+        "env": config.type,
         "suite": config.suite,
+        "tasks": suite_tasks[:workers],
         "workers": workers,
         "mode": mode,
         "size": config.image_size,

@@ -61,6 +61,15 @@ class LiberoPlusConfig(LiberoConfig):
         if bad:
             raise ValueError(f"env.noise_cameras: {bad} not rendered; allowed: {', '.join(self.cameras)}")
 
+    @classmethod
+    def listing(cls) -> list[str]:
+        """Extra `etts list envs` rows: what the installed asset tree covers, per category."""
+        try:
+            from etts.envs.libero.plus_coverage import lines
+        except ImportError as e:
+            return [f"    not installed: pip install 'etts[liberoplus]' ({e})"]
+        return lines()
+
     def build(self, **context: Any) -> Any:
         """Returns a `LiberoPlusEnv` (imports the simulator and LIBERO-Plus)."""
         try:

@@ -1,0 +1,66 @@
+"""Per-episode task metadata: stored with each episode, and the report's success by suite and category."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from typing import Any
+
+from etts.envs.tabletop import TabletopConfig, TabletopEnv
+from etts.eval.groups import breakdown, group_tables
+from etts.eval.report import write_report
+from etts.eval.runner import run_local
+from etts.eval.spec import load_plan
+from etts.eval.store import ResultsStore
+from etts.registry import ENVS
+from etts.types import TaskSpec
+
+CATS = ("camera", "noise")
+
+
+class _TaggedEnv(TabletopEnv):
+    def tasks(self) -> list[TaskSpec]:
+        return [dataclasses.replace(t, info={"benchmark": "libero_plus", "suite": "libero_object",
+                                             "category": CATS[i % 2], "noise": {"id": i}})
+                for i, t in enumerate(super().tasks())]
+
+
+@ENVS.register("test_tagged")
+@dataclass
+class TaggedConfig(TabletopConfig):
+    """The tabletop env with LIBERO-Plus-like metadata on its tasks."""
+
+    def build(self, **context: Any) -> TabletopEnv:
+        return _TaggedEnv(self)
+
+
+def test_task_info_is_stored_with_each_episode_and_reported_by_category(tmp_path):
+    plan = load_plan("tabletop", ["env.type=test_tagged"], episodes=1, out=str(tmp_path))
+    with ResultsStore(tmp_path / "results.sqlite") as store:
+        run_local(plan, store, progress=False)
+        eps = store.episodes()
+    assert eps and all(json.loads(e["info"])["category"] in CATS for e in eps)
+    assert {json.loads(e["info"])["noise"]["id"] for e in eps} == set(range(len({e["task"] for e in eps})))
+    titles = [t for t, _ in group_tables(eps)]
+    assert titles == ["LIBERO-Plus: success by suite", "LIBERO-Plus: success by perturbation category"]
+    md, _ = write_report(tmp_path)
+    text = md.read_text()
+    assert "## LIBERO-Plus: success by perturbation category" in text and "| Arm | camera | noise | All |" in text
+
+
+def _ep(arm: str, category: str, success: bool, status: str = "ok") -> dict[str, Any]:
+    return {"arm": arm, "success": int(success), "status": status,
+            "info": json.dumps({"benchmark": "libero_plus", "category": category})}
+
+
+def test_breakdown_counts_finished_episodes_per_arm_and_group():
+    eps = [_ep("base", "robot", True), _ep("base", "robot", False), _ep("base", "camera", False),
+           _ep("etts", "robot", True), _ep("etts", "camera", True), _ep("etts", "camera", False, "error"),
+           {"arm": "etts", "success": 1, "status": "ok", "info": None}]
+    table = breakdown(eps, "category", ("camera", "robot"), ["base", "etts"])
+    assert table is not None and table.headers == ["Arm", "camera", "robot", "All"]
+    assert table.rows == [["base", "0.0 (0/1)", "50.0 (1/2)", "33.3 (1/3)"],
+                          ["etts", "100.0 (1/1)", "100.0 (1/1)", "100.0 (2/2)"]]
+    assert table.note == "1 episodes ended in an error and are not counted."
+    assert breakdown([{"arm": "a", "success": 1, "status": "ok", "info": None}], "category", (), ["a"]) is None
