@@ -29,8 +29,8 @@ def test_registered_and_bad_selectors_name_the_key_and_allowed_values():
         parse_component(EnvConfig, {"type": "libero_plus", "suite": "libero_90"}, "env")
     with pytest.raises(ConfigError, match=r"env.category.*allowed: all, camera, robot"):
         parse_component(EnvConfig, {"type": "libero_plus", "category": "lighting"}, "env")
-    with pytest.raises(ValueError, match="env.noise_cameras"):
-        LiberoPlusConfig(cameras=("wrist",))
+    with pytest.raises(ValueError, match="env.noise_cameras.*allowed: agentview, wrist"):
+        LiberoPlusConfig(noise_cameras=("side",))
 
 
 def test_config_module_is_light():
@@ -214,3 +214,30 @@ def test_libero_env_after_liberoplus_import_keeps_its_robot():
         assert type(e.raw.robots[0].robot_model).__module__.startswith("libero.")
     finally:
         e.close()
+
+
+def _instruction_and_category(env, task):
+    obs = env.reset(task, 0, 0)
+    return obs.instruction, float(obs.state[2])
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_vector_runs_liberoplus_workers_in_parallel():
+    from etts.envs.libero.vector import EnvVector
+
+    with EnvVector(LiberoPlusConfig(cameras=(), category="robot,language", first=1), workers=2) as vec:
+        names = [t.name for t in vec.tasks()]
+        assert names == ["libero_object/248", "libero_object/1042"]
+        results = dict(vec.map(_instruction_and_category, [(n,) for n in names]))
+        assert results[0][0] != results[1][0] and results[0][1] != results[1][1]  # robot variant: another arm pose
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_bench_env_times_liberoplus(capsys):
+    from etts.envs.bench import main
+
+    assert main(["--env", "libero_plus", "--category", "noise", "--steps", "3", "--workers", "1", "--size", "32"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["env"] == "libero_plus" and result["tasks"] == ["libero_object/1396"] and result["steps_per_s"] > 0

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from etts.config import knob
-from etts.envs.libero import LiberoConfig
+from etts.envs.libero import CAMERAS, LiberoConfig
 from etts.registry import ENVS
 
 PLUS_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10")
@@ -42,7 +42,7 @@ class LiberoPlusConfig(LiberoConfig):
             added-object meshes (`etts list envs` counts what it covers).
         missing_assets: `error`: `tasks()` raises when a selected task needs a missing file, listing
             them; `exclude`: those tasks are left out and listed on stderr.
-        noise_cameras: cameras the sensor-noise perturbation degrades (LIBERO-Plus: agentview only).
+        noise_cameras: rendered cameras the sensor-noise perturbation degrades (LIBERO-Plus: agentview only).
     """
 
     suite: str = "libero_object"
@@ -57,9 +57,9 @@ class LiberoPlusConfig(LiberoConfig):
         super().__post_init__()
         _check_list(self.suite, PLUS_SUITES, "env.suite")
         _check_list(self.category, PLUS_CATEGORIES, "env.category")
-        bad = [c for c in self.noise_cameras if c not in self.cameras]
+        bad = [c for c in self.noise_cameras if c not in CAMERAS]
         if bad:
-            raise ValueError(f"env.noise_cameras: {bad} not rendered; allowed: {', '.join(self.cameras)}")
+            raise ValueError(f"env.noise_cameras: unknown camera(s) {bad}; allowed: {', '.join(CAMERAS)}")
 
     @classmethod
     def listing(cls) -> list[str]:

@@ -147,7 +147,7 @@ class LiberoPlusEnv(LiberoEnv):
         model, data = self._env.sim.model._model, self._env.sim.data._data
         if self.config.cameras or self.config.segmentation:
             self._renderer = SceneRenderer(model, data, self.config.image_size, self.config.image_size, self.options)
-        if t.category == "noise" and self.config.noise_cameras and self.config.image_size != sim.NOISE_SIZE:
+        if t.category == "noise" and self._noise_cameras() and self.config.image_size != sim.NOISE_SIZE:
             self._noise_renderer = SceneRenderer(model, data, sim.NOISE_SIZE, sim.NOISE_SIZE, self.options)
         self._init_qpos = None
         if t.category == "robot":
@@ -163,9 +163,12 @@ class LiberoPlusEnv(LiberoEnv):
             return obs
         noise = int(t.params["noise"]["id"])
         images = dict(obs.images)
-        for name in self.config.noise_cameras:
+        for name in self._noise_cameras():
             images[name] = self._noisy(name, noise)
         return dataclasses.replace(obs, images=images)
+
+    def _noise_cameras(self) -> list[str]:
+        return [c for c in self.config.noise_cameras if c in self.config.cameras]
 
     def _noisy(self, camera: str, noise: int) -> np.ndarray:
         size = self.config.image_size
