@@ -33,6 +33,19 @@ def test_registered_and_bad_selectors_name_the_key_and_allowed_values():
         LiberoPlusConfig(noise_cameras=("side",))
 
 
+def test_presets_select_the_papers_layout_and_the_small_object_run():
+    from etts.eval.spec import load_plan
+
+    paper, small = load_plan("libero_plus"), load_plan("libero_plus_object")
+    for plan in (paper, small):
+        assert list(plan.arms) == ["base", "etts"] and all(a.episodes == 1 for a in plan.arms.values())
+    env = paper.arms["base"].env
+    assert isinstance(env, LiberoPlusConfig) and (env.suite, env.category, env.first, env.first_of) == ("all", "all", 200, "suite")
+    env = small.arms["etts"].env
+    assert isinstance(env, LiberoPlusConfig) and env.category == "camera,robot,language,noise,layout" and env.first == 2
+    assert env.missing_assets == "exclude" and small.arms["etts"].policy.type == "embedded_ecot"
+
+
 def test_config_module_is_light():
     code = ("import sys, etts.envs.libero.plus; "
             "print([m for m in ('mujoco', 'robosuite', 'libero', 'liberoplus', 'torch') if m in sys.modules])")
