@@ -10,17 +10,8 @@ from typing import Any, Literal
 
 from etts.config import knob
 from etts.envs.libero import CAMERAS, LiberoConfig
+from etts.envs.libero.plus_tasks import CATEGORIES, SUITES, parse_list
 from etts.registry import ENVS
-
-PLUS_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10")
-PLUS_CATEGORIES = ("camera", "robot", "language", "light", "background", "noise", "layout")
-
-
-def _check_list(value: str, allowed: tuple[str, ...], key: str) -> None:
-    items = [v.strip() for v in value.split(",") if v.strip()]
-    bad = [v for v in items if v not in (*allowed, "all")]
-    if not items or bad:
-        raise ValueError(f"{key}: unknown value(s) {bad or [value]}; allowed: all, {', '.join(allowed)} (comma-separated)")
 
 
 @ENVS.register("libero_plus")
@@ -55,8 +46,8 @@ class LiberoPlusConfig(LiberoConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _check_list(self.suite, PLUS_SUITES, "env.suite")
-        _check_list(self.category, PLUS_CATEGORIES, "env.category")
+        parse_list(self.suite, SUITES, "env.suite")
+        parse_list(self.category, CATEGORIES, "env.category")
         bad = [c for c in self.noise_cameras if c not in CAMERAS]
         if bad:
             raise ValueError(f"env.noise_cameras: unknown camera(s) {bad}; allowed: {', '.join(CAMERAS)}")

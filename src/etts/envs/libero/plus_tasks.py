@@ -193,11 +193,11 @@ def upstream_category(suite: str, index: int) -> str:
 def parse_list(value: str, allowed: tuple[str, ...], key: str) -> tuple[str, ...]:
     """`all` or a comma-separated subset of `allowed`, checked; raises naming `key` and the allowed values."""
     items = tuple(v.strip() for v in value.split(",") if v.strip())
-    if not items or items == ("all",):
-        return allowed
-    bad = [v for v in items if v not in allowed]
+    bad = [v for v in items if v not in allowed and v != "all"] or ([] if items else [value])
     if bad:
-        raise ValueError(f"{key}: unknown value(s) {bad}; allowed: all, {', '.join(allowed)}")
+        raise ValueError(f"{key}: unknown value(s) {bad}; allowed: all, {', '.join(allowed)} (comma-separated)")
+    if "all" in items:
+        return allowed
     return tuple(v for v in allowed if v in items)
 
 
