@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench env": ("etts.envs.bench:main", "env steps/s (JSON last line)"),
     "expert": ("etts.envs.libero.cli:expert_main", "scripted LIBERO expert success counts (JSON)"),
     "data demos": ("etts.envs.libero.cli:demos_main", "write LIBERO expert demos (HDF5 + reasoning labels)"),
+    "data liberoplus-assets": ("etts.envs.libero.plus_coverage:main", "which LIBERO-Plus tasks an asset tree covers (cached for etts list envs)"),
     "data action-pairs": ("etts.train.action_pairs:main", "policy-sampled action preference pairs at demo states"),
     "serve": ("etts.serve.cli:main", "serve a config's TTSPolicy over openpi's websocket protocol"),
     "bench serve": ("etts.serve.bench:main", "served vs in-process latency per call (JSON last line)"),

@@ -254,3 +254,17 @@ def test_bench_env_times_liberoplus(capsys):
     assert main(["--env", "libero_plus", "--category", "noise", "--steps", "3", "--workers", "1", "--size", "32"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert result["env"] == "libero_plus" and result["tasks"] == ["libero_object/1396"] and result["steps_per_s"] > 0
+
+
+@pytest.mark.sim
+def test_list_envs_says_how_to_check_the_assets_until_they_are_checked(tmp_path, monkeypatch):
+    from etts.envs.libero import plus_coverage
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert plus_coverage.cached() is None
+    assert "etts data liberoplus-assets" in LiberoPlusConfig.listing()[0]
+    cov = {"assets": "A", "cache": "C", "categories": {"camera": {"tasks": 2, "runnable": 2, "missing": {}},
+                                                       "light": {"tasks": 3, "runnable": 0, "missing": {"scenes/x.xml": 3}}}}
+    rows = plus_coverage.lines(cov)
+    assert rows[0] == "    assets A: 2 of 5 tasks runnable (every missing file of every task: C)"
+    assert rows[2].split() == ["light", "0", "/", "3", "runnable;", "1", "files", "missing,", "e.g.", "scenes/x.xml"]

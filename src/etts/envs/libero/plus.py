@@ -54,7 +54,8 @@ class LiberoPlusConfig(LiberoConfig):
 
     @classmethod
     def listing(cls) -> list[str]:
-        """Extra `etts list envs` rows: what the installed asset tree covers, per category."""
+        """Extra `etts list envs` rows: what the installed asset tree covers, per category (from the
+        cache `etts data liberoplus-assets` writes; imports no simulator)."""
         try:
             from etts.envs.libero.plus_coverage import lines
         except ImportError as e:
