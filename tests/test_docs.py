@@ -66,6 +66,9 @@ def anchors(path: Path) -> set[str]:
     return found | set(re.findall(r'<a id="([^"]+)"', text))
 
 
+_PREFIX = {"$", "nice", "time", "timeout", "env", "exec"}
+
+
 def etts_commands(line: str) -> list[list[str]]:
     """The argument lists of every `etts ...` invocation in a line of code."""
     out = []
@@ -74,8 +77,10 @@ def etts_commands(line: str) -> list[list[str]]:
             words = shlex.split(part, comments=True)
         except ValueError:
             words = part.split()
-        if "etts" in words:
-            out.append(words[words.index("etts") + 1:])
+        while words and (words[0] in _PREFIX or re.fullmatch(r"[A-Z_][A-Z0-9_]*=\S*|-n|\d+", words[0])):
+            words = words[1:]  # a prompt, env assignments, `nice -n 5`, `timeout 600` before the command
+        if words[:1] == ["etts"]:
+            out.append(words[1:])
     return out
 
 
