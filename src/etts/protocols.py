@@ -33,6 +33,10 @@ class ReasoningPolicy(Protocol):
     Attributes:
         reasoning_format: the format of the traces it emits (`ecot`, `molmoact`, `er1`, `text`...).
         action_dim: dimension of one action.
+
+    Optional attributes, read with `getattr` by `etts serve`: `required_cameras` (camera names
+    the policy cannot run without; default none) and `action_horizon` (actions per observation,
+    1 for per-step policies; default unknown).
     """
 
     reasoning_format: str

@@ -193,3 +193,12 @@ def test_interval_and_base_steps_between_decisions():
     assert flags == [False, False, False, True, False, False, True, False, False, True]
     assert tts.last_record is not None and tts.last_record.mode == "greedy"
     assert policy.resets == 1
+
+
+def test_a_step_spanning_a_chunk_decides_when_any_of_its_steps_is_a_decision_step():
+    cfg = EttsConfig(interval=10, reasoning_samples=2, action_samples=2)
+    tts = TTSPolicy(RecordingPolicy(), cfg.build(), FixedReasoningVerifier([0.9]), FixedActionVerifier([1.0]), None)
+    tts.reset(0)
+    flags = [tts.step(make_obs(step=5 * k), span=5).is_decision_step for k in range(6)]
+    assert flags == [False, False, True, False, True, False]  # chunks [10, 15) and [20, 25)
+    assert tts.t == 30 and [r for r in (tts.last_record.step,)] == [25]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +10,7 @@ import pytest
 
 from etts.config import ConfigError
 from etts.envs.tabletop import TabletopEnv
+from etts.serve.conventions import IMAGE_TRANSFORMS, transform_image
 from etts.serve.mapping import PRESETS, STEP_KEY, ObservationError, load_mapping, to_frame, to_observation
 
 
@@ -29,7 +31,9 @@ def test_libero_preset_maps_cameras_state_and_prompt() -> None:
         frame[k].flags.writeable = False  # as decoded from a frame
     obs = to_observation(frame, PRESETS["libero"], step=4)
     assert list(obs.images) == ["agentview", "wrist"]
-    np.testing.assert_array_equal(obs.image, frame["observation/image"])
+    # openpi's LIBERO images are the upright scene mirrored left-right: the preset mirrors them back
+    np.testing.assert_array_equal(obs.image, frame["observation/image"][:, ::-1])
+    np.testing.assert_array_equal(obs.images["wrist"], frame["observation/wrist_image"][:, ::-1])
     assert obs.state.dtype == np.float32 and obs.state.shape == (8,)
     np.testing.assert_allclose(obs.state, frame["observation/state"], rtol=1e-6)
     assert obs.instruction == "put the bowl on the plate" and obs.step == 4 and not obs.privileged
@@ -56,9 +60,62 @@ def test_chw_and_float_images_are_converted_to_upright_uint8_hwc() -> None:
     hwc = frame["observation/image"]
     frame["observation/image"] = hwc.transpose(2, 0, 1).astype(np.float32) / 255.0
     del frame["observation/wrist_image"]  # optional
-    obs = to_observation(frame, PRESETS["libero"], step=0)
+    obs = to_observation(frame, replace(PRESETS["libero"], image_transform="none"), step=0)
     assert list(obs.images) == ["agentview"]
     np.testing.assert_array_equal(obs.image, hwc)
+
+
+def test_openpi_libero_preprocessing_is_undone_by_the_libero_preset() -> None:
+    env = TabletopEnv()
+    upright = env.reset(env.tasks()[0].name, 0, 1).image
+    raw = upright[::-1]  # LIBERO/robosuite renders: OpenGL rows, bottom-up
+    sent = np.ascontiguousarray(raw[::-1, ::-1])  # openpi's examples/libero/main.py: rotate 180 degrees
+    frame = {"observation/image": sent, "observation/state": np.zeros(8), "prompt": "p"}
+    np.testing.assert_array_equal(to_observation(frame, PRESETS["libero"], step=0).image, upright)
+
+
+@pytest.mark.parametrize("name", list(IMAGE_TRANSFORMS))
+def test_image_transforms_are_involutions_and_round_trip_through_to_frame(name: str) -> None:
+    img = np.random.default_rng(5).integers(0, 255, (6, 9, 3), dtype=np.uint8)
+    assert np.array_equal(transform_image(transform_image(img, name), name), img)
+    assert (name == "none") == np.array_equal(transform_image(img, name), img)
+    mapping = replace(PRESETS["libero"], image_transform=name)
+    obs = to_observation({"observation/image": img, "observation/state": np.zeros(8), "prompt": "p"}, mapping, 0)
+    np.testing.assert_array_equal(to_frame(obs, mapping)["observation/image"], img)
+
+
+def test_metadata_states_the_convention_chunk_and_boundaries_as_fields() -> None:
+    d = PRESETS["libero"].describe()
+    assert d["image_transform"]["name"] == "hflip" and d["image_transform"]["server_applies"] == "hflip"
+    assert d["image_transform"]["applies_to"] == ["observation/image", "observation/wrist_image"]
+    assert d["required_images"] == ["observation/image"]
+    assert d["episode_boundary"] == {"prompt_change": True, "state_jump": 0.15, "state_dims": [0, 1, 2]}
+    assert PRESETS["libero"].action_chunk == 5 and PRESETS["droid"].action_chunk == 10
+
+
+def test_cameras_a_policy_needs_become_required() -> None:
+    libero = PRESETS["libero"].requiring(("agentview", "wrist"))
+    assert libero.optional_images == [] and PRESETS["libero"].optional_images == ["observation/wrist_image"]
+    frame = _libero_frame(np.random.default_rng(6))
+    del frame["observation/wrist_image"]
+    with pytest.raises(ObservationError, match="'observation/wrist_image'"):
+        to_observation(frame, libero, step=0)
+    with pytest.raises(ConfigError, match=r"needs camera\(s\) \['depth'\].*agentview"):
+        PRESETS["libero"].requiring(("depth",))
+
+
+def test_bad_conventions_name_the_key_and_the_allowed_values(tmp_path: Path) -> None:
+    (tmp_path / "a.yaml").write_text("images: {a: b}\nstate: {}\nimage_transform: mirror\n")
+    with pytest.raises(ConfigError, match="image_transform must be one of 'none', 'hflip', 'vflip', 'rot180'"):
+        load_mapping(tmp_path / "a.yaml")
+    (tmp_path / "b.yaml").write_text("images: {a: b}\nstate: {}\naction_chunk: 0\n")
+    with pytest.raises(ConfigError, match="action_chunk must be an integer >= 1"):
+        load_mapping(tmp_path / "b.yaml")
+    (tmp_path / "c.yaml").write_text("images: {a: b}\nstate: {}\nepisodes: {state_jump: 0.1, jump: x}\n")
+    with pytest.raises(ConfigError, match=r"episodes.jump.*allowed: prompt, state_dims, state_jump"):
+        load_mapping(tmp_path / "c.yaml")
+    with pytest.raises(ValueError, match="allowed: none, hflip, vflip, rot180"):
+        transform_image(np.zeros((2, 2, 3), np.uint8), "flip")
 
 
 def test_missing_keys_are_all_named_with_a_hint_for_near_misses() -> None:

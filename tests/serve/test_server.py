@@ -156,7 +156,7 @@ def _frame(prompt: str = "pick", size: int = 32) -> dict:
 
 def _answers(url: str) -> None:
     client = WebsocketClientPolicy(url)
-    assert client.infer(_frame())["actions"].shape == (1, 7)
+    assert client.infer(_frame())["actions"].shape == (5, 7)
     client._ws.close()  # the openpi client has no close()
 
 
@@ -181,7 +181,7 @@ def test_malformed_frames_get_error_frames_and_the_connection_keeps_working(gate
             reply = ws.recv(timeout=5)
             assert isinstance(reply, str) and expected in reply, reply
         ws.send(msgpack_numpy.packb(_frame()))
-        assert msgpack_numpy.unpackb(ws.recv(timeout=5))["actions"].shape == (1, 7)
+        assert msgpack_numpy.unpackb(ws.recv(timeout=5))["actions"].shape == (5, 7)
     _answers(th.url)
 
 
@@ -192,7 +192,7 @@ def test_wrong_keys_raise_in_the_openpi_client_and_it_can_go_on(gated) -> None:
     frame["observation/images"] = frame.pop("observation/image")
     with pytest.raises(RuntimeError, match=r"'observation/image' \(got 'observation/images'\?\)"):
         client.infer(frame)
-    assert client.infer(_frame())["actions"].shape == (1, 7)
+    assert client.infer(_frame())["actions"].shape == (5, 7)
     assert client.infer({"__ctrl__": "reset", "seed": np.int64(3)})["seed"] == 3  # numpy scalars are ints too
     _answers(th.url)
 
@@ -241,9 +241,9 @@ def test_a_stuck_client_blocks_neither_handshakes_nor_other_replies(gated) -> No
                 assert r.status == 200
             assert time.monotonic() - t0 < 2.0
             policy.release.set()
-            assert msgpack_numpy.unpackb(slow.recv(timeout=5))["actions"].shape == (1, 7)
+            assert msgpack_numpy.unpackb(slow.recv(timeout=5))["actions"].shape == (5, 7)
             other.send(msgpack_numpy.packb(_frame()))
-            assert msgpack_numpy.unpackb(other.recv(timeout=5))["actions"].shape == (1, 7)
+            assert msgpack_numpy.unpackb(other.recv(timeout=5))["actions"].shape == (5, 7)
     stalled.close()
 
 
@@ -265,7 +265,7 @@ def test_api_key_is_checked_and_required_off_loopback() -> None:
             with pytest.raises(websockets.InvalidStatus) as e:
                 WebsocketClientPolicy(th.url, api_key=key)
             assert e.value.response.status_code == 401
-        assert WebsocketClientPolicy(th.url, api_key="s3cret").infer(_frame())["actions"].shape == (1, 7)
+        assert WebsocketClientPolicy(th.url, api_key="s3cret").infer(_frame())["actions"].shape == (5, 7)
         with urllib.request.urlopen(f"http://127.0.0.1:{th.port}/healthz", timeout=5) as r:
             assert r.status == 200
     with pytest.raises(ValueError, match="API key"):

@@ -79,12 +79,19 @@ class TTSPolicy:
         """Returns the action (or chunk) to execute for `obs`."""
         return self.step(obs).decision.action
 
-    def step(self, obs: Observation) -> StepRecord:
-        """Decides one control step and returns its full record."""
+    def step(self, obs: Observation, span: int = 1) -> StepRecord:
+        """Decides one control step and returns its full record.
+
+        Args:
+            obs: the observation.
+            span: control steps the returned action covers (a served action chunk: the action
+                held, or the policy's chunk). The call is a decision step when any of the `span`
+                steps is one, and the step count advances by `span`.
+        """
         t0 = time.perf_counter()
         meter = Meter()
         ctx = StepContext(obs, obs.instruction, self.history.entries(), self.rng, MeteredCalls(self.components, meter))
-        decide = self.is_decision_step(self.t)
+        decide = any(self.is_decision_step(self.t + k) for k in range(max(span, 1)))
         if decide:
             decision = self.strategy.decide(ctx)
             self.history.push(decision.pair, obs, self.t)
@@ -107,6 +114,6 @@ class TTSPolicy:
             timings=timings,
             instruction=obs.instruction,
         )
-        self.t += 1
+        self.t += max(span, 1)
         self.last_record = record
         return record

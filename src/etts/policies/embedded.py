@@ -58,6 +58,8 @@ class EmbeddedECoTPolicy:
     """Implements `etts.protocols.ReasoningPolicy` over a loaded `ReasoningVLA`."""
 
     reasoning_format = "ecot"
+    required_cameras = ("agentview", "wrist")
+    action_horizon = 1  # one action per observation (no chunk head)
 
     def __init__(self, model: Any, config: EmbeddedECoTConfig | None = None) -> None:
         import torch
@@ -149,7 +151,7 @@ def resize(image: np.ndarray, size: int) -> np.ndarray:
         return downsample(image[None], size)[0]
     from PIL import Image
 
-    return np.asarray(Image.fromarray(image).resize((size, size), Image.Resampling.BILINEAR))
+    return np.array(Image.fromarray(image).resize((size, size), Image.Resampling.BILINEAR))  # writable
 
 
 def _generator(rng: np.random.Generator) -> Any:

@@ -4,7 +4,10 @@ The client is `openpi_client.WebsocketClientPolicy`: on connect the server sends
 (msgpack-numpy), then each request is an observation dict and each reply a dict with `actions`
 (an (H, D) chunk). Requests follow openpi's LIBERO example by default — images under
 `observation/image` and `observation/wrist_image` (uint8, resized with padding to 224), the state
-under `observation/state`, the text under `prompt` — and every key is configurable.
+under `observation/state`, the text under `prompt` — and every key is configurable. Images are
+sent as openpi's LIBERO checkpoints were trained: LIBERO's bottom-up renders rotated by 180
+degrees, which is our upright images mirrored left-right (`image_transform: hflip`; `none` for
+models trained on upright images, e.g. openpi's DROID checkpoints).
 
 openpi policies sample (flow-matching noise / FAST tokens) on the server with its own generator,
 so N action samples per reasoning are N repeated calls; the client cannot seed them. The
@@ -23,6 +26,7 @@ from etts.config import knob
 from etts.policies.base import PolicyConfig
 from etts.policies.composed import ComposedPolicy, FixedPlannerConfig, PlannerConfig
 from etts.registry import POLICIES
+from etts.serve.conventions import ImageTransform, transform_image
 from etts.types import Observation, Prompt, Reasoning
 
 SERVE_EXTRA = "pip install 'etts[serve]'"
@@ -41,6 +45,8 @@ class OpenPIConfig(PolicyConfig):
         state_key: request key of `Observation.state` (null: not sent).
         prompt_key: request key of the text prompt.
         image_size: images are resized with padding to this square size (0: sent unchanged).
+        image_transform: applied to our upright images before sending (`hflip`: openpi's LIBERO
+            training images; `none`, `vflip`, `rot180`).
         action_horizon: keep the first H actions of each chunk (null: all).
         extra: constant entries added to every request.
         planner: writes the subtask reasoning (`fixed`: the instruction).
@@ -55,6 +61,7 @@ class OpenPIConfig(PolicyConfig):
     state_key: str | None = "observation/state"
     prompt_key: str = "prompt"
     image_size: int = knob(224, ge=0)
+    image_transform: ImageTransform = "hflip"
     action_horizon: int | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     planner: PlannerConfig = field(default_factory=FixedPlannerConfig)
@@ -103,7 +110,7 @@ class OpenPIActor:
                 cam = names[int(cam)] if int(cam) < len(names) else ""
             if cam not in obs.images:
                 continue  # e.g. no wrist camera in this env
-            img = np.asarray(obs.images[cam])
+            img = transform_image(np.asarray(obs.images[cam]), self.config.image_transform)
             if self.config.image_size:
                 img = image_tools.resize_with_pad(img, self.config.image_size, self.config.image_size)
             req[key] = image_tools.convert_to_uint8(img)

@@ -1,4 +1,5 @@
-"""`etts serve CONFIG [--host H] [--port P] [--api-key KEY] [--arm NAME] [--embodiment E] [--set K=V]...`."""
+"""`etts serve CONFIG [--host H] [--port P] [--api-key KEY] [--arm NAME] [--embodiment E] [--chunk H]
+[--no-auto-episodes] [--set K=V]...`."""
 
 from __future__ import annotations
 
@@ -8,11 +9,13 @@ import logging
 import os
 import signal
 import sys
+from dataclasses import replace
 from typing import Any
 
 from etts.config import ConfigError, to_dict
 from etts.eval.spec import RunConfig, RunPlan
 from etts.registry import RegistryError
+from etts.serve.conventions import EpisodeBoundary
 from etts.serve.mapping import PRESETS, ObsMapping, load_mapping
 from etts.serve.server import PolicyServer, ServerOptions
 
@@ -41,8 +44,23 @@ def default_mapping(cfg: RunConfig, embodiment: str | None) -> ObsMapping:
     return load_mapping(embodiment)
 
 
+def chunk_metadata(mapping: ObsMapping, policy_horizon: int | None) -> dict[str, Any]:
+    """How replies' action chunks are made: `length` (the least rows per reply), the policy's own
+    `policy_horizon` (None: unknown until it answers) and `fill` (`policy` or `hold`)."""
+    need = mapping.action_chunk
+    fill = "policy" if need == 1 or (policy_horizon or 0) >= need else "hold"
+    how = {
+        "policy": "the policy's own chunk",
+        "hold": f"the policy predicts {policy_horizon or 'fewer'} action(s) per observation; "
+                f"its last action is repeated to {need} rows (a zero-order hold over the chunk)",
+    }[fill]
+    return {"length": need, "policy_horizon": policy_horizon, "fill": fill, "description": how,
+            "decision": "one TTSPolicy step per reply; a decision step when any of its steps is one"}
+
+
 def server_metadata(
-    arm: str, cfg: RunConfig, mapping: ObsMapping, options: ServerOptions, action_dim: int, reasoning_format: str
+    arm: str, cfg: RunConfig, mapping: ObsMapping, options: ServerOptions, action_dim: int, reasoning_format: str,
+    policy_horizon: int | None = 1,
 ) -> dict[str, Any]:
     """What clients receive on connect: strategy, models, action space, observation keys, protocol."""
     from etts import __version__
@@ -60,7 +78,8 @@ def server_metadata(
             "advisor": to_dict(cfg.advisor),
         },
         "reasoning_format": reasoning_format,
-        "action_space": {"dim": int(action_dim), "reply_key": "actions", "shape": "(H, dim) chunk; H = 1 for single actions"},
+        "action_space": {"dim": int(action_dim), "reply_key": "actions", "shape": "(H, dim) chunk",
+                         "chunk": chunk_metadata(mapping, policy_horizon)},
         "observation": mapping.describe(),
         "control": {"key": "__ctrl__", "commands": ["reset", "episode_start", "episode_end"]},
         "max_message_bytes": options.max_message_bytes,
@@ -75,8 +94,22 @@ def build_server(cfg: RunConfig, arm: str, mapping: ObsMapping, options: ServerO
 
     options.check()  # fail before loading models
     template = build_policy(cfg)
-    meta = server_metadata(arm, cfg, mapping, options, template.policy.action_dim, template.policy.reasoning_format)
+    policy = template.policy
+    mapping = mapping.requiring(tuple(getattr(policy, "required_cameras", ())))
+    horizon = getattr(policy, "action_horizon", None)
+    meta = server_metadata(arm, cfg, mapping, options, policy.action_dim, policy.reasoning_format, horizon)
     return PolicyServer(lambda: session_policy(template), mapping, meta, options)
+
+
+def adjust_mapping(mapping: ObsMapping, chunk: int | None, auto_episodes: bool) -> ObsMapping:
+    """`--chunk` and `--no-auto-episodes` applied to the embodiment's mapping."""
+    if chunk is not None:
+        if chunk < 1:
+            raise ConfigError(f"--chunk must be >= 1, got {chunk}")
+        mapping = replace(mapping, action_chunk=chunk)
+    if not auto_episodes:
+        mapping = replace(mapping, episodes=EpisodeBoundary(prompt=False, state_jump=0.0))
+    return mapping
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -87,6 +120,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--api-key", default=os.environ.get("ETTS_API_KEY"), help="required client key (default $ETTS_API_KEY)")
     p.add_argument("--arm", help="arm of the config to serve (default: the last one)")
     p.add_argument("--embodiment", help=f"observation keys: {', '.join(PRESETS)} or a YAML file (default: from env type)")
+    p.add_argument("--chunk", type=int, help="least actions per reply (default: the embodiment's, libero 5)")
+    p.add_argument("--no-auto-episodes", dest="auto_episodes", action="store_false",
+                   help="no episode boundaries from prompt changes or state jumps (only reset frames)")
     p.add_argument("--max-message-mb", type=float, default=16.0, help="largest accepted frame, MiB")
     p.add_argument("--max-clients", type=int, default=8)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -109,7 +145,8 @@ def main(argv: list[str]) -> int:
         options.check()
         plan = load_plan(args.config, args.overrides)
         arm, cfg = select_arm(plan, args.arm)
-        server = build_server(cfg, arm, default_mapping(cfg, args.embodiment), options)
+        mapping = adjust_mapping(default_mapping(cfg, args.embodiment), args.chunk, args.auto_episodes)
+        server = build_server(cfg, arm, mapping, options)
     except (ConfigError, RegistryError, ValueError) as e:
         print(f"etts serve: error: {e}", file=sys.stderr)
         return 2

@@ -10,19 +10,27 @@ them), which vectors are concatenated into the proprioceptive state, and where t
 Presets: `libero`, `droid` (openpi's DROID example keys) and `tabletop` (the etts test env, whose
 scripted components also need the simulator's ground truth under `etts/privileged`). Any other
 embodiment is a YAML file with the same fields.
+
+An embodiment also fixes what openpi's example client for it expects back and how it sends images:
+`action_chunk` (the least number of actions per reply: openpi's LIBERO loop asserts
+`len(actions) >= replan_steps`, 5), `image_transform` (how the client's images differ from
+upright ones: openpi's LIBERO loop rotates LIBERO's bottom-up renders by 180 degrees, which is the
+upright image mirrored left-right, `hflip`), and when a frame starts a new episode for clients
+that never send a reset (`EpisodeBoundary`).
 """
 
 from __future__ import annotations
 
 import difflib
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from etts.config import ConfigError, load_yaml, parse
+from etts.serve.conventions import IMAGE_TRANSFORMS, EpisodeBoundary, ImageTransform, transform_image
 from etts.types import Observation
 
 STEP_KEY = "etts/step"
@@ -42,12 +50,18 @@ class ObsMapping:
     Attributes:
         name: embodiment name (shown in errors and the server metadata).
         images: frame key -> camera name; the first is the primary camera. Images are HxWx3 or
-            3xHxW, uint8 or float in [0, 1], upright.
-        optional_images: image keys that may be missing.
+            3xHxW, uint8 or float in [0, 1], oriented as `image_transform` says.
+        optional_images: image keys that may be missing (the server makes those of cameras the
+            policy needs required, see `requiring`).
         state: frame key -> expected length (0: any); the vectors are concatenated in this order.
         prompt: key of the instruction string.
         privileged: key of a simulator ground-truth dict, or "" to ignore any sent.
         privileged_keys: keys the privileged dict must hold (when `privileged` is set, it is required).
+        image_transform: how every image the client sends differs from upright (`IMAGE_TRANSFORMS`);
+            the server undoes it before the policy sees the image.
+        action_chunk: the least number of actions per reply (the client's replan horizon); a policy
+            that predicts fewer has its chunk filled by holding its last action (see docs/serving.md).
+        episodes: automatic episode boundaries for clients that send no reset.
     """
 
     name: str
@@ -57,18 +71,55 @@ class ObsMapping:
     prompt: str = "prompt"
     privileged: str = ""
     privileged_keys: list[str] = field(default_factory=list)
+    image_transform: ImageTransform = "none"
+    action_chunk: int = 1
+    episodes: EpisodeBoundary = field(default_factory=EpisodeBoundary)
+
+    def __post_init__(self) -> None:
+        if self.image_transform not in IMAGE_TRANSFORMS:
+            raise ConfigError(f"embodiment.image_transform must be one of {', '.join(IMAGE_TRANSFORMS)}, "
+                              f"got {self.image_transform!r}")
+        if isinstance(self.action_chunk, bool) or not isinstance(self.action_chunk, int) or self.action_chunk < 1:
+            raise ConfigError(f"embodiment.action_chunk must be an integer >= 1, got {self.action_chunk!r}")
+        unknown = [k for k in self.optional_images if k not in self.images]
+        if unknown:
+            raise ConfigError(f"embodiment.optional_images {unknown} are not image keys ({list(self.images)})")
 
     def describe(self) -> dict[str, Any]:
         """Plain-data description for the server metadata."""
         return {
             "embodiment": self.name,
             "images": dict(self.images),
+            "required_images": [k for k in self.images if k not in self.optional_images],
             "optional_images": list(self.optional_images),
+            "image_transform": {
+                "name": self.image_transform,
+                "sent_images_are": IMAGE_TRANSFORMS[self.image_transform],
+                "server_applies": self.image_transform,
+                "applies_to": list(self.images),
+            },
             "state": dict(self.state),
             "prompt": self.prompt,
             "privileged": self.privileged or None,
             "step": STEP_KEY,
+            "episode_boundary": self.episodes.describe(),
         }
+
+    def requiring(self, cameras: tuple[str, ...] | list[str]) -> ObsMapping:
+        """A copy in which the images of `cameras` (those a policy needs) are not optional.
+
+        Raises:
+            ConfigError: a needed camera has no key in this mapping.
+        """
+        by_camera = {cam: k for k, cam in self.images.items()}
+        absent = [c for c in cameras if c not in by_camera]
+        if absent:
+            raise ConfigError(
+                f"the policy needs camera(s) {absent}, which embodiment '{self.name}' does not send "
+                f"(its cameras: {list(by_camera)}); map them under `images:`"
+            )
+        needed = {by_camera[c] for c in cameras}
+        return replace(self, optional_images=[k for k in self.optional_images if k not in needed])
 
     def required_keys(self) -> list[str]:
         keys = [k for k in self.images if k not in self.optional_images]
@@ -82,6 +133,11 @@ PRESETS: dict[str, ObsMapping] = {
         images={"observation/image": "agentview", "observation/wrist_image": "wrist"},
         optional_images=["observation/wrist_image"],
         state={"observation/state": 8},  # eef pos (3) + axis-angle (3) + gripper qpos (2)
+        # openpi's examples/libero/main.py: img[::-1, ::-1] of LIBERO's bottom-up renders, replan_steps 5
+        image_transform="hflip",
+        action_chunk=5,
+        # one reply moves the end effector a few cm; a reset puts it back at the start pose
+        episodes=EpisodeBoundary(prompt=True, state_jump=0.15, state_dims=[0, 1, 2]),
     ),
     "droid": ObsMapping(
         name="droid",
@@ -91,6 +147,7 @@ PRESETS: dict[str, ObsMapping] = {
         },
         optional_images=["observation/wrist_image_left"],
         state={"observation/joint_position": 7, "observation/gripper_position": 1},
+        action_chunk=10,  # openpi's examples/droid/main.py asserts a (10, 8) chunk (executes 8 of it)
     ),
     "tabletop": ObsMapping(
         name="tabletop",
@@ -186,7 +243,10 @@ def to_observation(frame: Any, mapping: ObsMapping, step: int) -> Observation:
         prompt = str(prompt)
     if not isinstance(prompt, str):
         raise ObservationError(f"'{mapping.prompt}' must be a string, got {type(prompt).__name__}")
-    images = {cam: _image(k, frame[k]) for k, cam in mapping.images.items() if k in frame}
+    images = {
+        cam: transform_image(_image(k, frame[k]), mapping.image_transform)
+        for k, cam in mapping.images.items() if k in frame
+    }
     parts = [_vector(k, frame[k], dim) for k, dim in mapping.state.items()]
     state = np.concatenate(parts) if parts else np.zeros(0, dtype=np.float32)
     raw_step = frame.get(STEP_KEY, step)
@@ -202,9 +262,13 @@ def to_frame(obs: Observation, mapping: ObsMapping, with_step: bool = False) -> 
     """The inverse of `to_observation`: what a client of this embodiment sends for `obs`.
 
     Used by the tabletop test harness and `etts bench serve`; a reference for client authors.
+    Images get the mapping's `image_transform`.
     """
     by_camera = {cam: k for k, cam in mapping.images.items()}
-    frame: dict[str, Any] = {by_camera[c]: img for c, img in obs.images.items() if c in by_camera}
+    frame: dict[str, Any] = {
+        by_camera[c]: transform_image(np.asarray(img), mapping.image_transform)
+        for c, img in obs.images.items() if c in by_camera
+    }
     state = np.asarray(obs.state)
     offset = 0
     for k, dim in mapping.state.items():

@@ -8,7 +8,9 @@ answers 200 `OK`. Additions, all optional for clients:
 
 - control frames `{"__ctrl__": "reset", "seed": 3}` -> `{"__ack__": "reset", ...}` (openpi's
   client has no reset message; `client.infer({...})` sends this one unchanged); `episode_start`
-  (alias of reset) and `episode_end` as in openpi forks that use `__ctrl__`;
+  (alias of reset) and `episode_end` as in openpi forks that use `__ctrl__`; for clients that
+  send none, episode boundaries are detected (`Session`);
+- replies hold at least the embodiment's `action_chunk` actions (`Session.infer`);
 - `Authorization: Api-Key <key>` checked when an API key is set (the header openpi's client sends);
 - bounded frame size, a client limit, and inference in one worker thread, so a slow or stuck
   client never blocks other connections' handshakes, health checks or error replies.
@@ -152,8 +154,10 @@ class PolicyServer:
     def _step(self, session: Session, frame: Any, queued: float) -> dict[str, Any]:
         t0 = time.monotonic()
         if session.episodes == 0:  # a connection starts an episode with the config's seed
-            session.reset(None)
+            session.reset(None, by_client=False)
         obs = session.observe(frame)  # mapping runs on the worker too: the event loop stays free
+        if session.new_episode:
+            log.info("new episode %d (%s) after %d steps", session.episodes, session.new_episode, session.last_steps)
         reply = session.infer(obs)
         reply["server_timing"] = {"infer_ms": (time.monotonic() - t0) * 1e3, "queue_ms": (t0 - queued) * 1e3}
         return reply

@@ -1,4 +1,17 @@
-"""One client connection's episode: a `TTSPolicy` over the shared models, and the reply it sends."""
+"""One client connection's episodes: a `TTSPolicy` over the shared models, and the reply it sends.
+
+Action chunks: each reply is one `TTSPolicy.step(obs, span=H)` with H the embodiment's
+`action_chunk`, so E-TTS decides once per chunk — the reply is a decision step when any of its H
+control steps is one (t = Δ, 2Δ, ...) — and the verifiers score the candidates the policy proposes
+for it. A policy that predicts fewer than H actions (the embedded policy predicts one) has its
+chunk filled by holding its last action: the candidates scored are the actions held over the
+chunk. The reply's `etts.chunk` says which (`policy` or `hold`).
+
+Episodes: a connection's first frame starts an episode with the config's seed; a `reset` control
+frame starts one with the client's seed; and for clients that never send one (openpi's examples),
+a frame that crosses the embodiment's `EpisodeBoundary` (a new prompt, a jump of the state) starts
+one with a seed derived from the config's seed and the episode number.
+"""
 
 from __future__ import annotations
 
@@ -17,7 +30,7 @@ class SteppablePolicy(Protocol):
 
     def reset(self, seed: int | None = None) -> None: ...
 
-    def step(self, obs: Observation) -> StepRecord: ...
+    def step(self, obs: Observation, span: int = 1) -> StepRecord: ...
 
 
 def session_policy(template: TTSPolicy) -> TTSPolicy:
@@ -64,38 +77,83 @@ def decision_summary(rec: StepRecord) -> dict[str, Any]:
 
 
 class Session:
-    """The state of one connection: its policy, the last seed, and steps since reset.
+    """The state of one connection: its policy, the last seed, steps since reset, episode boundaries.
 
     Args:
         policy: the connection's policy (see `session_policy`).
-        mapping: how request dicts map to observations.
+        mapping: how request dicts map to observations, the chunk length and episode boundaries.
+        auto_episodes: detect episode boundaries (`mapping.episodes`) until the client sends a reset.
     """
 
-    def __init__(self, policy: SteppablePolicy, mapping: ObsMapping) -> None:
+    def __init__(self, policy: SteppablePolicy, mapping: ObsMapping, auto_episodes: bool = True) -> None:
         self.policy = policy
         self.mapping = mapping
+        self.auto_episodes = auto_episodes
         self.steps = 0
+        self.last_steps = 0  # steps of the episode before the latest reset
         self.episodes = 0
         self.seed: int | None = None
+        self.new_episode: str | None = None  # why the latest frame started an episode
+        self._last: tuple[str, np.ndarray] | None = None
 
-    def reset(self, seed: int | None = None) -> dict[str, Any]:
-        """Starts a new episode (None: the config's seed); returns the acknowledgement."""
+    def reset(self, seed: int | None = None, by_client: bool = True) -> dict[str, Any]:
+        """Starts a new episode (None: the config's seed); returns the acknowledgement.
+
+        A reset the client asked for hands episode boundaries to the client from then on.
+        """
         self.policy.reset(seed)
+        self.last_steps = self.steps
         self.seed, self.steps = seed, 0
         self.episodes += 1
+        self._last = None
+        if by_client:
+            self.auto_episodes = False
         return {"__ack__": "reset", "seed": seed, "episode": self.episodes}
 
     def observe(self, frame: Any) -> Observation:
-        """Maps a request to an `Observation` (raises `ObservationError`)."""
-        return to_observation(frame, self.mapping, self.steps)
+        """Maps a request to an `Observation` (raises `ObservationError`), starting an episode first
+        when the frame crosses the embodiment's episode boundary."""
+        obs = to_observation(frame, self.mapping, self.steps)
+        self.new_episode = self._boundary(obs) if self.auto_episodes and self.episodes else None
+        if self.new_episode:
+            self.reset(self._auto_seed(), by_client=False)
+            obs = to_observation(frame, self.mapping, self.steps)
+        self._last = (obs.instruction, np.array(obs.state, dtype=np.float64))
+        return obs
+
+    def _boundary(self, obs: Observation) -> str | None:
+        if self._last is None:
+            return None
+        b, (prompt, state) = self.mapping.episodes, self._last
+        if b.prompt and obs.instruction != prompt:
+            return "prompt"
+        now = np.asarray(obs.state, dtype=np.float64)
+        if b.state_jump > 0 and now.shape == state.shape:
+            dims = list(b.state_dims) or slice(None)
+            if float(np.linalg.norm(now[dims] - state[dims])) > b.state_jump:
+                return "state_jump"
+        return None
+
+    def _auto_seed(self) -> int | None:
+        base = getattr(self.policy, "seed", None)
+        if base is None:
+            return None
+        return int(np.random.SeedSequence([int(base), self.episodes]).generate_state(1)[0])
 
     def infer(self, obs: Observation) -> dict[str, Any]:
-        """Runs one control step; the reply holds `actions` as an (H, D) chunk and the summary."""
-        rec = self.policy.step(obs)
+        """Runs one reply's step; the reply holds `actions` as an (H, D) chunk and the summary."""
+        need = self.mapping.action_chunk
+        rec = self.policy.step(obs, span=need)
         actions = np.asarray(rec.decision.action)
         if actions.ndim == 1:
             actions = actions[None, :]  # openpi clients index a chunk: actions[:replan_steps]
-        if actions.ndim != 2:
+        if actions.ndim != 2 or actions.shape[0] == 0:
             raise RuntimeError(f"the policy returned an action of shape {actions.shape}; expected (D,) or (H, D)")
+        fill = "policy"
+        if actions.shape[0] < need:  # a per-step policy: hold its (last) action over the chunk
+            actions = np.concatenate([actions, np.repeat(actions[-1:], need - actions.shape[0], axis=0)])
+            fill = "hold"
         self.steps = obs.step + actions.shape[0]
-        return {"actions": actions, "etts": decision_summary(rec)}
+        summary = decision_summary(rec)
+        summary.update(chunk=fill, episode=self.episodes, new_episode=self.new_episode)
+        return {"actions": actions, "etts": summary}

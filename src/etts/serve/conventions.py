@@ -1,0 +1,58 @@
+"""Per-embodiment conventions of robot clients: image orientation and episode boundaries.
+
+Light (numpy only): adapters that send images to remote models (`etts.policies.openpi`) use the
+same transforms as the server's observation mapping.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+ImageTransform = Literal["none", "hflip", "vflip", "rot180"]
+IMAGE_TRANSFORMS: dict[str, str] = {
+    "none": "upright (row 0 is the top of the scene, column 0 its left)",
+    "hflip": "upright mirrored left-right (img[:, ::-1])",
+    "vflip": "upright flipped upside down (img[::-1]; raw OpenGL / LIBERO renders)",
+    "rot180": "upright rotated by 180 degrees (img[::-1, ::-1])",
+}
+"""Each transform -> what the client's images are; every one is its own inverse."""
+
+
+def transform_image(image: np.ndarray, transform: str) -> np.ndarray:
+    """Applies (and so undoes, as each is an involution) one of `IMAGE_TRANSFORMS` to HxWx3 `image`."""
+    if transform not in IMAGE_TRANSFORMS:
+        raise ValueError(f"unknown image transform {transform!r} (allowed: {', '.join(IMAGE_TRANSFORMS)})")
+    if transform == "hflip":
+        image = image[:, ::-1]
+    elif transform == "vflip":
+        image = image[::-1]
+    elif transform == "rot180":
+        image = image[::-1, ::-1]
+    return np.ascontiguousarray(image)
+
+
+@dataclass
+class EpisodeBoundary:
+    """When a frame starts a new episode, for clients that never send a reset control frame.
+
+    openpi's example loops keep one connection for every episode and send no reset. Once a client
+    has sent a `reset`/`episode_start` control frame, the server leaves episodes to it.
+
+    Attributes:
+        prompt: a prompt that differs from the previous frame's starts an episode.
+        state_jump: a change of the state between consecutive frames larger than this (Euclidean,
+            over `state_dims`) starts an episode; 0 disables it. Pick it above what one reply's
+            actions can move the robot.
+        state_dims: indices of the state entries compared (empty: all).
+    """
+
+    prompt: bool = True
+    state_jump: float = 0.0
+    state_dims: list[int] = field(default_factory=list)
+
+    def describe(self) -> dict[str, Any]:
+        return {"prompt_change": self.prompt, "state_jump": self.state_jump or None,
+                "state_dims": list(self.state_dims) or "all"}

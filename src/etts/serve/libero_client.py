@@ -1,0 +1,219 @@
+"""openpi's LIBERO evaluation loop, as a client of any openpi-protocol server (`etts serve`).
+
+The loop of openpi's `examples/libero/main.py`, with its defaults: one `WebsocketClientPolicy`
+connection for every episode and no reset message; per task the bundled init states in order;
+`num_steps_wait` (10) no-op steps (gripper open) before the policy acts; LIBERO's bottom-up renders
+rotated by 180 degrees and resized with padding to `resize_size` (224); the state as end-effector
+position, axis-angle and gripper qpos; a new chunk every `replan_steps` (5) actions, asserting the
+reply holds that many; success when the env reports done; `max_steps` (the suite's) plus the wait
+steps per episode; an exception ends the episode as a failure.
+
+The simulator is `LiberoEnv` (the one `etts run` uses) at openpi's render resolution (256) with
+its reset-time settle steps off, seen through `RawLiberoView`: robosuite's observation keys and
+bottom-up image rows. That keeps scenes, physics and rendering identical to `etts run`, so the two
+can be compared on the same tasks and init states; the one difference is that the view's
+`set_init_state` takes the init state's index (resolved to the same bundled state).
+
+    etts serve default --arm base --port 8000 &
+    python -m etts.serve.libero_client --port 8000 --suite libero_object --trials 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import logging
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger("etts.libero_client")
+DUMMY_ACTION = [0.0] * 6 + [-1.0]  # openpi's LIBERO_DUMMY_ACTION: no motion, gripper open
+
+
+@dataclass
+class LoopArgs:
+    """openpi's `Args` (defaults as in its LIBERO example) plus which tasks to run.
+
+    Attributes:
+        host: server host (openpi: 0.0.0.0; loopback here).
+        port: server port.
+        resize_size: images are resized with padding to this square size.
+        replan_steps: actions executed from each chunk before asking again.
+        task_suite_name: LIBERO suite.
+        num_steps_wait: no-op steps at the start of each episode.
+        num_trials_per_task: init states per task (openpi: 50).
+        seed: env seed (openpi: 7).
+        resolution: render size (openpi's `LIBERO_ENV_RESOLUTION`).
+        tasks: task indices to run (empty: all, as openpi).
+    """
+
+    host: str = "127.0.0.1"
+    port: int = 8000
+    resize_size: int = 224
+    replan_steps: int = 5
+    task_suite_name: str = "libero_object"
+    num_steps_wait: int = 10
+    num_trials_per_task: int = 50
+    seed: int = 7
+    resolution: int = 256
+    tasks: list[int] = field(default_factory=list)
+
+
+class RawLiberoView:
+    """`LiberoEnv` with robosuite's observation dict (bottom-up images) and `(obs, r, done, info)` steps.
+
+    Args:
+        task: `<suite>/<index>`.
+        resolution: image height and width.
+        seed: env seed (robosuite's placement samplers).
+        horizon: env steps before the env stops an episode (above the loop's own limit).
+    """
+
+    def __init__(self, task: str, resolution: int, seed: int, horizon: int) -> None:
+        from etts.envs.libero import LiberoConfig
+
+        self.task, self.seed = task, seed
+        self.env = LiberoConfig(suite=task.split("/")[0], image_size=resolution, settle_steps=0,
+                                max_steps=horizon).build()
+
+    def reset(self) -> None:
+        """openpi resets before setting the init state; `set_init_state` does both here."""
+
+    def set_init_state(self, index: int) -> dict[str, Any]:
+        return self._raw(self.env.reset(self.task, index, self.seed))
+
+    def step(self, action: list[float]) -> tuple[dict[str, Any], float, bool, dict[str, Any]]:
+        res = self.env.step(np.asarray(action))
+        return self._raw(res.observation), res.reward, res.success, res.info
+
+    def close(self) -> None:
+        self.env.close()
+
+    @staticmethod
+    def _raw(obs: Any) -> dict[str, Any]:
+        p = obs.privileged
+        return {
+            "agentview_image": obs.images["agentview"][::-1],  # GL rows run bottom-up
+            "robot0_eye_in_hand_image": obs.images["wrist"][::-1],
+            "robot0_eef_pos": np.array(p["eef_pos"]),
+            "robot0_eef_quat": np.array(p["eef_quat"]),  # x y z w
+            "robot0_gripper_qpos": np.array(p["gripper_qpos"]),
+        }
+
+
+def _quat2axisangle(quat: np.ndarray) -> np.ndarray:
+    from etts.envs.libero.env import quat_to_axis_angle
+
+    return quat_to_axis_angle(quat)
+
+
+def run_episode(client: Any, env: RawLiberoView, init: int, prompt: str, max_steps: int, args: LoopArgs) -> dict[str, Any]:
+    """One episode of openpi's loop; returns success, steps, chunk lengths and any exception."""
+    from openpi_client import image_tools
+
+    env.reset()
+    plan: collections.deque = collections.deque()
+    obs = env.set_init_state(init)
+    t, done, error, chunks, t0 = 0, False, None, [], time.monotonic()
+    while t < max_steps + args.num_steps_wait:
+        try:
+            if t < args.num_steps_wait:  # objects drop into place
+                obs, _, done, _ = env.step(DUMMY_ACTION)
+                t += 1
+                continue
+            img = np.ascontiguousarray(obs["agentview_image"][::-1, ::-1])  # rotate 180 degrees
+            wrist = np.ascontiguousarray(obs["robot0_eye_in_hand_image"][::-1, ::-1])
+            img = image_tools.convert_to_uint8(image_tools.resize_with_pad(img, args.resize_size, args.resize_size))
+            wrist = image_tools.convert_to_uint8(image_tools.resize_with_pad(wrist, args.resize_size, args.resize_size))
+            if not plan:
+                element = {
+                    "observation/image": img,
+                    "observation/wrist_image": wrist,
+                    "observation/state": np.concatenate(
+                        (obs["robot0_eef_pos"], _quat2axisangle(obs["robot0_eef_quat"]), obs["robot0_gripper_qpos"])
+                    ),
+                    "prompt": str(prompt),
+                }
+                chunk = client.infer(element)["actions"]
+                chunks.append(len(chunk))
+                assert len(chunk) >= args.replan_steps, (
+                    f"We want to replan every {args.replan_steps} steps, but policy only predicts {len(chunk)} steps."
+                )
+                plan.extend(chunk[: args.replan_steps])
+            action = plan.popleft()
+            obs, _, done, _ = env.step(action.tolist())
+            if done:
+                break
+            t += 1
+        except Exception as e:  # openpi logs it and ends the episode as a failure
+            error = f"{type(e).__name__}: {e}"
+            log.error("caught exception: %s", error)
+            break
+    return {"success": bool(done), "steps": t, "chunks": chunks, "error": error, "seconds": time.monotonic() - t0}
+
+
+def run_loop(args: LoopArgs) -> list[dict[str, Any]]:
+    """openpi's `eval_libero`: every task's first `num_trials_per_task` init states, one connection."""
+    from openpi_client.websocket_client_policy import WebsocketClientPolicy
+
+    from etts.envs.libero import suite_max_steps
+    from etts.envs.libero.env import get_suite
+
+    np.random.seed(args.seed)
+    suite = get_suite(args.task_suite_name)
+    max_steps = suite_max_steps(args.task_suite_name)
+    client = WebsocketClientPolicy(args.host, args.port)
+    results = []
+    for task_id in args.tasks or range(suite.n_tasks):
+        task = suite.get_task(task_id)
+        n = min(args.num_trials_per_task, len(suite.get_task_init_states(task_id)))
+        env = RawLiberoView(f"{args.task_suite_name}/{task_id}", args.resolution, args.seed, max_steps + 2 * args.num_steps_wait)
+        try:
+            for episode in range(n):
+                res = run_episode(client, env, episode, task.language, max_steps, args)
+                res.update(task=task_id, episode=episode)
+                log.info("task %d episode %d: %s", task_id, episode, res)
+                results.append(res)
+        finally:
+            env.close()
+    return results
+
+
+def summary(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """Episodes, successes, success rate, episodes that raised."""
+    n = len(results)
+    wins = sum(r["success"] for r in results)
+    return {"episodes": n, "successes": wins, "success_rate": wins / n if n else float("nan"),
+            "errors": sum(r["error"] is not None for r in results)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m etts.serve.libero_client [--port P] [--suite S] [--trials N] [--tasks 0,1] [--out F]`."""
+    d = LoopArgs()
+    p = argparse.ArgumentParser(prog="python -m etts.serve.libero_client", description=__doc__.split("\n")[0])
+    p.add_argument("--host", default=d.host)
+    p.add_argument("--port", type=int, default=d.port)
+    p.add_argument("--suite", default=d.task_suite_name)
+    p.add_argument("--trials", type=int, default=d.num_trials_per_task, help="init states per task")
+    p.add_argument("--tasks", default="", help="comma-separated task indices (default: all)")
+    p.add_argument("--replan-steps", type=int, default=d.replan_steps)
+    p.add_argument("--out", help="write one JSON line per episode here")
+    a = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    args = LoopArgs(host=a.host, port=a.port, task_suite_name=a.suite, num_trials_per_task=a.trials,
+                    replan_steps=a.replan_steps, tasks=[int(x) for x in a.tasks.split(",") if x.strip()])
+    results = run_loop(args)
+    if a.out:
+        with open(a.out, "w") as f:
+            f.writelines(json.dumps(r) + "\n" for r in results)
+    print(json.dumps({"args": asdict(args), **summary(results)}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,94 @@
+"""openpi's LIBERO loop (unmodified `WebsocketClientPolicy`, its defaults) against a real
+`etts serve default` process: chunks, image convention, episodes without resets, required cameras."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+from openpi_client.websocket_client_policy import WebsocketClientPolicy
+
+from etts.eval.runner import build_policy, run_episode
+from etts.eval.spec import load_plan
+from etts.eval.store import EpisodeKey
+from etts.serve.cli import select_arm
+from etts.serve.libero_client import LoopArgs, run_loop, summary
+
+pytestmark = [
+    pytest.mark.sim,
+    pytest.mark.filterwarnings("ignore:connect\\(\\) must be used as a context manager:DeprecationWarning"),
+]
+TASK, STATES = 3, 2  # libero_object/3 (alphabet soup), init states 0 and 1: short episodes
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture(scope="module")
+def served() -> Iterator[int]:
+    """`etts serve default --arm base` (the embedded policy, libero preset) on loopback."""
+    pytest.importorskip("libero")
+    port = _free_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "etts.cli", "serve", "default", "--arm", "base", "--port", str(port)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env={**os.environ, "ETTS_API_KEY": ""},
+    )
+    try:
+        deadline = time.monotonic() + 180
+        while True:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/healthz", timeout=1):
+                    break
+            except (urllib.error.URLError, ConnectionError):
+                assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read() if proc.stderr else ""
+                time.sleep(0.5)
+        yield port
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+
+
+def test_metadata_and_a_missing_required_camera_keep_the_connection(served: int) -> None:
+    client = WebsocketClientPolicy("127.0.0.1", served)
+    meta = client.get_server_metadata()
+    chunk = meta["action_space"]["chunk"]
+    assert (chunk["length"], chunk["policy_horizon"], chunk["fill"]) == (5, 1, "hold")
+    obs = meta["observation"]
+    assert obs["image_transform"]["name"] == "hflip"
+    assert obs["required_images"] == ["observation/image", "observation/wrist_image"]  # the policy needs both
+    frame = {"observation/image": np.zeros((224, 224, 3), np.uint8), "observation/state": np.zeros(8), "prompt": "p"}
+    with pytest.raises(RuntimeError, match="missing key\\(s\\) 'observation/wrist_image'"):
+        client.infer(frame)
+    frame["observation/wrist_image"] = frame["observation/image"]
+    assert client.infer(frame)["actions"].shape == (5, 7)  # the same connection answers
+
+
+def test_openpi_libero_loop_gets_the_success_of_etts_run(served: int) -> None:
+    args = LoopArgs(port=served, task_suite_name="libero_object", num_trials_per_task=STATES, tasks=[TASK])
+    results = run_loop(args)  # one connection, no reset: two episodes, split by the state jump
+    assert [r["error"] for r in results] == [None] * STATES
+    assert all(n == 5 for r in results for n in r["chunks"])
+    served_wins = summary(results)["successes"]
+
+    arm, cfg = select_arm(load_plan("default"), "base")
+    env, tts = cfg.env.build(), build_policy(cfg)
+    spec = env.tasks()[TASK]
+    run_wins = sum(
+        run_episode(env, tts, EpisodeKey(arm, spec.name, ep, cfg.seed), spec, TASK, None).success
+        for ep in range(STATES)
+    )
+    env.close()
+    assert run_wins == STATES  # the states were picked as ones `etts run` solves
+    assert abs(served_wins - run_wins) <= 1  # within the noise of two stochastic episodes

@@ -1,0 +1,111 @@
+"""A connection's episodes: action chunks (per-step policies held), decisions per chunk, and
+episode boundaries for clients that never reset."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from etts.engine.strategies import BaseConfig, EttsConfig
+from etts.engine.tts_policy import TTSPolicy
+from etts.serve.conventions import EpisodeBoundary
+from etts.serve.mapping import PRESETS, ObsMapping
+from etts.serve.session import Session
+from etts.verifiers.scripted import FixedActionVerifier, FixedReasoningVerifier
+from tests.conftest import RecordingPolicy
+
+LIBERO = PRESETS["libero"]
+
+
+def _frame(prompt: str = "pick up the soup", pos: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> dict:
+    img = np.arange(16 * 16 * 3, dtype=np.uint8).reshape(16, 16, 3)
+    return {"observation/image": img, "observation/wrist_image": img,
+            "observation/state": np.array([*pos, 3.1, 0.0, 0.0, 0.04, -0.04]), "prompt": prompt}
+
+
+class ChunkPolicy(RecordingPolicy):
+    """Samples (n, H, D) chunks: a policy with an action-chunk head."""
+
+    horizon: int = 8
+
+    def sample_actions(self, obs, prompt, reasoning, n, rng):  # type: ignore[no-untyped-def]
+        return rng.normal(size=(n, self.horizon, self.action_dim))
+
+
+def _session(mapping: ObsMapping = LIBERO, policy: RecordingPolicy | None = None, strategy=None) -> Session:
+    tts = TTSPolicy(policy or RecordingPolicy(action_dim=7), (strategy or BaseConfig()).build(), seed=3)
+    s = Session(tts, mapping)
+    s.reset(None, by_client=False)
+    return s
+
+
+def test_a_per_step_action_is_held_over_the_embodiments_chunk() -> None:
+    s = _session()
+    for k in range(3):
+        reply = s.infer(s.observe(_frame()))
+        a = reply["actions"]
+        assert a.shape == (5, 7) and reply["etts"]["chunk"] == "hold"
+        assert (a == a[0]).all()  # the one action, repeated
+        assert s.steps == 5 * (k + 1) and reply["etts"]["step"] == 5 * k
+
+
+def test_a_policy_chunk_long_enough_is_sent_as_the_policy_made_it() -> None:
+    s = _session(policy=ChunkPolicy(action_dim=7))
+    reply = s.infer(s.observe(_frame()))
+    assert reply["actions"].shape == (8, 7) and reply["etts"]["chunk"] == "policy"
+    assert len({tuple(r) for r in reply["actions"]}) == 8
+
+
+def test_etts_decides_once_per_chunk_and_verifies_the_held_action() -> None:
+    # Δ = 10 control steps, chunks of 5: replies covering steps [10, 15), [20, 25) are decisions.
+    cfg = EttsConfig(interval=10, reasoning_samples=2, action_samples=3, epsilon=0.0)
+    policy = RecordingPolicy(action_dim=7)
+    tts = TTSPolicy(policy, cfg.build(), FixedReasoningVerifier([0.9]), FixedActionVerifier([0.0, 2.0, 1.0]), seed=0)
+    s = Session(tts, LIBERO)
+    s.reset(None, by_client=False)
+    flags = []
+    for _ in range(5):
+        reply = s.infer(s.observe(_frame()))
+        e = reply["etts"]
+        flags.append(e["is_decision_step"])
+        if e["is_decision_step"]:
+            assert e["num_candidates"] == 3 and e["executed"] == 1  # the action verifier's argmax
+            np.testing.assert_array_equal(reply["actions"], np.repeat(tts.last_record.decision.action[None], 5, 0))
+    assert flags == [False, False, True, False, True]
+
+
+def test_a_new_prompt_or_a_state_jump_starts_an_episode() -> None:
+    policy = RecordingPolicy(action_dim=7)
+    s = _session(policy=policy)
+    s.infer(s.observe(_frame()))
+    s.infer(s.observe(_frame(pos=(0.02, 0.0, 1.0))))  # a chunk's worth of motion: same episode
+    assert (s.episodes, s.steps, s.new_episode) == (1, 10, None)
+    s.infer(s.observe(_frame(pos=(0.3, 0.0, 1.0))))  # back at a start pose: a new episode
+    assert (s.episodes, s.steps, s.new_episode, s.last_steps) == (2, 5, "state_jump", 10)
+    reply = s.infer(s.observe(_frame("pick up the milk", pos=(0.3, 0.0, 1.0))))
+    assert (s.episodes, reply["etts"]["step"], reply["etts"]["new_episode"]) == (3, 0, "prompt")
+    assert policy.resets == 3
+    seeds = set()
+    for _ in range(2):  # automatic episodes get their own seeds, derived from the config's
+        s.observe(_frame(str(len(seeds))))
+        seeds.add(int(s.policy.rng.integers(2**62)))
+    assert len(seeds) == 2
+
+
+def test_explicit_resets_win_over_detected_boundaries() -> None:
+    s = _session()
+    s.infer(s.observe(_frame()))
+    s.reset(7)  # the client manages episodes from now on
+    s.infer(s.observe(_frame()))
+    s.infer(s.observe(_frame("another task", pos=(0.5, 0.5, 0.5))))
+    assert (s.episodes, s.steps, s.new_episode) == (2, 10, None)
+
+
+@pytest.mark.parametrize("episodes", [EpisodeBoundary(prompt=False, state_jump=0.0)])
+def test_boundaries_off(episodes: EpisodeBoundary) -> None:
+    s = _session(replace(LIBERO, episodes=episodes))
+    s.infer(s.observe(_frame()))
+    s.infer(s.observe(_frame("another task", pos=(0.5, 0.5, 0.5))))
+    assert (s.episodes, s.steps) == (1, 10)
