@@ -34,6 +34,22 @@ class ChunkPolicy(RecordingPolicy):
         return rng.normal(size=(n, self.horizon, self.action_dim))
 
 
+class PerStepPolicy(RecordingPolicy):
+    """Declares one action per observation (as the embedded policy) and records the states it saw."""
+
+    action_horizon = 1
+
+    def __init__(self) -> None:
+        super().__init__(action_dim=7)
+        self.states: list[np.ndarray] = []
+
+    def sample_actions(self, obs, prompt, reasoning, n, rng):  # type: ignore[no-untyped-def]
+        self.states.append(np.array(obs.state))
+        a = np.zeros((n, 7))
+        a[:, 0], a[:, 6] = 1.0, -1.0  # +x at full speed, gripper open
+        return a
+
+
 def _session(mapping: ObsMapping = LIBERO, policy: RecordingPolicy | None = None, strategy=None) -> Session:
     tts = TTSPolicy(policy or RecordingPolicy(action_dim=7), (strategy or BaseConfig()).build(), seed=3)
     s = Session(tts, mapping)
@@ -49,6 +65,32 @@ def test_a_per_step_action_is_held_over_the_embodiments_chunk() -> None:
         assert a.shape == (5, 7) and reply["etts"]["chunk"] == "hold"
         assert (a == a[0]).all()  # the one action, repeated
         assert s.steps == 5 * (k + 1) and reply["etts"]["step"] == 5 * k
+
+
+def test_a_per_step_policy_fills_libero_chunks_by_rollout_on_the_predicted_state() -> None:
+    policy = PerStepPolicy()
+    cfg = EttsConfig(interval=5, reasoning_samples=1, action_samples=2, epsilon=0.0)
+    tts = TTSPolicy(policy, cfg.build(), FixedReasoningVerifier([0.9]), FixedActionVerifier([0.0, 1.0]), seed=0)
+    s = Session(tts, LIBERO)
+    s.reset(None, by_client=False)
+    assert s.fill == "rollout"
+    replies = [s.infer(s.observe(_frame())) for _ in range(3)]
+    assert all(r["actions"].shape == (5, 7) and r["etts"]["chunk"] == "rollout" for r in replies)
+    # one policy step per row; the state it sees advances by 1.3 cm per unit x action and row
+    first_rows = [st for st in policy.states[:5]]
+    np.testing.assert_allclose([st[0] for st in first_rows], 0.013 * np.arange(5), atol=1e-6)
+    assert s.steps == 15 and tts.t == 15
+    # decisions at t = 5 and 10, the first row of the second and third replies, as in `etts run`
+    assert [r["etts"]["chunk_modes"][0] for r in replies] == ["base", "greedy", "greedy"]
+    assert all(m == "base" for r in replies for m in r["etts"]["chunk_modes"][1:])
+    assert replies[1]["etts"]["is_decision_step"] and replies[1]["etts"]["step"] == 5
+
+
+def test_hold_fills_a_per_step_policys_chunk_with_its_action_when_chosen() -> None:
+    s = _session(replace(LIBERO, chunk_fill="hold"), policy=PerStepPolicy())
+    reply = s.infer(s.observe(_frame()))
+    assert reply["etts"]["chunk"] == "hold" and (reply["actions"] == reply["actions"][0]).all()
+    assert s.policy.t == 5
 
 
 def test_a_policy_chunk_long_enough_is_sent_as_the_policy_made_it() -> None:

@@ -46,16 +46,27 @@ def default_mapping(cfg: RunConfig, embodiment: str | None) -> ObsMapping:
 
 def chunk_metadata(mapping: ObsMapping, policy_horizon: int | None) -> dict[str, Any]:
     """How replies' action chunks are made: `length` (the least rows per reply), the policy's own
-    `policy_horizon` (None: unknown until it answers) and `fill` (`policy` or `hold`)."""
-    need = mapping.action_chunk
-    fill = "policy" if need == 1 or (policy_horizon or 0) >= need else "hold"
+    `policy_horizon` (None: unknown until it answers) and `fill` (`policy`, `hold` or `rollout`)."""
+    from etts.serve.session import chunk_fill
+
+    need, fill = mapping.action_chunk, chunk_fill(mapping, policy_horizon)
+    short = f"the policy predicts {policy_horizon} action(s) per observation; "
     how = {
-        "policy": "the policy's own chunk",
-        "hold": f"the policy predicts {policy_horizon or 'fewer'} action(s) per observation; "
-                f"its last action is repeated to {need} rows (a zero-order hold over the chunk)",
+        "policy": "the policy's own chunk (its last action held if a reply comes short)",
+        "hold": short + f"each reply repeats its action {need} times (a zero-order hold)",
+        "rollout": short + f"row k+1 of the {need} is its action on the last image with the state "
+                   "advanced by the rollout model from row k's action (open loop)",
     }[fill]
-    return {"length": need, "policy_horizon": policy_horizon, "fill": fill, "description": how,
-            "decision": "one TTSPolicy step per reply; a decision step when any of its steps is one"}
+    decision = {
+        "rollout": "one TTSPolicy step per row: decisions at t = interval, 2 interval, ... as in `etts run`",
+        "hold": "one TTSPolicy step per reply, a decision step when any of its steps is one",
+        "policy": "one TTSPolicy step per reply, a decision step when any of its steps is one",
+    }[fill]
+    out: dict[str, Any] = {"length": need, "policy_horizon": policy_horizon, "fill": fill,
+                           "description": how, "decision": decision}
+    if fill == "rollout":
+        out["rollout"] = mapping.rollout.describe()
+    return out
 
 
 def server_metadata(

@@ -56,3 +56,36 @@ class EpisodeBoundary:
     def describe(self) -> dict[str, Any]:
         return {"prompt_change": self.prompt, "state_jump": self.state_jump or None,
                 "state_dims": list(self.state_dims) or "all"}
+
+
+@dataclass
+class ChunkRollout:
+    """A linear model of how an action moves the state, to fill chunks by open-loop rollout.
+
+    Row k+1 of a chunk is the policy's action on the observation of row k with its state advanced
+    by `gain * action[action_dims]` in `state_dims` (the image stays the last one received).
+
+    Attributes:
+        state_dims: state entries an action moves.
+        action_dims: the action entries that move them, one per state entry.
+        gain: state change per unit action per control step.
+    """
+
+    state_dims: list[int] = field(default_factory=list)
+    action_dims: list[int] = field(default_factory=list)
+    gain: float = 0.0
+
+    def check(self) -> str | None:
+        """Why this model cannot be used, or None."""
+        if not self.state_dims or len(self.state_dims) != len(self.action_dims) or self.gain <= 0:
+            return "rollout needs state_dims and action_dims of the same non-zero length and gain > 0"
+        return None
+
+    def advance(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """The state one control step after `action` (float32)."""
+        out = np.array(state, dtype=np.float32)
+        out[self.state_dims] += self.gain * np.asarray(action, dtype=np.float32)[self.action_dims]
+        return out
+
+    def describe(self) -> dict[str, Any]:
+        return {"state_dims": list(self.state_dims), "action_dims": list(self.action_dims), "gain": self.gain}

@@ -25,12 +25,18 @@ import difflib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 from etts.config import ConfigError, load_yaml, parse
-from etts.serve.conventions import IMAGE_TRANSFORMS, EpisodeBoundary, ImageTransform, transform_image
+from etts.serve.conventions import (
+    IMAGE_TRANSFORMS,
+    ChunkRollout,
+    EpisodeBoundary,
+    ImageTransform,
+    transform_image,
+)
 from etts.types import Observation
 
 STEP_KEY = "etts/step"
@@ -59,8 +65,10 @@ class ObsMapping:
         privileged_keys: keys the privileged dict must hold (when `privileged` is set, it is required).
         image_transform: how every image the client sends differs from upright (`IMAGE_TRANSFORMS`);
             the server undoes it before the policy sees the image.
-        action_chunk: the least number of actions per reply (the client's replan horizon); a policy
-            that predicts fewer has its chunk filled by holding its last action (see docs/serving.md).
+        action_chunk: the least number of actions per reply (the client's replan horizon).
+        chunk_fill: how the chunk of a policy that predicts fewer actions is filled: `hold` its
+            action, or `rollout` (query it again on the state `rollout` predicts; docs/serving.md).
+        rollout: the state model of `chunk_fill: rollout`.
         episodes: automatic episode boundaries for clients that send no reset.
     """
 
@@ -73,6 +81,8 @@ class ObsMapping:
     privileged_keys: list[str] = field(default_factory=list)
     image_transform: ImageTransform = "none"
     action_chunk: int = 1
+    chunk_fill: Literal["hold", "rollout"] = "hold"
+    rollout: ChunkRollout = field(default_factory=ChunkRollout)
     episodes: EpisodeBoundary = field(default_factory=EpisodeBoundary)
 
     def __post_init__(self) -> None:
@@ -81,6 +91,8 @@ class ObsMapping:
                               f"got {self.image_transform!r}")
         if isinstance(self.action_chunk, bool) or not isinstance(self.action_chunk, int) or self.action_chunk < 1:
             raise ConfigError(f"embodiment.action_chunk must be an integer >= 1, got {self.action_chunk!r}")
+        if self.chunk_fill == "rollout" and (why := self.rollout.check()):
+            raise ConfigError(f"embodiment.chunk_fill is 'rollout' but embodiment.rollout is unusable: {why}")
         unknown = [k for k in self.optional_images if k not in self.images]
         if unknown:
             raise ConfigError(f"embodiment.optional_images {unknown} are not image keys ({list(self.images)})")
@@ -136,6 +148,9 @@ PRESETS: dict[str, ObsMapping] = {
         # openpi's examples/libero/main.py: img[::-1, ::-1] of LIBERO's bottom-up renders, replan_steps 5
         image_transform="hflip",
         action_chunk=5,
+        # OSC_POSE: ~1.3 cm of end-effector motion per unit xyz action per step, in the state's world frame
+        chunk_fill="rollout",
+        rollout=ChunkRollout(state_dims=[0, 1, 2], action_dims=[0, 1, 2], gain=0.013),
         # one reply moves the end effector a few cm; a reset puts it back at the start pose
         episodes=EpisodeBoundary(prompt=True, state_jump=0.15, state_dims=[0, 1, 2]),
     ),

@@ -16,6 +16,7 @@ one with a seed derived from the config's seed and the episode number.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -141,19 +142,54 @@ class Session:
         return int(np.random.SeedSequence([int(base), self.episodes]).generate_state(1)[0])
 
     def infer(self, obs: Observation) -> dict[str, Any]:
-        """Runs one reply's step; the reply holds `actions` as an (H, D) chunk and the summary."""
-        need = self.mapping.action_chunk
-        rec = self.policy.step(obs, span=need)
-        actions = np.asarray(rec.decision.action)
-        if actions.ndim == 1:
-            actions = actions[None, :]  # openpi clients index a chunk: actions[:replan_steps]
-        if actions.ndim != 2 or actions.shape[0] == 0:
-            raise RuntimeError(f"the policy returned an action of shape {actions.shape}; expected (D,) or (H, D)")
-        fill = "policy"
-        if actions.shape[0] < need:  # a per-step policy: hold its (last) action over the chunk
-            actions = np.concatenate([actions, np.repeat(actions[-1:], need - actions.shape[0], axis=0)])
-            fill = "hold"
+        """Runs one reply's steps; the reply holds `actions` as an (H, D) chunk and the summary."""
+        need, fill = self.mapping.action_chunk, self.fill
+        if fill == "rollout":
+            recs, actions = self._rollout(obs, need)
+        else:
+            recs = [self.policy.step(obs, span=need)]
+            actions = _chunk(recs[0])
+            if actions.shape[0] < need:  # a per-step policy: hold its (last) action over the chunk
+                actions = np.concatenate([actions, np.repeat(actions[-1:], need - actions.shape[0], axis=0)])
+                fill = "hold"
+            else:
+                fill = "policy"
         self.steps = obs.step + actions.shape[0]
-        summary = decision_summary(rec)
-        summary.update(chunk=fill, episode=self.episodes, new_episode=self.new_episode)
+        shown = next((r for r in recs if r.is_decision_step), recs[0])
+        summary = decision_summary(shown)
+        summary.update(chunk=fill, chunk_modes=[r.decision.mode for r in recs],
+                       episode=self.episodes, new_episode=self.new_episode)
         return {"actions": actions, "etts": summary}
+
+    @property
+    def fill(self) -> str:
+        """`policy`, or the mapping's `chunk_fill` for a policy declaring fewer actions than needed."""
+        return chunk_fill(self.mapping, getattr(getattr(self.policy, "policy", None), "action_horizon", None))
+
+    def _rollout(self, obs: Observation, need: int) -> tuple[list[StepRecord], np.ndarray]:
+        """One policy step per row: row k+1 on the last image with the state `rollout` predicts."""
+        recs: list[StepRecord] = []
+        rows: list[np.ndarray] = []
+        for k in range(need):
+            if k:
+                obs = replace(obs, state=self.mapping.rollout.advance(obs.state, rows[-1]), step=obs.step + 1)
+            recs.append(self.policy.step(obs))
+            rows.append(_chunk(recs[-1])[0])
+        return recs, np.stack(rows)
+
+
+def chunk_fill(mapping: ObsMapping, policy_horizon: int | None) -> str:
+    """How replies are filled: `policy` (its own chunk; held if a reply comes short) unless the
+    policy declares fewer actions than `mapping.action_chunk`, then `mapping.chunk_fill`."""
+    if mapping.action_chunk > 1 and policy_horizon is not None and policy_horizon < mapping.action_chunk:
+        return mapping.chunk_fill
+    return "policy"
+
+
+def _chunk(rec: StepRecord) -> np.ndarray:
+    actions = np.asarray(rec.decision.action)
+    if actions.ndim == 1:
+        actions = actions[None, :]  # openpi clients index a chunk: actions[:replan_steps]
+    if actions.ndim != 2 or actions.shape[0] == 0:
+        raise RuntimeError(f"the policy returned an action of shape {actions.shape}; expected (D,) or (H, D)")
+    return actions
