@@ -1,5 +1,5 @@
 """`etts serve CONFIG [--host H] [--port P] [--api-key KEY] [--arm NAME] [--embodiment E] [--chunk H]
-[--no-auto-episodes] [--set K=V]...`."""
+[--chunk-fill hold|rollout] [--no-auto-episodes] [--set K=V]...`."""
 
 from __future__ import annotations
 
@@ -112,12 +112,16 @@ def build_server(cfg: RunConfig, arm: str, mapping: ObsMapping, options: ServerO
     return PolicyServer(lambda: session_policy(template), mapping, meta, options)
 
 
-def adjust_mapping(mapping: ObsMapping, chunk: int | None, auto_episodes: bool) -> ObsMapping:
-    """`--chunk` and `--no-auto-episodes` applied to the embodiment's mapping."""
+def adjust_mapping(
+    mapping: ObsMapping, chunk: int | None, auto_episodes: bool, fill: str | None = None
+) -> ObsMapping:
+    """`--chunk`, `--chunk-fill` and `--no-auto-episodes` applied to the embodiment's mapping."""
     if chunk is not None:
         if chunk < 1:
             raise ConfigError(f"--chunk must be >= 1, got {chunk}")
         mapping = replace(mapping, action_chunk=chunk)
+    if fill is not None:
+        mapping = replace(mapping, chunk_fill=fill)  # type: ignore[arg-type]  # argparse checked it; __post_init__ again
     if not auto_episodes:
         mapping = replace(mapping, episodes=EpisodeBoundary(prompt=False, state_jump=0.0))
     return mapping
@@ -132,6 +136,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--arm", help="arm of the config to serve (default: the last one)")
     p.add_argument("--embodiment", help=f"observation keys: {', '.join(PRESETS)} or a YAML file (default: from env type)")
     p.add_argument("--chunk", type=int, help="least actions per reply (default: the embodiment's, libero 5)")
+    p.add_argument("--chunk-fill", choices=["hold", "rollout"],
+                   help="how a per-step policy's chunk is filled (default: the embodiment's, libero rollout)")
     p.add_argument("--no-auto-episodes", dest="auto_episodes", action="store_false",
                    help="no episode boundaries from prompt changes or state jumps (only reset frames)")
     p.add_argument("--max-message-mb", type=float, default=16.0, help="largest accepted frame, MiB")
@@ -156,7 +162,7 @@ def main(argv: list[str]) -> int:
         options.check()
         plan = load_plan(args.config, args.overrides)
         arm, cfg = select_arm(plan, args.arm)
-        mapping = adjust_mapping(default_mapping(cfg, args.embodiment), args.chunk, args.auto_episodes)
+        mapping = adjust_mapping(default_mapping(cfg, args.embodiment), args.chunk, args.auto_episodes, args.chunk_fill)
         server = build_server(cfg, arm, mapping, options)
     except (ConfigError, RegistryError, ValueError) as e:
         print(f"etts serve: error: {e}", file=sys.stderr)

@@ -26,6 +26,7 @@ import json
 import logging
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -157,8 +158,10 @@ def run_episode(client: Any, env: RawLiberoView, init: int, prompt: str, max_ste
     return {"success": bool(done), "steps": t, "chunks": chunks, "error": error, "seconds": time.monotonic() - t0}
 
 
-def run_loop(args: LoopArgs) -> list[dict[str, Any]]:
-    """openpi's `eval_libero`: every task's first `num_trials_per_task` init states, one connection."""
+def run_loop(args: LoopArgs, on_episode: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+    """openpi's `eval_libero`: every task's first `num_trials_per_task` init states, one connection.
+
+    `on_episode(result)` runs after each episode (e.g. to write it out as it comes)."""
     from openpi_client.websocket_client_policy import WebsocketClientPolicy
 
     from etts.envs.libero import suite_max_steps
@@ -179,6 +182,8 @@ def run_loop(args: LoopArgs) -> list[dict[str, Any]]:
                 res.update(task=task_id, episode=episode)
                 log.info("task %d episode %d: %s", task_id, episode, res)
                 results.append(res)
+                if on_episode is not None:
+                    on_episode(res)
         finally:
             env.close()
     return results
@@ -192,8 +197,36 @@ def summary(results: list[dict[str, Any]]) -> dict[str, Any]:
             "errors": sum(r["error"] is not None for r in results)}
 
 
+def compare(store: str, runs: dict[str, str], suite: str = "libero_object") -> str:
+    """A markdown table: per arm, success of `etts run` (the store) and of the openpi loop (its
+    JSON lines) on the same (task, init state) pairs."""
+    from etts.eval.store import ResultsStore
+
+    lines = ["| arm | episodes | `etts run` | openpi loop | difference (points) | both / only run / only loop |",
+             "|---|---|---|---|---|---|"]
+    with ResultsStore(store) as st:
+        for arm, path in runs.items():
+            ran = {(e["task"], int(e["episode"])): bool(e["success"]) for e in st.episodes([arm])}
+            with open(path) as f:
+                loop = {(f"{suite}/{r['task']}", int(r["episode"])): bool(r["success"]) for r in map(json.loads, f)}
+            keys = sorted(ran.keys() & loop.keys())
+            a, b = sum(ran[k] for k in keys), sum(loop[k] for k in keys)
+            n = max(len(keys), 1)
+            both = sum(ran[k] and loop[k] for k in keys)
+            lines.append(f"| {arm} | {len(keys)} | {a}/{len(keys)} ({100 * a / n:.0f} %) | "
+                         f"{b}/{len(keys)} ({100 * b / n:.0f} %) | {100 * (b - a) / n:+.0f} | {both} / {a - both} / {b - both} |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """`python -m etts.serve.libero_client [--port P] [--suite S] [--trials N] [--tasks 0,1] [--out F]`."""
+    """`python -m etts.serve.libero_client [--port P] [--suite S] [--trials N] [--tasks 0,1] [--out F]`,
+    or `--compare STORE ARM=EPISODES.jsonl ...` to print the table against an `etts run` store."""
+    if argv is None:
+        argv = sys.argv[1:]
+    if argv[:1] == ["--compare"]:
+        store, *pairs = argv[1:]
+        print(compare(store, dict(p.split("=", 1) for p in pairs)))
+        return 0
     d = LoopArgs()
     p = argparse.ArgumentParser(prog="python -m etts.serve.libero_client", description=__doc__.split("\n")[0])
     p.add_argument("--host", default=d.host)
@@ -207,10 +240,18 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     args = LoopArgs(host=a.host, port=a.port, task_suite_name=a.suite, num_trials_per_task=a.trials,
                     replan_steps=a.replan_steps, tasks=[int(x) for x in a.tasks.split(",") if x.strip()])
-    results = run_loop(args)
-    if a.out:
-        with open(a.out, "w") as f:
-            f.writelines(json.dumps(r) + "\n" for r in results)
+    out = open(a.out, "w") if a.out else None  # noqa: SIM115 - written episode by episode
+
+    def write(res: dict[str, Any]) -> None:
+        if out is not None:
+            out.write(json.dumps(res) + "\n")
+            out.flush()
+
+    try:
+        results = run_loop(args, write)
+    finally:
+        if out is not None:
+            out.close()
     print(json.dumps({"args": asdict(args), **summary(results)}))
     return 0
 
