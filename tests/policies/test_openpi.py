@@ -62,6 +62,22 @@ def test_keys_horizon_and_missing_cameras_are_configurable(server):
     assert req["observation/exterior_image_1_left"].shape == (128, 160, 3)
 
 
+@pytest.mark.parametrize(("transform", "expected"), [("hflip", lambda im: im[:, ::-1]), ("none", lambda im: im)])
+def test_images_are_sent_as_openpi_libero_checkpoints_were_trained(server, transform, expected):
+    # openpi's LIBERO training images are LIBERO's bottom-up renders rotated by 180 degrees,
+    # i.e. our upright images mirrored left-right (the adapter's default).
+    pol = OpenPIConfig(port=server.port, image_size=0, image_transform=transform).build()
+    obs = obs_with_two_cameras()
+    pol.sample_actions(obs, Prompt("pick"), pol.sample_reasoning(obs, Prompt("pick"), 1, np.random.default_rng(0))[0],
+                       1, np.random.default_rng(0))
+    req = server.policy.received[-1]
+    raw = images()["agentview"][::-1]  # what LIBERO itself renders
+    if transform == "hflip":
+        np.testing.assert_array_equal(req["observation/image"], raw[::-1, ::-1])  # openpi's img[::-1, ::-1]
+    np.testing.assert_array_equal(req["observation/image"], expected(images()["agentview"]))
+    np.testing.assert_array_equal(req["observation/wrist_image"], expected(images()["wrist"]))
+
+
 def test_server_error_is_raised_with_its_traceback(server):
     pol = OpenPIConfig(port=server.port, prompt_key="instruction").build()  # the server needs "prompt"
     with pytest.raises(RuntimeError, match="KeyError: 'prompt'"):

@@ -197,6 +197,18 @@ def test_wrong_keys_raise_in_the_openpi_client_and_it_can_go_on(gated) -> None:
     _answers(th.url)
 
 
+def test_a_missing_required_camera_is_an_error_frame_and_the_client_goes_on() -> None:
+    policy = GatedPolicy()
+    mapping = PRESETS["libero"].requiring(("agentview", "wrist"))  # as build_server does for the policy's cameras
+    server = PolicyServer(lambda: TTSPolicy(policy, BaseConfig().build()), mapping, {"t": 1}, ServerOptions(port=0))
+    with ServerThread(server) as th:
+        client = WebsocketClientPolicy(th.url)
+        with pytest.raises(RuntimeError, match="missing key\\(s\\) 'observation/wrist_image'"):
+            client.infer(_frame())
+        frame = {**_frame(), "observation/wrist_image": np.zeros((32, 32, 3), np.uint8)}
+        assert client.infer(frame)["actions"].shape == (5, 7)
+
+
 def test_oversized_message_closes_only_that_connection(gated) -> None:
     _, th = gated
     client = WebsocketClientPolicy(th.url)
