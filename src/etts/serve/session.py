@@ -1,11 +1,13 @@
 """One client connection's episodes: a `TTSPolicy` over the shared models, and the reply it sends.
 
-Action chunks: each reply is one `TTSPolicy.step(obs, span=H)` with H the embodiment's
-`action_chunk`, so E-TTS decides once per chunk — the reply is a decision step when any of its H
-control steps is one (t = Δ, 2Δ, ...) — and the verifiers score the candidates the policy proposes
-for it. A policy that predicts fewer than H actions (the embedded policy predicts one) has its
-chunk filled by holding its last action: the candidates scored are the actions held over the
-chunk. The reply's `etts.chunk` says which (`policy` or `hold`).
+Action chunks: every reply holds at least the embodiment's `action_chunk` (H) actions. A policy
+that declares fewer (`action_horizon`, the embedded policy: 1) has them filled as the mapping's
+`chunk_fill` says. `rollout`: one `TTSPolicy.step` per row, row k+1 on the received images with
+the state advanced by the mapping's `ChunkRollout` model from row k's action, so E-TTS decides at
+t = Δ, 2Δ, ... exactly as in `etts run` and its verifiers score the candidates of that row.
+`hold` (and any policy's own chunk): one `TTSPolicy.step(obs, span=H)` per reply, a decision step
+when any of its H control steps is one, the verifiers scoring the candidate actions (held over the
+chunk) or chunks. The reply's `etts.chunk` says which (`policy`, `hold`, `rollout`).
 
 Episodes: a connection's first frame starts an episode with the config's seed; a `reset` control
 frame starts one with the client's seed; and for clients that never send one (openpi's examples),
