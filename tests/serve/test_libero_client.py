@@ -27,7 +27,7 @@ pytestmark = [
     pytest.mark.sim,
     pytest.mark.filterwarnings("ignore:connect\\(\\) must be used as a context manager:DeprecationWarning"),
 ]
-TASK, STATES = 3, 2  # libero_object/3 (alphabet soup), init states 0 and 1: short episodes
+TASK, STATES = 0, 2  # libero_object/0 (alphabet soup), init states 0 and 1: short episodes
 
 
 def _free_port() -> int:
