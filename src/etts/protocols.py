@@ -34,8 +34,10 @@ class ReasoningPolicy(Protocol):
         reasoning_format: the format of the traces it emits (`ecot`, `molmoact`, `er1`, `text`...).
         action_dim: dimension of one action.
 
-    Optionally `gripper_range: (a, b)`, the two values of its gripper dimension (RoboMonkey's
-    majority vote splits at their midpoint); without it LIBERO's (-1, 1) is assumed.
+    Optional attributes, read with `getattr`: `required_cameras` (camera names the policy cannot
+    run without; default none) and `action_horizon` (actions per observation, 1 for per-step
+    policies; default unknown), read by `etts serve`; `gripper_range: (a, b)`, the two values of its
+    gripper dimension (RoboMonkey's majority vote splits at their midpoint; default LIBERO's (-1, 1)).
     """
 
     reasoning_format: str

@@ -241,3 +241,12 @@ def test_epsilon_scope_decision_keeps_batch_one_identical():
     for t in range(50):
         da, db = a.step(make_obs(step=t)).decision, b.step(make_obs(step=t)).decision
         assert (da.mode, da.executed) == (db.mode, db.executed)
+
+
+def test_a_step_spanning_a_chunk_decides_when_any_of_its_steps_is_a_decision_step():
+    cfg = EttsConfig(interval=10, reasoning_samples=2, action_samples=2)
+    tts = TTSPolicy(RecordingPolicy(), cfg.build(), FixedReasoningVerifier([0.9]), FixedActionVerifier([1.0]), None)
+    tts.reset(0)
+    flags = [tts.step(make_obs(step=5 * k), span=5).is_decision_step for k in range(6)]
+    assert flags == [False, False, True, False, True, False]  # chunks [10, 15) and [20, 25)
+    assert tts.t == 30 and [r for r in (tts.last_record.step,)] == [25]
