@@ -31,6 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train action-verifier": ("etts.train.action_verifier:main", "train the reward-model action verifier (graded BT)"),
     "train calibrate-action-verifier": ("etts.train.calibration:main", "fit the action verifier's calibrated Ŝ_a on held-out pairs"),
     "train policy": ("etts.train.policy:main", "BC-train the embedded reasoning VLA on LIBERO demos (resumable)"),
+    "train chunk-head": ("etts.train.chunk_head:main", "train the embedded policy's action-chunk head (policy frozen)"),
     "train reasoning-verifier": ("etts.train.reasoning_verifier:main", "train the tiny VLM reasoning verifier (yes/no CE)"),
     "train feedback": ("etts.train.feedback:main", "train the tiny VLM feedback advisor (critique LM)"),
     "bench verifier": ("etts.eval.bench_verifier:main", "VLM verifier candidates/s: single, batched, prefix (JSON)"),

@@ -213,10 +213,16 @@ class ReasoningVLA(nn.Module):
 
     def action_logits(self, h: torch.Tensor, r: dict[str, torch.Tensor]) -> torch.Tensor:
         """(B, action_dim, action_bins) logits given features and one trace per row."""
+        return self.action(self.action_inputs(h, r)).view(len(h), self.config.action_dim, self.config.action_bins)
+
+    def action_inputs(self, h: torch.Tensor, r: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The action head's input (B, obs_bottleneck + 3 emb + 32): observation bottleneck and the
+        embedded trace (subtask, subtask reasoning, move, gripper points). A chunk head
+        (`etts.models.chunk_head`) is conditioned on the same vector."""
         E = self.emb
         pts = r["points"].float() / self.config.coord_bins
         deltas = (pts.view(len(h), -1, 2)[:, 1:] - pts.view(len(h), -1, 2)[:, :1]).flatten(1) * 4.0
-        z = torch.cat(
+        return torch.cat(
             [
                 self.obs_proj(h),
                 E["subtask"](r["subtask"]),
@@ -226,7 +232,6 @@ class ReasoningVLA(nn.Module):
             ],
             1,
         )
-        return self.action(z).view(len(h), self.config.action_dim, self.config.action_bins)
 
     def bins_to_actions(self, bins: torch.Tensor) -> torch.Tensor:
         """Bin indices -> actions in [-1, 1] (bin centres)."""

@@ -51,7 +51,8 @@ class EmbeddedECoTConfig(PolicyConfig):
         from etts.models.checkpoint import load_model
         from etts.weights import resolve
 
-        return EmbeddedECoTPolicy(load_model(resolve(self.checkpoint)), self)
+        folder = resolve(self.checkpoint)
+        return EmbeddedECoTPolicy(load_model(folder), self, folder)
 
 
 class EmbeddedECoTPolicy:
@@ -59,15 +60,17 @@ class EmbeddedECoTPolicy:
 
     reasoning_format = "ecot"
     required_cameras = ("agentview", "wrist")
-    action_horizon = 1  # one action per observation (no chunk head)
+    action_horizon = 1  # one action per observation; `sample_chunk` adds a chunk head's rows
 
-    def __init__(self, model: Any, config: EmbeddedECoTConfig | None = None) -> None:
+    def __init__(self, model: Any, config: EmbeddedECoTConfig | None = None, folder: str | None = None) -> None:
         import torch
 
         self.config = config or EmbeddedECoTConfig()
         torch.set_num_threads(self.config.threads)
         self.model = model.eval()
         self.action_dim = int(model.config.action_dim)
+        self.folder = folder
+        self.chunk_head: Any = None
         self._cache: tuple[Any, Any] | None = None
 
     def reset(self) -> None:
@@ -100,6 +103,45 @@ class EmbeddedECoTPolicy:
         with torch.no_grad():
             bins = sample(m.action_logits(h, r), self.config.action_temperature, _generator(rng))
         return m.bins_to_actions(bins).double().numpy()
+
+    # ------------------------------------------------------------------ action chunks
+
+    def load_chunk_head(self, horizon: int) -> int:
+        """Loads the chunk head stored next to the checkpoint (`etts.models.chunk_head`) for chunks
+        of `horizon` actions; returns the head's H. The per-step outputs do not change.
+
+        Raises:
+            ValueError: no checkpoint folder, no head there, other weights, or H < `horizon`.
+        """
+        from etts.models.chunk_head import load_chunk_head
+
+        if self.folder is None:
+            raise ValueError("this policy was built from a model object, not a checkpoint folder; it has no chunk head")
+        try:
+            head = load_chunk_head(self.folder)
+        except FileNotFoundError as e:
+            raise ValueError(str(e)) from None
+        if head.config.horizon < horizon:
+            raise ValueError(f"the chunk head in {self.folder} predicts {head.config.horizon} actions, {horizon} are needed")
+        self.chunk_head = head
+        return int(head.config.horizon)
+
+    def sample_chunk(self, obs: Observation, prompt: Prompt, reasoning: Reasoning, first: np.ndarray,
+                     horizon: int, rng: np.random.Generator) -> np.ndarray:
+        """(horizon, D): `first` (the action decided for `obs`, unchanged), then the chunk head's
+        rows 1..horizon-1 for the same observation, prompt and trace, sampled at the action
+        temperature with a generator drawn from `rng`."""
+        from etts.models.chunk_head import sample_rows
+
+        if self.chunk_head is None:
+            raise RuntimeError("no chunk head loaded; call load_chunk_head(horizon) first")
+        first = np.asarray(first, dtype=np.float64).reshape(1, -1)
+        if horizon <= 1:
+            return first
+        h = self._features(obs, prompt)
+        rows = sample_rows(self.model, self.chunk_head, h, self._trace_indices(reasoning),
+                           self.config.action_temperature, _generator(rng))
+        return np.concatenate([first, rows[0, : horizon - 1].double().numpy()])
 
     # ------------------------------------------------------------------ internals
 

@@ -1,5 +1,5 @@
 """`etts serve CONFIG [--host H] [--port P] [--api-key KEY] [--arm NAME] [--embodiment E] [--chunk H]
-[--chunk-fill hold|rollout] [--no-auto-episodes] [--set K=V]...`."""
+[--chunk-fill hold|rollout|head] [--no-auto-episodes] [--set K=V]...`."""
 
 from __future__ import annotations
 
@@ -46,7 +46,7 @@ def default_mapping(cfg: RunConfig, embodiment: str | None) -> ObsMapping:
 
 def chunk_metadata(mapping: ObsMapping, policy_horizon: int | None) -> dict[str, Any]:
     """How replies' action chunks are made: `length` (the least rows per reply), the policy's own
-    `policy_horizon` (None: unknown until it answers) and `fill` (`policy`, `hold` or `rollout`)."""
+    `policy_horizon` (None: unknown until it answers) and `fill` (`policy`, `hold`, `rollout` or `head`)."""
     from etts.serve.session import chunk_fill
 
     need, fill = mapping.action_chunk, chunk_fill(mapping, policy_horizon)
@@ -56,11 +56,15 @@ def chunk_metadata(mapping: ObsMapping, policy_horizon: int | None) -> dict[str,
         "hold": short + f"each reply repeats its action {need} times (a zero-order hold)",
         "rollout": short + f"row k+1 of the {need} is its action on the last image with the state "
                    "advanced by the rollout model from row k's action (open loop)",
+        "head": short + f"row 0 is the decided action, rows 1..{need - 1} the policy's chunk head's prediction "
+                "for the same observation and executed trace",
     }[fill]
     decision = {
         "rollout": "one TTSPolicy step per row: decisions at t = interval, 2 interval, ... as in `etts run`",
         "hold": "one TTSPolicy step per reply, a decision step when any of its steps is one",
         "policy": "one TTSPolicy step per reply, a decision step when any of its steps is one",
+        "head": "one TTSPolicy step per reply, a decision step when any of its steps is one; the verifiers "
+                "score candidate first actions, the chunk head completes the executed one",
     }[fill]
     out: dict[str, Any] = {"length": need, "policy_horizon": policy_horizon, "fill": fill,
                            "description": how, "decision": decision}
@@ -101,15 +105,33 @@ def server_metadata(
 def build_server(cfg: RunConfig, arm: str, mapping: ObsMapping, options: ServerOptions) -> PolicyServer:
     """Loads the arm's models once and returns the server (not yet listening)."""
     from etts.eval.runner import build_policy
-    from etts.serve.session import session_policy
+    from etts.serve.session import chunk_fill, session_policy
 
     options.check()  # fail before loading models
     template = build_policy(cfg)
     policy = template.policy
     mapping = mapping.requiring(tuple(getattr(policy, "required_cameras", ())))
     horizon = getattr(policy, "action_horizon", None)
+    if chunk_fill(mapping, horizon) == "head":
+        load_head(policy, mapping.action_chunk)
     meta = server_metadata(arm, cfg, mapping, options, policy.action_dim, policy.reasoning_format, horizon)
     return PolicyServer(lambda: session_policy(template), mapping, meta, options)
+
+
+def load_head(policy: Any, horizon: int) -> None:
+    """Loads the policy's action-chunk head for `chunk_fill: head`.
+
+    Raises:
+        ConfigError: the policy has no chunk head, or one too short for `horizon`.
+    """
+    loader = getattr(policy, "load_chunk_head", None)
+    if loader is None:
+        raise ConfigError(f"embodiment.chunk_fill is 'head' but the policy ({type(policy).__name__}) has no "
+                          "chunk head; use --chunk-fill rollout or hold")
+    try:
+        loader(horizon)
+    except ValueError as e:
+        raise ConfigError(f"embodiment.chunk_fill is 'head': {e}") from None
 
 
 def adjust_mapping(
@@ -136,7 +158,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--arm", help="arm of the config to serve (default: the last one)")
     p.add_argument("--embodiment", help=f"observation keys: {', '.join(PRESETS)} or a YAML file (default: from env type)")
     p.add_argument("--chunk", type=int, help="least actions per reply (default: the embodiment's, libero 5)")
-    p.add_argument("--chunk-fill", choices=["hold", "rollout"],
+    p.add_argument("--chunk-fill", choices=["hold", "rollout", "head"],
                    help="how a per-step policy's chunk is filled (default: the embodiment's, libero rollout)")
     p.add_argument("--no-auto-episodes", dest="auto_episodes", action="store_false",
                    help="no episode boundaries from prompt changes or state jumps (only reset frames)")

@@ -5,9 +5,13 @@ that declares fewer (`action_horizon`, the embedded policy: 1) has them filled a
 `chunk_fill` says. `rollout`: one `TTSPolicy.step` per row, row k+1 on the received images with
 the state advanced by the mapping's `ChunkRollout` model from row k's action, so E-TTS decides at
 t = Δ, 2Δ, ... exactly as in `etts run` and its verifiers score the candidates of that row.
-`hold` (and any policy's own chunk): one `TTSPolicy.step(obs, span=H)` per reply, a decision step
-when any of its H control steps is one, the verifiers scoring the candidate actions (held over the
-chunk) or chunks. The reply's `etts.chunk` says which (`policy`, `hold`, `rollout`).
+`head`: one `TTSPolicy.step(obs, span=H)` per reply, a decision step when any of its H control steps
+is one; the strategy decides the first action as for a per-step policy (the verifiers score the
+candidate first actions), and the policy's chunk head (`sample_chunk`) adds rows 1..H-1 for the
+same observation and the executed trace. `hold` (and any policy's own chunk): one
+`TTSPolicy.step(obs, span=H)` per reply, decided the same way, the verifiers scoring the candidate
+actions (held over the chunk) or chunks. The reply's `etts.chunk` says which (`policy`, `hold`,
+`rollout`, `head`).
 
 Episodes: a connection's first frame starts an episode with the config's seed; a `reset` control
 frame starts one with the client's seed; and for clients that never send one (openpi's examples),
@@ -25,7 +29,7 @@ import numpy as np
 
 from etts.engine.tts_policy import TTSPolicy
 from etts.serve.mapping import ObsMapping, to_observation
-from etts.types import Candidate, Observation, StepRecord
+from etts.types import Candidate, Observation, Prompt, StepRecord
 
 
 class SteppablePolicy(Protocol):
@@ -148,6 +152,9 @@ class Session:
         need, fill = self.mapping.action_chunk, self.fill
         if fill == "rollout":
             recs, actions = self._rollout(obs, need)
+        elif fill == "head":
+            recs = [self.policy.step(obs, span=need)]
+            actions = self._head(obs, recs[0], need)
         else:
             recs = [self.policy.step(obs, span=need)]
             actions = _chunk(recs[0])
@@ -178,6 +185,21 @@ class Session:
             recs.append(self.policy.step(obs))
             rows.append(_chunk(recs[-1])[0])
         return recs, np.stack(rows)
+
+
+    def _head(self, obs: Observation, rec: StepRecord, need: int) -> np.ndarray:
+        """The executed action, then the policy's chunk head's rows for the same observation, the
+        executed trace and the prompt it was sampled under (the feedback of the batch before)."""
+        policy = getattr(self.policy, "policy", None)
+        sample_chunk = getattr(policy, "sample_chunk", None)
+        if sample_chunk is None:
+            raise RuntimeError(f"chunk_fill 'head' needs a policy with sample_chunk, not {type(policy).__name__}")
+        pair = rec.decision.pair
+        fb = next((f.text for f in rec.decision.feedback if f.batch == pair.batch - 1 and f.text), "")
+        prompt = Prompt(obs.instruction, feedback=fb, previous_reasoning=None) if fb else Prompt(obs.instruction)
+        rng = getattr(self.policy, "rng", None)
+        rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(self.seed)
+        return np.asarray(sample_chunk(obs, prompt, pair.reasoning, _chunk(rec)[0], need, rng))
 
 
 def chunk_fill(mapping: ObsMapping, policy_horizon: int | None) -> str:
