@@ -117,3 +117,57 @@ def test_outputs_do_not_depend_on_privileged_state(checkpoint):
         traces = policy.sample_reasoning(o, Prompt(o.instruction), 3, rng)
         out.append(([t.text for t in traces], policy.sample_actions(o, Prompt(o.instruction), traces[0], 4, rng)))
     assert out[0][0] == out[1][0] and np.array_equal(out[0][1], out[1][1])
+
+
+@pytest.fixture(scope="module")
+def chunk_checkpoint(tmp_path_factory):
+    from etts.models.chunk_head import for_policy, save_chunk_head, weights_digest
+
+    s = synthetic.steps()
+    model = random_model(Vocab.from_labels(s.labels), seed=1, **synthetic.SMALL)
+    path = save_model(model, tmp_path_factory.mktemp("embedded_chunk") / "model")
+    head = for_policy(model, horizon=5, hidden=16, seed=3)
+    head.config.policy_digest = weights_digest(path)
+    save_chunk_head(head, path)
+    return str(path)
+
+
+def _per_step(policy, seed=0):
+    obs, prompt = _obs(seed), Prompt(synthetic.INSTRUCTION)
+    rng = np.random.default_rng(seed)
+    traces = policy.sample_reasoning(obs, prompt, 3, rng)
+    return [t.text for t in traces], [policy.sample_actions(obs, prompt, t, 4, rng) for t in traces]
+
+
+def test_per_step_outputs_are_unchanged_with_the_chunk_head_loaded(chunk_checkpoint):
+    policy = EmbeddedECoTConfig(checkpoint=chunk_checkpoint).build()
+    assert policy.chunk_head is None and policy.action_horizon == 1  # nothing loaded until a chunk is asked for
+    texts, actions = _per_step(policy)
+    assert policy.load_chunk_head(5) == 5 and policy.chunk_head is not None
+    texts2, actions2 = _per_step(policy)
+    assert texts == texts2 and policy.action_horizon == 1
+    for a, b in zip(actions, actions2, strict=True):
+        np.testing.assert_array_equal(a, b)
+        assert a.shape == (4, 7)
+
+
+def test_a_chunk_starts_with_the_decided_action_and_follows_the_trace(chunk_checkpoint):
+    policy = EmbeddedECoTConfig(checkpoint=chunk_checkpoint, action_temperature=0.0).build()
+    with pytest.raises(RuntimeError, match="load_chunk_head"):
+        policy.sample_chunk(_obs(), Prompt(synthetic.INSTRUCTION), Reasoning(text=""), np.zeros(7), 5,
+                            np.random.default_rng(0))
+    policy.load_chunk_head(5)
+    obs, prompt = _obs(1), Prompt(synthetic.INSTRUCTION)
+    traces = policy.sample_reasoning(obs, prompt, 8, np.random.default_rng(0))
+    first = np.linspace(-0.5, 0.5, 7)
+    chunks = [policy.sample_chunk(obs, prompt, t, first, 5, np.random.default_rng(0)) for t in traces]
+    assert all(c.shape == (5, 7) and (c[0] == first).all() and np.abs(c).max() <= 1 for c in chunks)
+    assert policy.sample_chunk(obs, prompt, traces[0], first, 3, np.random.default_rng(0)).shape == (3, 7)
+    assert len({c[1:].tobytes() for c in chunks}) > 1  # greedy rows differ between traces: conditioned on them
+
+
+def test_loading_a_missing_or_short_chunk_head_names_the_problem(checkpoint, chunk_checkpoint):
+    with pytest.raises(ValueError, match="no action-chunk head"):
+        EmbeddedECoTConfig(checkpoint=checkpoint).build().load_chunk_head(5)
+    with pytest.raises(ValueError, match="predicts 5 actions, 8 are needed"):
+        EmbeddedECoTConfig(checkpoint=chunk_checkpoint).build().load_chunk_head(8)

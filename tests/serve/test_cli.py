@@ -17,6 +17,8 @@ def test_chunk_options_and_the_metadata_that_states_them() -> None:
     held = adjust_mapping(libero, 8, True, "hold")
     meta = chunk_metadata(held, 1)
     assert (meta["length"], meta["fill"]) == (8, "hold") and "rollout" not in meta
+    head = chunk_metadata(adjust_mapping(libero, None, True, "head"), 1)
+    assert head["fill"] == "head" and "chunk head" in head["description"] and "first actions" in head["decision"]
     off = adjust_mapping(libero, None, False)
     assert off.episodes.prompt is False and off.episodes.state_jump == 0.0 and off.action_chunk == 5
 

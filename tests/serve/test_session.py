@@ -151,3 +151,75 @@ def test_boundaries_off(episodes: EpisodeBoundary) -> None:
     s.infer(s.observe(_frame()))
     s.infer(s.observe(_frame("another task", pos=(0.5, 0.5, 0.5))))
     assert (s.episodes, s.steps) == (1, 10)
+
+
+class HeadPolicy(PerStepPolicy):
+    """A per-step policy with a chunk head: rows 1.. are the first action plus 0.1 k."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.chunk_calls: list[tuple[str, str | None, np.ndarray]] = []
+
+    def sample_chunk(self, obs, prompt, reasoning, first, horizon, rng):  # type: ignore[no-untyped-def]
+        self.chunk_calls.append((reasoning.text, prompt.feedback, np.array(first)))
+        return np.asarray(first)[None] + 0.1 * np.arange(horizon)[:, None]
+
+
+def test_head_fill_decides_the_first_action_once_per_chunk_and_the_head_completes_it() -> None:
+    policy = HeadPolicy()
+    cfg = EttsConfig(interval=5, reasoning_samples=2, action_samples=3, epsilon=0.0)
+    tts = TTSPolicy(policy, cfg.build(), FixedReasoningVerifier([0.9]), FixedActionVerifier([0.0, 2.0, 1.0]), seed=0)
+    s = Session(tts, replace(LIBERO, chunk_fill="head"))
+    s.reset(None, by_client=False)
+    assert s.fill == "head"
+    replies = [s.infer(s.observe(_frame())) for _ in range(3)]
+    assert [r["etts"]["chunk"] for r in replies] == ["head"] * 3
+    assert [r["etts"]["is_decision_step"] for r in replies] == [False, True, True]  # t = 0, 5, 10
+    assert [r["etts"]["chunk_modes"] for r in replies] == [["base"], ["greedy"], ["greedy"]]
+    assert s.steps == 15 and tts.t == 15 and len(policy.chunk_calls) == 3
+    last = tts.last_record.decision
+    assert last.executed == 1 and policy.chunk_calls[-1][0] == last.pair.reasoning.text
+    a = replies[-1]["actions"]
+    assert a.shape == (5, 7)
+    np.testing.assert_array_equal(a[0], last.action)  # the verifiers' choice, then the head's rows
+    np.testing.assert_allclose(a[1:] - a[0], 0.1 * np.arange(1, 5)[:, None] * np.ones(7))
+    # every state the policy saw is the received one: no rollout
+    assert all(np.allclose(st, policy.states[0]) for st in policy.states)
+
+
+def test_head_fill_with_the_embedded_policy_and_its_chunk_head(tmp_path) -> None:
+    from etts.models.checkpoint import random_model, save_model
+    from etts.models.chunk_head import for_policy, save_chunk_head, weights_digest
+    from etts.models.vocab import Vocab
+    from etts.policies.embedded import EmbeddedECoTConfig
+    from etts.serve.cli import load_head
+    from tests.models import synthetic
+
+    model = random_model(Vocab.from_labels(synthetic.steps().labels), seed=1, **synthetic.SMALL)
+    folder = save_model(model, tmp_path / "model")
+    head = for_policy(model, horizon=5, hidden=16)
+    head.config.policy_digest = weights_digest(folder)
+    save_chunk_head(head, folder)
+
+    def replies(seed: int) -> list[np.ndarray]:
+        policy = EmbeddedECoTConfig(checkpoint=str(folder)).build()
+        load_head(policy, 5)
+        s = Session(TTSPolicy(policy, BaseConfig().build(), seed=seed), replace(LIBERO, chunk_fill="head"))
+        s.reset(None, by_client=False)
+        out = [s.infer(s.observe(_frame(synthetic.INSTRUCTION))) for _ in range(2)]
+        assert all(r["etts"]["chunk"] == "head" for r in out)
+        np.testing.assert_array_equal(out[-1]["actions"][0], s.policy.last_record.decision.action)
+        return [r["actions"] for r in out]
+
+    a, b, c = replies(0), replies(0), replies(1)
+    assert all(x.shape == (5, 7) and np.abs(x).max() <= 1 for x in a)
+    assert all((x == y).all() for x, y in zip(a, b, strict=True))  # seeded
+    assert any((x != y).any() for x, y in zip(a, c, strict=True))
+
+
+def test_head_fill_without_a_chunk_head_is_a_config_error() -> None:
+    from etts.config import ConfigError
+    from etts.serve.cli import load_head
+
+    with pytest.raises(ConfigError, match="has no chunk head; use --chunk-fill rollout or hold"):
+        load_head(PerStepPolicy(), 5)

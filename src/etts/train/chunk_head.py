@@ -102,7 +102,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             i = perm[lo : lo + args.batch]
             loss = soft_ce(head(z_tr[i]), bins[i], 2.0)
             opt.zero_grad()
-            loss.backward()  # type: ignore[no-untyped-call]
+            loss.backward()
             opt.step()
             total += float(loss.detach()) * len(i) / len(perm)
         row: dict[str, Any] = {"epoch": epoch, "loss": round(total, 4)}
