@@ -28,3 +28,29 @@ def test_bad_chunk_options_name_the_problem() -> None:
         adjust_mapping(PRESETS["libero"], 0, True)
     with pytest.raises(ConfigError, match="rollout is unusable"):
         adjust_mapping(PRESETS["tabletop"], 3, True, "rollout")  # no state model for the tabletop
+
+
+def test_auto_fill_resolves_to_the_policys_chunk_head_else_rollout_else_hold(tmp_path) -> None:
+    from etts.models.checkpoint import random_model, save_model
+    from etts.models.chunk_head import for_policy, save_chunk_head, weights_digest
+    from etts.models.vocab import Vocab
+    from etts.policies.embedded import EmbeddedECoTConfig
+    from etts.serve.cli import resolve_fill
+    from tests.models import synthetic
+
+    model = random_model(Vocab.from_labels(synthetic.steps().labels), seed=1, **synthetic.SMALL)
+    plain = save_model(model, tmp_path / "plain")
+    with_head = save_model(model, tmp_path / "with_head")
+    head = for_policy(model, horizon=5, hidden=8)
+    head.config.policy_digest = weights_digest(with_head)
+    save_chunk_head(head, with_head)
+    auto = adjust_mapping(PRESETS["libero"], None, True, "auto")
+    assert chunk_metadata(auto, 1)["fill"] == "auto"
+    policy = EmbeddedECoTConfig(checkpoint=str(with_head)).build()
+    assert resolve_fill(auto, policy, 1).chunk_fill == "head" and policy.chunk_head is not None
+    assert resolve_fill(auto, EmbeddedECoTConfig(checkpoint=str(plain)).build(), 1).chunk_fill == "rollout"
+    longer = adjust_mapping(PRESETS["libero"], 8, True, "auto")  # the head predicts 5: too short for 8
+    assert resolve_fill(longer, EmbeddedECoTConfig(checkpoint=str(with_head)).build(), 1).chunk_fill == "rollout"
+    tabletop = adjust_mapping(PRESETS["tabletop"], 3, True, "auto")  # no rollout model there
+    assert resolve_fill(tabletop, object(), 1).chunk_fill == "hold"
+    assert resolve_fill(PRESETS["libero"], policy, 1) is PRESETS["libero"]  # explicit fills stay

@@ -1,5 +1,5 @@
 """`etts serve CONFIG [--host H] [--port P] [--api-key KEY] [--arm NAME] [--embodiment E] [--chunk H]
-[--chunk-fill hold|rollout|head] [--no-auto-episodes] [--set K=V]...`."""
+[--chunk-fill hold|rollout|head|auto] [--no-auto-episodes] [--set K=V]...`."""
 
 from __future__ import annotations
 
@@ -58,6 +58,7 @@ def chunk_metadata(mapping: ObsMapping, policy_horizon: int | None) -> dict[str,
                    "advanced by the rollout model from row k's action (open loop)",
         "head": short + f"row 0 is the decided action, rows 1..{need - 1} the policy's chunk head's prediction "
                 "for the same observation and executed trace",
+        "auto": short + "the policy's chunk head if it has one, else rollout (resolved when the server loads it)",
     }[fill]
     decision = {
         "rollout": "one TTSPolicy step per row: decisions at t = interval, 2 interval, ... as in `etts run`",
@@ -65,6 +66,7 @@ def chunk_metadata(mapping: ObsMapping, policy_horizon: int | None) -> dict[str,
         "policy": "one TTSPolicy step per reply, a decision step when any of its steps is one",
         "head": "one TTSPolicy step per reply, a decision step when any of its steps is one; the verifiers "
                 "score candidate first actions, the chunk head completes the executed one",
+        "auto": "as the fill it resolves to",
     }[fill]
     out: dict[str, Any] = {"length": need, "policy_horizon": policy_horizon, "fill": fill,
                            "description": how, "decision": decision}
@@ -112,6 +114,7 @@ def build_server(cfg: RunConfig, arm: str, mapping: ObsMapping, options: ServerO
     policy = template.policy
     mapping = mapping.requiring(tuple(getattr(policy, "required_cameras", ())))
     horizon = getattr(policy, "action_horizon", None)
+    mapping = resolve_fill(mapping, policy, horizon)
     if chunk_fill(mapping, horizon) == "head":
         load_head(policy, mapping.action_chunk)
     meta = server_metadata(arm, cfg, mapping, options, policy.action_dim, policy.reasoning_format, horizon)
@@ -132,6 +135,21 @@ def load_head(policy: Any, horizon: int) -> None:
         loader(horizon)
     except ValueError as e:
         raise ConfigError(f"embodiment.chunk_fill is 'head': {e}") from None
+
+
+def resolve_fill(mapping: ObsMapping, policy: Any, horizon: int | None) -> ObsMapping:
+    """`chunk_fill: auto` made concrete for `policy`: `head` when it has a chunk head for the
+    embodiment's chunk, else `rollout` when the mapping's rollout model is usable, else `hold`."""
+    if mapping.chunk_fill != "auto":
+        return mapping
+    fill = "rollout" if mapping.rollout.check() is None else "hold"
+    if horizon is not None and horizon < mapping.action_chunk and hasattr(policy, "load_chunk_head"):
+        try:
+            load_head(policy, mapping.action_chunk)
+            fill = "head"
+        except ConfigError as e:
+            logging.getLogger("etts.serve").info("chunk_fill auto: %s; using %s", e, fill)
+    return replace(mapping, chunk_fill=fill)  # type: ignore[arg-type]
 
 
 def adjust_mapping(
@@ -158,7 +176,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--arm", help="arm of the config to serve (default: the last one)")
     p.add_argument("--embodiment", help=f"observation keys: {', '.join(PRESETS)} or a YAML file (default: from env type)")
     p.add_argument("--chunk", type=int, help="least actions per reply (default: the embodiment's, libero 5)")
-    p.add_argument("--chunk-fill", choices=["hold", "rollout", "head"],
+    p.add_argument("--chunk-fill", choices=["hold", "rollout", "head", "auto"],
                    help="how a per-step policy's chunk is filled (default: the embodiment's, libero rollout)")
     p.add_argument("--no-auto-episodes", dest="auto_episodes", action="store_false",
                    help="no episode boundaries from prompt changes or state jumps (only reset frames)")

@@ -67,8 +67,10 @@ class ObsMapping:
             the server undoes it before the policy sees the image.
         action_chunk: the least number of actions per reply (the client's replan horizon).
         chunk_fill: how the chunk of a policy that predicts fewer actions is filled: `hold` its
-            action, `rollout` (query it again on the state `rollout` predicts) or `head` (the
-            policy's action-chunk head, e.g. the embedded policy's; docs/serving.md).
+            action, `rollout` (query it again on the state `rollout` predicts), `head` (the
+            policy's action-chunk head, e.g. the embedded policy's) or `auto` (`head` when the
+            policy has one, else `rollout` when `rollout` is usable, else `hold`; the server
+            resolves it when it loads the policy; docs/serving.md).
         rollout: the state model of `chunk_fill: rollout`.
         episodes: automatic episode boundaries for clients that send no reset.
     """
@@ -82,7 +84,7 @@ class ObsMapping:
     privileged_keys: list[str] = field(default_factory=list)
     image_transform: ImageTransform = "none"
     action_chunk: int = 1
-    chunk_fill: Literal["hold", "rollout", "head"] = "hold"
+    chunk_fill: Literal["hold", "rollout", "head", "auto"] = "hold"
     rollout: ChunkRollout = field(default_factory=ChunkRollout)
     episodes: EpisodeBoundary = field(default_factory=EpisodeBoundary)
 
