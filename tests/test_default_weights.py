@@ -37,3 +37,28 @@ def test_default_etts_arm_builds_from_shipped_weights_and_makes_verified_decisio
     assert all(0.0 <= s <= 1.0 for s in scores)  # P(yes) from the shipped reasoning verifier
     assert decision.batches == 2  # η > 1: every batch rejected, so the advisor wrote feedback
     assert decision.feedback and all(f.raw for f in decision.feedback)  # the advisor wrote something
+
+
+def test_the_shipped_chunk_head_matches_the_shipped_policy_and_leaves_its_actions_unchanged():
+    from etts.models.chunk_head import load_chunk_head
+    from etts.policies.embedded import EmbeddedECoTConfig
+    from etts.types import Prompt
+    from etts.weights import resolve
+
+    folder = resolve("etts:weights/policy")
+    head = load_chunk_head(folder)  # refuses weights other than the ones it was trained on
+    assert head.config.horizon == 5 and sum(p.numel() for p in head.parameters()) < 250_000
+    policy = EmbeddedECoTConfig(checkpoint="etts:weights/policy").build()
+    obs, prompt = _obs(0, np.random.default_rng(1)), Prompt("pick up the alphabet soup and place it in the basket")
+
+    def draw():
+        rng = np.random.default_rng(4)
+        trace = policy.sample_reasoning(obs, prompt, 1, rng)[0]
+        return trace, policy.sample_actions(obs, prompt, trace, 3, rng)
+
+    trace, before = draw()
+    policy.load_chunk_head(5)
+    trace2, after = draw()
+    assert trace2.text == trace.text and np.array_equal(before, after)
+    chunk = policy.sample_chunk(obs, prompt, trace, after[0], 5, np.random.default_rng(0))
+    assert chunk.shape == (5, 7) and np.array_equal(chunk[0], after[0]) and np.abs(chunk).max() <= 1
