@@ -11,6 +11,7 @@ from etts.serve.mapping import PRESETS
 
 def test_chunk_options_and_the_metadata_that_states_them() -> None:
     libero = PRESETS["libero"]
+    assert libero.chunk_fill == "auto"  # resolved per policy by the server; unresolved it is the rollout
     assert chunk_metadata(libero, 1)["fill"] == "rollout" and chunk_metadata(libero, 1)["rollout"]["gain"] == 0.013
     assert chunk_metadata(libero, 50)["fill"] == "policy"  # a chunk head long enough
     assert chunk_metadata(libero, None)["fill"] == "policy"  # unknown: its replies, held if short
@@ -44,8 +45,7 @@ def test_auto_fill_resolves_to_the_policys_chunk_head_else_rollout_else_hold(tmp
     head = for_policy(model, horizon=5, hidden=8)
     head.config.policy_digest = weights_digest(with_head)
     save_chunk_head(head, with_head)
-    auto = adjust_mapping(PRESETS["libero"], None, True, "auto")
-    assert chunk_metadata(auto, 1)["fill"] == "auto"
+    auto = PRESETS["libero"]
     policy = EmbeddedECoTConfig(checkpoint=str(with_head)).build()
     assert resolve_fill(auto, policy, 1).chunk_fill == "head" and policy.chunk_head is not None
     assert resolve_fill(auto, EmbeddedECoTConfig(checkpoint=str(plain)).build(), 1).chunk_fill == "rollout"
@@ -53,4 +53,5 @@ def test_auto_fill_resolves_to_the_policys_chunk_head_else_rollout_else_hold(tmp
     assert resolve_fill(longer, EmbeddedECoTConfig(checkpoint=str(with_head)).build(), 1).chunk_fill == "rollout"
     tabletop = adjust_mapping(PRESETS["tabletop"], 3, True, "auto")  # no rollout model there
     assert resolve_fill(tabletop, object(), 1).chunk_fill == "hold"
-    assert resolve_fill(PRESETS["libero"], policy, 1) is PRESETS["libero"]  # explicit fills stay
+    rollout = adjust_mapping(PRESETS["libero"], None, True, "rollout")
+    assert resolve_fill(rollout, policy, 1) is rollout  # explicit fills stay

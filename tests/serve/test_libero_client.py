@@ -64,8 +64,8 @@ def test_metadata_and_a_missing_required_camera_keep_the_connection(served: int)
     client = WebsocketClientPolicy("127.0.0.1", served)
     meta = client.get_server_metadata()
     chunk = meta["action_space"]["chunk"]
-    assert (chunk["length"], chunk["policy_horizon"], chunk["fill"]) == (5, 1, "rollout")
-    assert chunk["rollout"] == {"state_dims": [0, 1, 2], "action_dims": [0, 1, 2], "gain": 0.013}
+    # the libero preset's `auto` fill: the embedded policy's shipped chunk head
+    assert (chunk["length"], chunk["policy_horizon"], chunk["fill"]) == (5, 1, "head")
     obs = meta["observation"]
     assert obs["image_transform"]["name"] == "hflip"
     assert obs["required_images"] == ["observation/image", "observation/wrist_image"]  # the policy needs both

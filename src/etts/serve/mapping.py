@@ -151,8 +151,9 @@ PRESETS: dict[str, ObsMapping] = {
         # openpi's examples/libero/main.py: img[::-1, ::-1] of LIBERO's bottom-up renders, replan_steps 5
         image_transform="hflip",
         action_chunk=5,
-        # OSC_POSE: ~1.3 cm of end-effector motion per unit xyz action per step, in the state's world frame
-        chunk_fill="rollout",
+        # the policy's chunk head when it has one (the embedded default does), else the rollout:
+        # OSC_POSE moves the end effector ~1.3 cm per unit xyz action per step, in the state's world frame
+        chunk_fill="auto",
         rollout=ChunkRollout(state_dims=[0, 1, 2], action_dims=[0, 1, 2], gain=0.013),
         # one reply moves the end effector a few cm; a reset puts it back at the start pose
         episodes=EpisodeBoundary(prompt=True, state_jump=0.15, state_dims=[0, 1, 2]),

@@ -204,8 +204,11 @@ class Session:
 
 def chunk_fill(mapping: ObsMapping, policy_horizon: int | None) -> str:
     """How replies are filled: `policy` (its own chunk; held if a reply comes short) unless the
-    policy declares fewer actions than `mapping.action_chunk`, then `mapping.chunk_fill`."""
+    policy declares fewer actions than `mapping.action_chunk`, then `mapping.chunk_fill` (an
+    unresolved `auto`: `rollout`, or `hold` without a rollout model)."""
     if mapping.action_chunk > 1 and policy_horizon is not None and policy_horizon < mapping.action_chunk:
+        if mapping.chunk_fill == "auto":  # not resolved by a server (`etts.serve.cli.resolve_fill`)
+            return "rollout" if mapping.rollout.check() is None else "hold"
         return mapping.chunk_fill
     return "policy"
 
