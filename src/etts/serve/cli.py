@@ -177,7 +177,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--embodiment", help=f"observation keys: {', '.join(PRESETS)} or a YAML file (default: from env type)")
     p.add_argument("--chunk", type=int, help="least actions per reply (default: the embodiment's, libero 5)")
     p.add_argument("--chunk-fill", choices=["hold", "rollout", "head", "auto"],
-                   help="how a per-step policy's chunk is filled (default: the embodiment's, libero rollout)")
+                   help="how a per-step policy's chunk is filled (default: the embodiment's; libero auto: the policy's chunk head, else rollout)")
     p.add_argument("--no-auto-episodes", dest="auto_episodes", action="store_false",
                    help="no episode boundaries from prompt changes or state jumps (only reset frames)")
     p.add_argument("--max-message-mb", type=float, default=16.0, help="largest accepted frame, MiB")
