@@ -11,7 +11,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from etts.types import HistoryEntry, JointPair, Observation, Prompt, Reasoning, StepResult, TaskSpec
+from etts.types import HistoryEntry, JointPair, Observation, Prompt, Reasoning, Scores, StepResult, TaskSpec
 
 
 @runtime_checkable
@@ -66,8 +66,9 @@ class ReasoningVerifier(Protocol):
         instruction: str,
         reasonings: Sequence[Reasoning],
         history: Sequence[HistoryEntry],
-    ) -> np.ndarray:
-        """Returns one score per trace, shape (len(reasonings),)."""
+    ) -> np.ndarray | Scores:
+        """Returns one score per trace, shape (len(reasonings),); a `Scores` when some are
+        failures (an answer that does not parse, a backend error) rather than verdicts."""
         ...
 
 
@@ -77,8 +78,9 @@ class ActionVerifier(Protocol):
 
     def score(
         self, obs: Observation, instruction: str, reasoning: Reasoning | None, actions: np.ndarray
-    ) -> np.ndarray:
-        """Returns one raw score per action, shape (len(actions),), in one batched call."""
+    ) -> np.ndarray | Scores:
+        """Returns one raw score per action, shape (len(actions),), in one batched call (a
+        `Scores` to flag failures); a non-finite score counts as a failure."""
         ...
 
 

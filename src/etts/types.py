@@ -132,6 +132,10 @@ class Candidate:
         s_a: raw action-verifier score S_a (None when not used).
         s_a_hat: normalised action score Ŝ_a (None when not used).
         score: the score the strategy selected on (S = S_c · Ŝ_a for etts).
+        failures: component (`reasoning_verifier`, `action_verifier`) -> a short note, for each
+            score of this candidate that is a failure (an unparsable answer, a backend error, a
+            non-finite value) rather than a verdict; such a score is the failure value (S_c = 0,
+            S_a = -inf) and selection treats it as the worst.
     """
 
     pair: JointPair
@@ -139,6 +143,53 @@ class Candidate:
     s_a: float | None
     s_a_hat: float | None
     score: float
+    failures: Mapping[str, str] = field(default_factory=dict)
+
+    @property
+    def s_c_ok(self) -> bool:
+        """False when S_c is a failure, not a verdict."""
+        return "reasoning_verifier" not in self.failures
+
+    @property
+    def s_a_ok(self) -> bool:
+        """False when S_a is a failure, not a verdict."""
+        return "action_verifier" not in self.failures
+
+
+@dataclass(frozen=True)
+class Scores:
+    """A verifier's scores with a per-item ok flag: what `score` may return instead of an array.
+
+    Attributes:
+        values: one score per item (the failure value where not ok).
+        ok: one flag per item; False when the value is a failure (no verdict), not a score.
+        notes: one short note per item, why it is not ok ("" where ok).
+    """
+
+    values: np.ndarray
+    ok: np.ndarray
+    notes: tuple[str, ...]
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        """`np.asarray(scores)` is the values, so callers that only want numbers need not unwrap."""
+        return np.asarray(self.values, dtype=dtype)
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(self.values.shape)
+
+    @classmethod
+    def all_ok(cls, values: Any) -> Scores:
+        v = np.asarray(values, dtype=np.float64)
+        return cls(v, np.ones(v.shape, dtype=bool), ("",) * len(v))
+
+    @classmethod
+    def failed(cls, n: int, note: str, value: float = 0.0) -> Scores:
+        """`n` failures with the same note (a whole batch lost to a backend error)."""
+        return cls(np.full(n, value, dtype=np.float64), np.zeros(n, dtype=bool), (note,) * n)
 
 
 @dataclass(frozen=True)

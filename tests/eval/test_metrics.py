@@ -7,6 +7,7 @@ import pytest
 
 from etts.eval.diagnostics import auroc, reliability
 from etts.eval.metrics import add_relative, relative_change, summarize, wilson_interval
+from etts.eval.rows import EpisodeRow, StepRow, StepStat
 
 
 @pytest.mark.parametrize(
@@ -60,14 +61,18 @@ def test_reliability_bins_and_ece():
     assert r.ece == pytest.approx(0.05)
 
 
-def _ep(task, success, steps=10, status="ok"):
-    return {"task": task, "success": success, "steps": steps, "status": status, "wall_s": 1.0}
+def _ep(task, success, steps=10, status="ok", episode=0):
+    return EpisodeRow("etts", task, episode, 0, bool(success), steps, status, 1.0)
+
+
+def _st(is_decision, total_s, calls=None, timings=None):
+    return StepStat(bool(is_decision), total_s, calls or {}, timings or {})
 
 
 def test_summarize_uses_decision_steps_or_all_steps_when_none():
     eps = [_ep("a", 1), _ep("a", 0), _ep("b", 1), _ep("b", 0, status="error")]
-    steps = [(1, 0.2, {"action_samples": 20, "reasoning_samples": 2, "policy_calls": 4}, {"policy": 0.1, "engine": 0.01}),
-             (0, 0.01, {"action_samples": 1}, {}), (1, 0.4, {"action_samples": 40, "reasoning_samples": 2}, {})]
+    steps = [_st(1, 0.2, {"action_samples": 20, "reasoning_samples": 2, "policy_calls": 4}, {"policy": 0.1, "engine": 0.01}),
+             _st(0, 0.01, {"action_samples": 1}), _st(1, 0.4, {"action_samples": 40, "reasoning_samples": 2})]
     s = summarize("etts", eps, steps)
     assert (s.episodes, s.successes, s.errors) == (3, 2, 1)
     assert s.per_task == {"a": [1, 2], "b": [1, 1]}
@@ -76,14 +81,14 @@ def test_summarize_uses_decision_steps_or_all_steps_when_none():
     assert s.samples_per_decision == 30 and s.reasoning_samples_per_decision == 2
     assert s.step_latency_mean == pytest.approx(0.61 / 3)
     assert s.component_ms["policy"] == pytest.approx(50.0)
-    base = summarize("base", eps[:2], [(0, 0.01, {"action_samples": 1}, {}), (0, 0.03, {"action_samples": 1}, {})])
+    base = summarize("base", eps[:2], [_st(0, 0.01, {"action_samples": 1}), _st(0, 0.03, {"action_samples": 1})])
     assert base.latency_scope == "all steps" and base.decision_latency_mean == pytest.approx(0.02)
     assert base.decision_latency_p95 == pytest.approx(0.029)
 
 
 def test_relative_gain_and_latency_against_baseline():
-    base = summarize("base", [_ep("a", 1), _ep("a", 0), _ep("a", 0), _ep("a", 0)], [(0, 0.1, {}, {})])
-    etts = summarize("etts", [_ep("a", 1), _ep("a", 0)], [(1, 0.15, {}, {})])
+    base = summarize("base", [_ep("a", 1), _ep("a", 0), _ep("a", 0), _ep("a", 0)], [_st(0, 0.1)])
+    etts = summarize("etts", [_ep("a", 1), _ep("a", 0)], [_st(1, 0.15)])
     add_relative([base, etts], "base")
     assert etts.rel_sr_gain == pytest.approx(1.0)  # 25% -> 50%
     assert etts.rel_latency_increase == pytest.approx(0.5)
@@ -97,19 +102,21 @@ def test_critique_stats_count_critiques_that_restate_or_change_the_trace():
     def trace(sub, move):
         return {"text": f"TASK: t PLAN: p SUBTASK: {sub} MOVE: {move}", "format": "ecot"}
 
+    def step(arm, traces, batches, feedback):
+        return StepRow.from_record({"is_decision_step": True, "mode": "fallback", "reasonings": traces,
+                                    "candidates": [{"batch": b, "index": 0, "reasoning_id": k} for k, b in enumerate(batches)],
+                                    "feedback": [{"batch": b, "text": t} for b, t in feedback]}, arm=arm)
+
     rows = [
-        {"arm": "etts", "reasonings": [trace("pick up the milk", "move down"), trace("move to the basket", "move left")],
-         "candidates": [{"batch": 1, "reasoning_id": 0}, {"batch": 2, "reasoning_id": 1}],
-         "feedback": [{"batch": 1, "text": "The robot should pick up the milk. The gripper should move down."},  # restates
-                      {"batch": 2, "text": "The subtask is wrong: the robot should place the milk in the basket, "
-                                           "not move to the basket. The gripper should move down, not move left."}]},
-        {"arm": "etts", "reasonings": [trace("a", "b")], "candidates": [{"batch": 1, "reasoning_id": 0}],
-         "feedback": [{"batch": 1, "text": "Free text from some other advisor."}]},
-        {"arm": "etts", "reasonings": [trace("a", "b")], "candidates": [{"batch": 1, "reasoning_id": 0}], "feedback": []},
-        {"arm": "etts", "reasonings": [trace("pick up the milk.", "move down.")],  # a VLA's full stops
-         "candidates": [{"batch": 1, "reasoning_id": 0}],
-         "feedback": [{"batch": 1, "text": "The robot should pick up the milk. The gripper should move down."}]},
-        {"arm": "base", "reasonings": [], "candidates": [], "feedback": []},
+        step("etts", [trace("pick up the milk", "move down"), trace("move to the basket", "move left")], [1, 2],
+             [(1, "The robot should pick up the milk. The gripper should move down."),  # restates
+              (2, "The subtask is wrong: the robot should place the milk in the basket, "
+                  "not move to the basket. The gripper should move down, not move left.")]),
+        step("etts", [trace("a", "b")], [1], [(1, "Free text from some other advisor.")]),
+        step("etts", [trace("a", "b")], [1], []),
+        step("etts", [trace("pick up the milk.", "move down.")], [1],  # a VLA's full stops
+             [(1, "The robot should pick up the milk. The gripper should move down.")]),
+        step("base", [], [], []),
     ]
     (st,) = critique_stats(rows)
     assert (st.arm, st.decisions, st.critiques, st.templated, st.restate_both, st.new_subtask) == ("etts", 3, 4, 3, 2, 1)

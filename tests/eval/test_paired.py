@@ -7,6 +7,7 @@ import json
 import pytest
 
 from etts.eval.metrics import format_table, summarize_store
+from etts.eval.rows import EpisodeRow
 from etts.eval.paired import compare, format_p, mcnemar_exact
 from etts.eval.store import EpisodeKey, EpisodeResult, ResultsStore
 
@@ -39,7 +40,7 @@ def test_format_p():
 
 
 def _ep(arm, task, episode, success, status="ok", seed=7):
-    return {"arm": arm, "task": task, "episode": episode, "seed": seed, "success": success, "status": status}
+    return EpisodeRow(arm, task, episode, seed, bool(success), status=status)
 
 
 def test_compare_counts_discordant_episodes_on_shared_ones_only():

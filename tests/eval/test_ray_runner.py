@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -11,6 +11,7 @@ import pytest
 import ray
 
 from etts.eval.ray_runner import run_ray
+from etts.eval.reader import read_run
 from etts.eval.runner import EpisodeWorker, run_local
 from etts.eval.spec import load_plan
 from etts.eval.store import ResultsStore
@@ -30,16 +31,11 @@ def ray_session():
 
 
 def _episodes(store):
-    return [(e["arm"], e["task"], e["episode"], e["seed"], e["success"], e["steps"], e["status"])
-            for e in store.episodes()]
+    return [(e.arm, e.task, e.episode, e.seed, e.success, e.steps, e.status) for e in read_run(store).episodes()]
 
 
 def _steps(store):
-    out = []
-    for d in sorted(store.decision_rows(decisions_only=False), key=lambda d: (d["arm"], d["task"], d["episode"], d["step"])):
-        d.pop("timings")
-        out.append(d)
-    return out
+    return [replace(d, timings={}) for d in read_run(store).steps(decisions_only=False)]
 
 
 def test_ray_gives_the_same_results_as_local(tmp_path, ray_session):
@@ -51,10 +47,10 @@ def test_ray_gives_the_same_results_as_local(tmp_path, ray_session):
         assert len(results) == len(seen) == 20 and ray_session.is_initialized()  # session left running
         assert _episodes(a) == _episodes(b)
         assert _steps(a) == _steps(b)  # every candidate, score, mode and feedback text
-        assert all(e["status"] == "ok" for e in b.episodes())
-        videos = [e["video"] for e in b.episodes() if e["video"]]
+        assert all(e.ok for e in read_run(b).episodes())
+        videos = [e.video for e in read_run(b).episodes() if e.video]
         assert len(videos) == 10 and all((tmp_path / "r" / v).stat().st_size > 0 for v in videos)
-        assert [e["video"] for e in a.episodes()] == [e["video"] for e in b.episodes()]
+        assert [e.video for e in read_run(a).episodes()] == [e.video for e in read_run(b).episodes()]
         # resume on ray: nothing left to do
         assert run_ray(plan, b, workers=2, resume=True, progress=False) == []
 
@@ -67,10 +63,10 @@ def test_ray_records_errors_and_goes_on(tmp_path, ray_session):
     plan = load_plan(cfg, episodes=2)
     with ResultsStore(tmp_path / "results.sqlite") as store:
         run_ray(plan, store, workers=2, progress=False)
-        by_arm = {(e["arm"], e["episode"]): e for e in store.episodes()}
+        by_arm = {(e.arm, e.episode): e for e in read_run(store).episodes()}
     assert len(by_arm) == 4
-    assert all(by_arm[("ok", k)]["status"] == "ok" for k in (0, 1))
-    assert all(by_arm[("broken", k)]["status"] == "error" and "ValueError" in by_arm[("broken", k)]["error"]
+    assert all(by_arm[("ok", k)].status == "ok" for k in (0, 1))
+    assert all(by_arm[("broken", k)].status == "error" and "ValueError" in str(by_arm[("broken", k)].error)
                for k in (0, 1))
 
 
@@ -103,10 +99,10 @@ def test_a_dying_worker_is_replaced_and_only_its_episode_fails(tmp_path, ray_ses
                                   f"policy.die_on='{bad}'"], episodes=3)
     with ResultsStore(tmp_path / "results.sqlite") as store:
         run_ray(plan, store, workers=2, progress=False)
-        eps = store.episodes()
+        eps = read_run(store).episodes()
     assert len(eps) == 6
     for e in eps:
-        if e["instruction"] == bad:
-            assert e["status"] == "error" and "ray worker failed" in e["error"]
+        if e.instruction == bad:
+            assert e.status == "error" and "ray worker failed" in str(e.error)
         else:
-            assert e["status"] == "ok", e["error"]
+            assert e.ok, e.error

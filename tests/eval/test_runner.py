@@ -16,6 +16,7 @@ import pytest
 
 from etts.cli import main
 from etts.config import ConfigError
+from etts.eval.reader import read_run
 from etts.eval.runner import EpisodeWorker, run_local
 from etts.eval.spec import load_plan
 from etts.eval.store import ResultsStore
@@ -68,16 +69,16 @@ def test_error_episodes_are_recorded_with_traceback_and_the_run_goes_on(tmp_path
             run_local(plan, store, progress=False)
         finally:
             CRASH_ON.clear()
-        eps = store.episodes()
-        errors = [e for e in eps if e["status"] == "error"]
-        assert len(eps) == 8 and {e["task"] for e in errors} == {bad.name} and len(errors) == 2
-        assert all("RuntimeError: simulated model crash" in e["error"] and "Traceback" in e["error"] for e in errors)
-        assert all(e["error"] is None and e["steps"] > 3 for e in eps if e["status"] == "ok")
+        eps = read_run(store).episodes()
+        errors = [e for e in eps if e.status == "error"]
+        assert len(eps) == 8 and {e.task for e in errors} == {bad.name} and len(errors) == 2
+        assert all("RuntimeError: simulated model crash" in str(e.error) and "Traceback" in str(e.error) for e in errors)
+        assert all(e.error is None and e.steps > 3 for e in eps if e.status == "ok")
         # resume keeps failures; --retry-errors reruns exactly those
         assert run_local(plan, store, resume=True, progress=False) == []
         rerun = run_local(plan, store, resume=True, retry_errors=True, progress=False)
         assert sorted((r.key.task, r.key.episode) for r in rerun) == [(bad.name, 0), (bad.name, 1)]
-        assert all(e["status"] == "ok" for e in store.episodes()) and len(store.episodes()) == 8
+        assert all(e.status == "ok" for e in read_run(store).episodes()) and len(read_run(store).episodes()) == 8
 
 
 def test_models_are_built_once_per_worker_and_shared_by_arms(tmp_path):
@@ -88,7 +89,7 @@ def test_models_are_built_once_per_worker_and_shared_by_arms(tmp_path):
     plan = load_plan(cfg, episodes=3)
     with ResultsStore(tmp_path / "r.sqlite") as store:
         run_local(plan, store, progress=False)
-        assert len(store.episodes()) == 6
+        assert len(read_run(store).episodes()) == 6
     assert len(BUILDS) == 1
 
 
@@ -144,12 +145,12 @@ def test_videos_of_the_first_k_episodes(tmp_path):
     plan = load_plan("tabletop", ["tasks=[tabletop/0, tabletop/2]", "videos=1"], episodes=2, out=str(tmp_path))
     with ResultsStore(tmp_path / "results.sqlite") as store:
         run_local(plan, store, progress=False)
-        eps = store.episodes()
-    with_video = [e for e in eps if e["video"]]
-    assert sorted((e["task"], e["episode"]) for e in with_video) == [("tabletop/0", 0), ("tabletop/2", 0)]
+        eps = read_run(store).episodes()
+    with_video = [e for e in eps if e.video]
+    assert sorted((e.task, e.episode) for e in with_video) == [("tabletop/0", 0), ("tabletop/2", 0)]
     for e in with_video:
-        frames = read_mp4(tmp_path / e["video"])
-        assert len(frames) == e["steps"] + 1 and frames[0].shape == (64, 64, 3)
+        frames = read_mp4(tmp_path / str(e.video))
+        assert len(frames) == e.steps + 1 and frames[0].shape == (64, 64, 3)
         assert np.ptp(np.asarray(frames[0], dtype=int)) > 50  # a real picture, not a blank frame
     assert not list(tmp_path.rglob("*.part"))
     con = sqlite3.connect(tmp_path / "results.sqlite")
@@ -172,8 +173,8 @@ def test_store_from_the_first_schema_is_migrated(tmp_path):
     with ResultsStore(db) as store:
         done = run_local(plan, store, resume=True, progress=False)
         assert [(r.key.episode) for r in done] == [1]
-        assert {e["episode"]: e["video"] for e in store.episodes()} == {0: None, 1: None}
-        assert store.arms()[0]["meta"]["family"] == "etts"
+        assert {e.episode: e.video for e in read_run(store).episodes()} == {0: None, 1: None}
+        assert read_run(store).arms()[0].family == "etts"
 
 
 @pytest.mark.parametrize("flag", ["--resume", "--retry-errors"])

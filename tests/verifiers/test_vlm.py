@@ -72,7 +72,7 @@ def test_registered_config_parses_nested_backend():
 def test_scores_are_probabilities_from_the_prefix_path(verifier):
     assert isinstance(verifier, ReasoningVerifier)
     before = verifier.backend.stats["prefix_batches"]
-    s = verifier.score(_obs(0), INSTR, [_ecot(k) for k in range(4)], _history(3))
+    s = verifier.score(_obs(0), INSTR, [_ecot(k) for k in range(4)], _history(3)).values
     assert s.shape == (4,) and np.all((s > 0) & (s < 1))
     assert verifier.backend.stats["prefix_batches"] == before + 1
     assert len(verifier.records) >= 4 and verifier.failures == 0
@@ -101,8 +101,8 @@ def test_textual_prompt_has_history_images_and_visual_prompt(verifier):
 
 def test_history_changes_the_score(verifier):
     r = [_ecot(0)]
-    a = verifier.score(_obs(0), INSTR, r, ())
-    b = verifier.score(_obs(0), INSTR, r, _history(2))
+    a = verifier.score(_obs(0), INSTR, r, ()).values
+    b = verifier.score(_obs(0), INSTR, r, _history(2)).values
     assert a[0] != b[0]
 
 
@@ -121,7 +121,7 @@ def test_spatial_prompt_for_traces_with_examples(tmp_path):
     assert _images(msg) == 1 + 1 + 1  # example, current (trace drawn), one history
     drawn = [p for p in msg.content if not isinstance(p, str)][1]
     assert not np.array_equal(drawn, _obs(0).image)  # the trace is drawn on the observation
-    s = v.score(_obs(0), INSTR, [trace, _ecot(1)], _history(1))
+    s = v.score(_obs(0), INSTR, [trace, _ecot(1)], _history(1)).values
     assert s.shape == (2,) and np.all((s > 0) & (s < 1))
 
 
@@ -147,7 +147,8 @@ def test_unusable_answers_score_zero_and_are_recorded():
         VLMReasoningVerifierConfig(), _Scripted([YesNo(0.8, 0.4, 0.1), YesNo(0.0, 0.0, 0.0, ok=False, note="neither")])
     )
     s = v.score(_obs(0), INSTR, [_ecot(0), _ecot(1)], ())
-    np.testing.assert_allclose(s, [0.8, 0.0])
+    np.testing.assert_allclose(s.values, [0.8, 0.0])
+    assert s.ok.tolist() == [True, False] and s.notes == ("", "neither")
     assert v.failures == 1 and v.records[-1]["note"] == "neither"
 
 
@@ -156,7 +157,9 @@ def test_engine_errors_raise_or_fail_per_config():
     with pytest.raises(BackendError):
         VLMReasoningVerifier(VLMReasoningVerifierConfig(), down).score(_obs(0), INSTR, [_ecot(0)], ())
     v = VLMReasoningVerifier(VLMReasoningVerifierConfig(on_error="fail"), down)
-    np.testing.assert_array_equal(v.score(_obs(0), INSTR, [_ecot(0), _ecot(1)], ()), [0.0, 0.0])
+    failed = v.score(_obs(0), INSTR, [_ecot(0), _ecot(1)], ())
+    np.testing.assert_array_equal(failed.values, [0.0, 0.0])
+    assert not failed.ok.any() and all("cannot reach" in n for n in failed.notes)
     assert v.failures == 1 and "cannot reach" in v.records[-1]["note"]
     a = VLMFeedbackAdvisor(VLMAdvisorConfig(on_error="fail"), down)
     assert a.feedback(_obs(0), INSTR, JointPair(_ecot(0), np.zeros(7), 1, 0), 0.2, None, ()) == ""

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from etts.protocols import ActionVerifier, FeedbackAdvisor, ReasoningPolicy, ReasoningVerifier
-from etts.types import HistoryEntry, JointPair, Observation, Prompt, Reasoning
+from etts.types import HistoryEntry, JointPair, Observation, Prompt, Reasoning, Scores
 
 MODEL_COMPONENTS = ("policy", "reasoning_verifier", "action_verifier", "feedback")
 
@@ -60,6 +60,41 @@ class MeteredCalls:
     def __init__(self, components: Components, meter: Meter) -> None:
         self.c = components
         self.meter = meter
+        # id(scored object) -> (the object, kept alive so its id stays unique; item -> note)
+        self._failed: dict[int, tuple[Any, dict[int, str]]] = {}
+
+    def _checked(self, out: Any, n: int, component: str, key: Any, per_item: bool, fail_value: float) -> np.ndarray:
+        """The values of a verifier's output; its failures (flagged or non-finite) remembered for `failures`."""
+        scores = out if isinstance(out, Scores) else Scores.all_ok(np.asarray(out, dtype=float))
+        values = np.asarray(scores.values, dtype=float)
+        if values.shape != (n,):
+            raise RuntimeError(f"{component.replace('_', ' ')} returned shape {values.shape}, expected ({n},)")
+        notes: dict[int, str] = {}
+        for k in range(n):
+            if not bool(scores.ok[k]):
+                notes[k] = scores.notes[k] or "failed"
+            elif not np.isfinite(values[k]):
+                notes[k] = f"non-finite score {values[k]}"
+        if notes:
+            values = values.copy()
+            values[list(notes)] = fail_value
+            if per_item:
+                for k, note in notes.items():
+                    self._failed[id(key[k])] = (key[k], {0: note})
+            else:
+                self._failed[id(key)] = (key, notes)
+            self.meter.calls[f"{component}_failures"] += len(notes)
+        return values
+
+    def failures(self, reasoning: Reasoning | None, actions: np.ndarray | None = None, index: int = 0) -> dict[str, str]:
+        """component -> note for the failed scores of the candidate (`reasoning`, `actions[index]`):
+        `actions` is the batch exactly as passed to `score_actions`."""
+        out: dict[str, str] = {}
+        if reasoning is not None and (hit := self._failed.get(id(reasoning))) and hit[0] is reasoning:
+            out["reasoning_verifier"] = hit[1][0]
+        if actions is not None and (hit := self._failed.get(id(actions))) and hit[0] is actions and index in hit[1]:
+            out["action_verifier"] = hit[1][index]
+        return out
 
     def sample_reasoning(
         self, obs: Observation, prompt: Prompt, n: int, rng: np.random.Generator
@@ -90,13 +125,16 @@ class MeteredCalls:
         reasonings: Sequence[Reasoning],
         history: Sequence[HistoryEntry],
     ) -> np.ndarray:
-        """S_c per trace; 1.0 for every trace when the reasoning verifier is off."""
+        """S_c per trace; 1.0 for every trace when the reasoning verifier is off.
+
+        A failed score (flagged by the verifier or not finite) is 0 and is remembered: the
+        candidates of the trace carry it (`failures`), and `reasoning_verifier_failures` counts it.
+        """
         if self.c.reasoning_verifier is None:
             return np.ones(len(reasonings))
         with self.meter.time("reasoning_verifier"):
-            s = np.asarray(self.c.reasoning_verifier.score(obs, instruction, reasonings, history), dtype=float)
-        if s.shape != (len(reasonings),):
-            raise RuntimeError(f"reasoning verifier returned shape {s.shape}, expected ({len(reasonings)},)")
+            out = self.c.reasoning_verifier.score(obs, instruction, reasonings, history)
+        s = self._checked(out, len(reasonings), "reasoning_verifier", reasonings, True, 0.0)
         self.meter.calls["reasoning_verifier"] += len(reasonings)
         self.meter.calls["reasoning_verifier_calls"] += 1
         if history:
@@ -104,21 +142,23 @@ class MeteredCalls:
             self.meter.calls["history_pairs"] += len(history) * len(reasonings)
             if sends is not None:
                 self.meter.calls["history_images"] += len(history) * sum(bool(sends(r)) for r in reasonings)
-        return np.nan_to_num(np.clip(s, 0.0, 1.0), nan=0.0)
+        return np.clip(s, 0.0, 1.0)
 
     def score_actions(
         self, obs: Observation, instruction: str, reasoning: Reasoning | None, actions: np.ndarray
     ) -> np.ndarray | None:
-        """Raw S_a for a batch in one call; None when the action verifier is off."""
+        """Raw S_a for a batch in one call; None when the action verifier is off.
+
+        A failed score is -inf (never selected over a verdict) and is remembered like S_c's.
+        """
         if self.c.action_verifier is None:
             return None
         with self.meter.time("action_verifier"):
-            s = np.asarray(self.c.action_verifier.score(obs, instruction, reasoning, actions), dtype=float)
-        if s.shape != (len(actions),):
-            raise RuntimeError(f"action verifier returned shape {s.shape}, expected ({len(actions)},)")
+            out = self.c.action_verifier.score(obs, instruction, reasoning, actions)
+        s = self._checked(out, len(actions), "action_verifier", actions, False, -np.inf)
         self.meter.calls["action_verifier"] += 1
         self.meter.calls["action_verifier_items"] += len(actions)
-        return np.nan_to_num(s, nan=-np.inf)
+        return s
 
     def calibration(self) -> Any:
         """The action verifier's fitted Ŝ_a calibration (`etts.engine.scoring.Calibration`), if any."""

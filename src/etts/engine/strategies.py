@@ -171,6 +171,7 @@ class EttsStrategy(Strategy):
                         None if s_a is None else float(s_a[j]),
                         None if s_a is None else float(s_hat[j]),
                         float(s[j]),
+                        calls.failures(reasoning, actions, j),
                     )
                 )
             draw = cfg.epsilon_scope == "batch" or i == 1
@@ -239,6 +240,7 @@ class BestOfNStrategy(Strategy):
                 None if s_a is None else float(s_a[k]),
                 None if s_hat is None else float(s_hat[k]),
                 float(scores[k]),
+                ctx.calls.failures(r, actions, k),
             )
             for k, r in enumerate(reasonings)
         )
@@ -347,7 +349,8 @@ class RoboMonkeyStrategy(Strategy):
         # Each resampled action is attributed to the reasoning of its nearest initial sample.
         nearest = np.argmin(((resampled[:, None, :] - initial[None, :, :]) ** 2).sum(-1), axis=1)
         cands = tuple(
-            Candidate(JointPair(reasonings[int(nearest[k])], resampled[k], 1, k), None, float(s_a[k]), None, float(s_a[k]))
+            Candidate(JointPair(reasonings[int(nearest[k])], resampled[k], 1, k), None, float(s_a[k]), None, float(s_a[k]),
+                      ctx.calls.failures(None, resampled, k))
             for k in range(len(resampled))
         )
         return Decision(int(np.argmax(s_a)), cands, "greedy", 1)

@@ -10,22 +10,24 @@ action rewards, joint scores, and two-line feedback summaries").
 
 from __future__ import annotations
 
-import json
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from etts.eval.reader import Run, read_run
+from etts.eval.rows import StepRow
 from etts.eval.tables import Table
 
 HEADERS = ["Step-Batch", "S_c (reasoning)", "best action S_a", "Ŝ_a", "joint S", "passed η", "outcome", "feedback"]
 
-#: (label, SQL condition on a decision row) of the decisions picked per arm, in order.
+#: (label, selection mode, least batches) of the decisions picked per arm, in order.
 PICKS = (
-    ("first fallback", "d.mode = 'fallback'"),
-    ("first multi-batch accept", "d.mode = 'greedy' AND d.batches > 1"),
-    ("first exploration", "d.mode = 'explore'"),
+    ("first fallback", "fallback", 1),
+    ("first multi-batch accept", "greedy", 2),
+    ("first exploration", "explore", 1),
 )
 
 
@@ -45,33 +47,32 @@ def _f(x: Any) -> str:
     return "–" if x is None else f"{float(x):.4f}"
 
 
-def batch_rows(record: dict[str, Any], threshold: float, joint: bool = True) -> list[list[str]]:
-    """One row per batch of a decision record (`etts.eval.records.record_dict`)."""
-    cands = record["candidates"]
-    feedback = {f["batch"]: f for f in record.get("feedback", [])}
-    executed = cands[record["executed"]]
+def batch_rows(record: StepRow, threshold: float, joint: bool = True) -> list[list[str]]:
+    """One row per batch of a decision step."""
+    cands = record.candidates
+    feedback = {f.batch: f for f in record.feedback}
+    executed = cands[record.executed]
     rows = []
-    for b in sorted({c["batch"] for c in cands}):
-        idx = [k for k, c in enumerate(cands) if c["batch"] == b]
-        best = max(idx, key=lambda k: (cands[k]["score"] if cands[k]["score"] is not None else -np.inf, -k))
+    for b in sorted({c.batch for c in cands}):
+        idx = [k for k, c in enumerate(cands) if c.batch == b]
+        best = max(idx, key=lambda k: (cands[k].score if cands[k].score is not None else -np.inf, -k))
         c = cands[best]
-        gate = c["score"] if joint else c["s_c"]
+        gate = c.score if joint else c.s_c
         passed = gate is not None and float(gate) > threshold
-        if executed["batch"] == b:
+        if executed.batch == b:
             outcome = {"greedy": "accepted", "explore": "explored: random pair executed",
-                       "fallback": "executed as the best of all batches"}.get(record["mode"], record["mode"])
+                       "fallback": "executed as the best of all batches"}.get(record.mode, record.mode)
         else:
             outcome = "rejected" if not passed else "not executed"
         fb = feedback.get(b)
-        text = "–" if fb is None else (fb["text"] or "(unusable output)")
-        rows.append([f"{record['step']}-{b}", _f(c["s_c"]), _f(c["s_a"]), _f(c["s_a_hat"]), _f(c["score"]),
+        text = "–" if fb is None else (fb.text or "(unusable output)")
+        rows.append([f"{record.step}-{b}", _f(c.s_c), _f(c.s_a), _f(c.s_a_hat), _f(c.score),
                      "yes" if passed else "no", outcome, text])
     return rows
 
 
-def _etts_arms(store: Any) -> list[tuple[str, dict[str, Any]]]:
-    return [(a["name"], a["config"].get("strategy", {})) for a in store.arms()
-            if a["config"].get("strategy", {}).get("type") == "etts"]
+def _etts_arms(run: Run) -> list[tuple[str, Mapping[str, Any]]]:
+    return [(a.name, a.strategy) for a in run.arms() if a.strategy.get("type") == "etts"]
 
 
 def _frame(run_dir: Path, video: str | None, step: int) -> np.ndarray | None:
@@ -83,26 +84,22 @@ def _frame(run_dir: Path, video: str | None, step: int) -> np.ndarray | None:
     return frames[step] if step < len(frames) else None
 
 
-def representative_batches(store: Any, run_dir: str | Path, max_arms: int = 12) -> list[BatchTable]:
-    """The batch tables of the picked decisions of the store's E-TTS arms (at most `max_arms` arms)."""
+def representative_batches(run: Any, run_dir: str | Path, max_arms: int = 12) -> list[BatchTable]:
+    """The batch tables of the picked decisions of the run's E-TTS arms (at most `max_arms` arms)."""
+    run = run if isinstance(run, Run) else read_run(run)
     out = []
-    for arm, strategy in _etts_arms(store)[:max_arms]:
+    for arm, strategy in _etts_arms(run)[:max_arms]:
         threshold = float(strategy.get("threshold", 0.0))
         joint = bool(strategy.get("joint_scoring", True))
-        for label, cond in PICKS:
-            q = (f"SELECT d.task, d.episode, d.seed, d.step, d.record, e.video FROM decisions d JOIN episodes e "
-                 f"ON d.arm = e.arm AND d.task = e.task AND d.episode = e.episode AND d.seed = e.seed "
-                 f"WHERE d.arm = ? AND d.is_decision = 1 AND {cond} "
-                 f"ORDER BY e.video IS NULL, d.episode, d.task, d.seed, d.step LIMIT 1")
-            row = store.conn.execute(q, (arm,)).fetchone()
-            if row is None:
+        for label, mode, min_batches in PICKS:
+            found = run.first_step(arm, mode, min_batches)
+            if found is None:
                 continue
-            task, episode, seed, step, rec, video = row
-            record = json.loads(rec)
-            caption = (f"{arm}, {label}: {task} episode {episode} (seed {seed}), step {step}, {record['batches']} "
-                       f"batch(es), η = {threshold:g}" + ("" if joint else ", accepted on S_c (joint_scoring off)"))
+            record, video = found
+            caption = (f"{arm}, {label}: {record.task} episode {record.episode} (seed {record.seed}), step {record.step}, "
+                       f"{record.batches} batch(es), η = {threshold:g}" + ("" if joint else ", accepted on S_c (joint_scoring off)"))
             note = "" if video else "No video of this episode in the store (record with --videos K to see the frame)."
             table = Table(HEADERS, batch_rows(record, threshold, joint), note=note)
             slug = f"{arm}_{label}".replace(" ", "_").replace("[", "_").replace("]", "").replace("=", "")
-            out.append(BatchTable(arm, label, caption, table, _frame(Path(run_dir), video, int(step)), slug))
+            out.append(BatchTable(arm, label, caption, table, _frame(Path(run_dir), video, record.step), slug))
     return out

@@ -18,14 +18,16 @@ import time
 from pathlib import Path
 from typing import Any
 
+from etts.eval.reader import read_run
+
 
 def _results(store: Any) -> dict[tuple[Any, ...], tuple[Any, ...]]:
-    eps: dict[tuple[Any, ...], tuple[Any, ...]] = {(e["arm"], e["task"], e["episode"]): (e["success"], e["steps"], e["status"]) for e in store.episodes()}
-    for d in store.decision_rows(decisions_only=False):
-        k = (d["arm"], d["task"], d["episode"])
-        cands = tuple((c["reasoning_id"], tuple(c["action"]), c["score"]) for c in d["candidates"])
-        texts = tuple(r["text"] for r in d["reasonings"])
-        eps[(*k, d["step"])] = (d["mode"], d["executed"], cands, texts)
+    run = read_run(store)
+    eps: dict[tuple[Any, ...], tuple[Any, ...]] = {(e.arm, e.task, e.episode): (e.success, e.steps, e.status)
+                                                   for e in run.episodes()}
+    for d in run.steps(decisions_only=False):
+        cands = tuple((c.reasoning_id, tuple(c.action), c.score) for c in d.candidates)
+        eps[(d.arm, d.task, d.episode, d.step)] = (d.mode, d.executed, cands, tuple(r.text for r in d.reasonings))
     return eps
 
 
@@ -93,7 +95,7 @@ def main(argv: list[str]) -> int:
                 m = _Meter(n)
                 run_ray(plan, b, workers=args.workers, progress=False, on_result=m.on_result)
                 remote.append(m.done())
-                identical = identical and _results(a) == _results(b) and n == len(a.episodes()) == len(b.episodes())
+                identical = identical and _results(a) == _results(b) and n == len(read_run(a).episodes()) == len(read_run(b).episodes())
     finally:
         if started:
             import ray

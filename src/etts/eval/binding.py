@@ -136,9 +136,10 @@ def write_config_yaml(plan: RunPlan, store: ResultsStore) -> None:
     """`DIR/config.yaml`: this run's settings and every arm the store records, replaced atomically."""
     import yaml
 
+    from etts.eval.reader import read_run
     from etts.eval.spec import resolved_dict
 
-    arms = {a["name"]: a["config"] for a in store.arms()}
+    arms = {a.name: dict(a.config) for a in read_run(store).arms()}
     path = store.path.parent / "config.yaml"
     tmp = path.with_name(".config.yaml.part")
     tmp.write_text(yaml.safe_dump(resolved_dict(plan, arms), sort_keys=False))

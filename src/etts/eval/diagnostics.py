@@ -8,10 +8,13 @@ score at the time mean the episode ends well?), and, where the env can label rea
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+from etts.eval.rows import StepRow
 
 
 def auroc(scores: np.ndarray, labels: np.ndarray) -> float | None:
@@ -94,21 +97,26 @@ def _diag(arm: str, score: str, target: str, s: list[float], y: list[bool]) -> S
     return ScoreDiagnostic(arm, score, target, len(sa), int(ya.sum()), auroc(sa, ya), reliability(sa, ya))
 
 
-def verifier_diagnostics(store: Any) -> list[ScoreDiagnostic]:
-    """Per arm and pooled (`all`): S_c and Ŝ_a of executed pairs vs episode success, S_c vs labels."""
+def verifier_diagnostics(run: Any) -> list[ScoreDiagnostic]:
+    """Per arm and pooled (`all`): S_c and Ŝ_a of executed pairs vs episode success, S_c vs labels.
+
+    `run` is a `Run` (`etts.eval.reader.read_run`) or an open results store."""
+    from etts.eval.reader import Run, read_run
+
+    run = run if isinstance(run, Run) else read_run(run)
     series: dict[tuple[str, str, str], tuple[list[float], list[bool]]] = defaultdict(lambda: ([], []))
-    for r in store.executed_scores():
-        for name, col in (("S_c", "s_c"), ("Ŝ_a", "s_a_hat")):
-            if r[col] is not None:
-                for arm in (r["arm"], "all"):
+    for r in run.executed_scores():
+        for name, value in (("S_c", r.s_c), ("Ŝ_a", r.s_a_hat)):
+            if value is not None:
+                for arm in (r.arm, "all"):
                     xs, ys = series[(arm, name, "episode success")]
-                    xs.append(float(r[col]))
-                    ys.append(bool(r["success"]))
-    for r in store.candidate_labels():
-        for arm in (r["arm"], "all"):
+                    xs.append(float(value))
+                    ys.append(r.success)
+    for lab in run.candidate_labels():
+        for arm in (lab.arm, "all"):
             xs, ys = series[(arm, "S_c", "reasoning label")]
-            xs.append(r["s_c"])
-            ys.append(r["label"])
+            xs.append(lab.s_c)
+            ys.append(lab.label)
     out = [_diag(arm, score, target, xs, ys) for (arm, score, target), (xs, ys) in series.items()]
     return sorted(out, key=lambda d: (d.arm == "all", d.target, d.arm, d.score))
 
@@ -139,31 +147,30 @@ def _phrase(text: Any) -> str:
     return str(text or "").strip().rstrip(".").strip().lower()
 
 
-def critique_stats(rows: Any) -> list[CritiqueStat]:
-    """Per arm, from decision records (`ResultsStore.decision_rows()`): critiques that restate
-    the criticised trace, and critiques that change its subtask. Arms without critiques are left out."""
-    from etts.eval.records import candidate_reasoning
+def critique_stats(rows: Iterable[StepRow]) -> list[CritiqueStat]:
+    """Per arm, from decision steps (`Run.steps()`): critiques that restate the criticised trace,
+    and critiques that change its subtask. Arms without critiques are left out."""
     from etts.models.critique import parse_critique
     from etts.reasoning.base import format_names, get_format
 
     known = set(format_names())
     stats: dict[str, CritiqueStat] = {}
     for d in rows:
-        if not d.get("feedback"):
+        if not d.feedback:
             continue
-        st = stats.setdefault(d["arm"], CritiqueStat(d["arm"], 0, 0, 0, 0, 0))
+        st = stats.setdefault(d.arm, CritiqueStat(d.arm, 0, 0, 0, 0, 0))
         st.decisions += 1
-        first_of: dict[Any, int] = {}  # batch -> its first candidate (all of a batch share the trace)
-        for k, c in enumerate(d.get("candidates", [])):
-            first_of.setdefault(c.get("batch"), k)
-        fmt = next((r["format"] for r in d.get("reasonings", []) if r.get("format")), "ecot")
-        for fb in d["feedback"]:
+        first_of: dict[int, int] = {}  # batch -> its first candidate (all of a batch share the trace)
+        for k, c in enumerate(d.candidates):
+            first_of.setdefault(c.batch, k)
+        fmt = next((r.format for r in d.reasonings if r.format), "ecot")
+        for fb in d.feedback:
             st.critiques += 1
-            asked = {key: None if v is None else _phrase(v) for key, v in parse_critique(fb.get("text") or "").items()}
-            first = first_of.get(fb.get("batch"))
+            asked = {key: None if v is None else _phrase(v) for key, v in parse_critique(fb.text or "").items()}
+            first = first_of.get(fb.batch)
             if asked["subtask"] is None or asked["move"] is None or first is None or fmt not in known:
                 continue  # not in the template, or a trace no registered format parses (tabletop's)
-            fields = get_format(fmt).parse(candidate_reasoning(d, first)).fields
+            fields = get_format(fmt).parse(d.reasoning_text(first)).fields
             st.templated += 1
             sub, move = _phrase(fields.get("subtask")), _phrase(fields.get("move"))
             st.restate_both += asked["subtask"] == sub and asked["move"] == move

@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 
 from etts.eval.paired import Paired, compare
+from etts.eval.reader import Run, read_run
+from etts.eval.rows import EpisodeRow, StepStat
 
 Z95 = 1.959963984540054
 COMPONENTS = ("policy", "reasoning_verifier", "action_verifier", "feedback", "engine")
@@ -52,7 +54,9 @@ class ArmSummary:
     `paired` compares the arm with `baseline` episode by episode (`etts.eval.paired`).
     `modes` counts the verified decisions by how the executed pair was chosen (`greedy` =
     accepted above η, `explore`, `fallback`); `repeat_sr` is the success rate of each repeat
-    (episodes grouped by their master seed), in seed order of first appearance.
+    (episodes grouped by their master seed), in seed order of first appearance. `failures`
+    counts verifier failures per component (`reasoning_verifier`: traces whose S_c is a failure,
+    `action_verifier`: candidates whose S_a is, `feedback`: unusable feedback), over every step.
     """
 
     arm: str
@@ -84,6 +88,7 @@ class ArmSummary:
     paired: Paired | None = None
     modes: dict[str, int] = field(default_factory=dict)
     repeat_sr: list[float] = field(default_factory=list)
+    failures: dict[str, int] = field(default_factory=dict)
 
     @property
     def repeats(self) -> int:
@@ -116,32 +121,29 @@ def _percentiles(x: np.ndarray) -> tuple[float, float, float]:
     return float(x.mean()), float(np.percentile(x, 50)), float(np.percentile(x, 95))
 
 
-def summarize(
-    arm: str, episodes: list[dict[str, Any]], steps: list[tuple[int, float, dict[str, int], dict[str, float]]],
-    group: str = "method",
-) -> ArmSummary:
-    """Aggregates one arm's episode rows and its step stats (`ResultsStore.step_stats`)."""
-    ok = [e for e in episodes if e["status"] == "ok"]
-    succ = sum(int(e["success"]) for e in ok)
+def summarize(arm: str, episodes: list[EpisodeRow], steps: list[StepStat], group: str = "method") -> ArmSummary:
+    """Aggregates one arm's episode rows and its step stats (`Run.step_stats`)."""
+    ok = [e for e in episodes if e.ok]
+    succ = sum(e.success for e in ok)
     per_task: dict[str, list[int]] = defaultdict(lambda: [0, 0])
     for e in ok:
-        per_task[e["task"]][0] += int(e["success"])
-        per_task[e["task"]][1] += 1
+        per_task[e.task][0] += int(e.success)
+        per_task[e.task][1] += 1
     seeds: dict[int, list[int]] = {}
     for e in ok:
-        seeds.setdefault(int(e.get("seed", 0)), []).append(int(e["success"]))
-    dec = [s for s in steps if s[0]]
+        seeds.setdefault(e.seed, []).append(int(e.success))
+    dec = [s for s in steps if s.is_decision]
     scope = "decision" if dec else "all steps"
     used = dec or steps
-    lat = np.array([s[1] for s in used], dtype=float)
+    lat = np.array([s.total_s for s in used], dtype=float)
     calls: Counter[str] = Counter()
     comp: Counter[str] = Counter()
-    for _, _, c, t in used:
-        calls.update(c)
-        comp.update({k: v for k, v in t.items() if k in COMPONENTS})
+    for st in used:
+        calls.update(st.calls)
+        comp.update({k: v for k, v in st.timings.items() if k in COMPONENTS})
     n = max(len(used), 1)
     mean, p50, p95 = _percentiles(lat)
-    all_lat = np.array([s[1] for s in steps], dtype=float)
+    all_lat = np.array([s.total_s for s in steps], dtype=float)
     return ArmSummary(
         arm=arm,
         episodes=len(ok),
@@ -149,7 +151,7 @@ def summarize(
         errors=len(episodes) - len(ok),
         success_rate=succ / len(ok) if ok else float("nan"),
         ci=wilson_interval(succ, len(ok)),
-        mean_steps=float(np.mean([e["steps"] for e in ok])) if ok else float("nan"),
+        mean_steps=float(np.mean([e.steps for e in ok])) if ok else float("nan"),
         decision_latency_mean=mean,
         decision_latency_p50=p50,
         decision_latency_p95=p95,
@@ -159,7 +161,7 @@ def summarize(
         decisions=len(dec),
         latency_scope=scope,
         step_latency_mean=float(all_lat.mean()) if all_lat.size else 0.0,
-        episode_wall_mean=float(np.mean([e["wall_s"] for e in ok])) if ok else float("nan"),
+        episode_wall_mean=float(np.mean([e.wall_s for e in ok])) if ok else float("nan"),
         reasoning_samples_per_decision=calls["reasoning_samples"] / n,
         model_calls_per_decision=sum(calls[k] for k in MODEL_CALLS) / n,
         component_ms={k: 1e3 * comp[k] / n for k in COMPONENTS},
@@ -179,38 +181,43 @@ def add_relative(summaries: list[ArmSummary], baseline: str | None) -> None:
         s.rel_latency_increase = relative_change(s.step_latency_mean, ref.step_latency_mean)
 
 
-def add_paired(summaries: list[ArmSummary], episodes: list[dict[str, Any]]) -> None:
-    """Fills `paired` of every arm but the baseline from the store's episode rows."""
+def add_paired(summaries: list[ArmSummary], episodes: list[EpisodeRow]) -> None:
+    """Fills `paired` of every arm but the baseline from the run's episode rows."""
     for s in summaries:
         if s.baseline is not None and s.arm != s.baseline:
             s.paired = compare(episodes, s.arm, s.baseline)
 
 
-def summarize_store(store: Any, arms: list[str] | None = None, baseline: str | None = None) -> list[ArmSummary]:
-    """Summaries of `arms` (default: every arm recorded in the store, in plan order).
+def summarize_store(run: Any, arms: list[str] | None = None, baseline: str | None = None) -> list[ArmSummary]:
+    """Summaries of `arms` (default: every arm recorded, in plan order) of a `Run` (or an open
+    `ResultsStore`, or a run directory).
 
     `baseline` defaults to the plan's baseline recorded in the store.
     """
-    recorded = {a["name"]: a["meta"] for a in store.arms()}
-    eps = store.episodes()
-    names = arms if arms is not None else (list(recorded) or sorted({e["arm"] for e in eps}))
+    if not isinstance(run, Run):
+        run = read_run(run)
+    recorded = {a.name: a for a in run.arms()}
+    eps = run.episodes()
+    failures = run.failure_counts()
+    names = arms if arms is not None else (list(recorded) or sorted({e.arm for e in eps}))
     out = []
     for arm in names:
-        meta = recorded.get(arm, {})
-        s = summarize(arm, [e for e in eps if e["arm"] == arm], store.step_stats(arm), meta.get("group", "method"))
-        s.sweep, s.family = dict(meta.get("sweep", {})), meta.get("family", arm)
-        s.modes = mode_counts(store, arm)
+        row = recorded.get(arm)
+        s = summarize(arm, [e for e in eps if e.arm == arm], run.step_stats(arm), row.group if row else "method")
+        s.sweep, s.family = (row.sweep, row.family) if row else ({}, arm)
+        s.modes = run.mode_counts(arm)
+        s.failures = failures.get(arm, {})
         out.append(s)
-    plan = store.get_meta("plan", {}) or {}
-    add_relative(out, baseline if baseline is not None else plan.get("baseline"))
+    add_relative(out, baseline if baseline is not None else run.plan.get("baseline"))
     add_paired(out, eps)
     return out
 
 
-def mode_counts(store: Any, arm: str) -> dict[str, int]:
-    """Verified decisions of `arm` per selection mode, from the store's decision rows."""
-    q = "SELECT mode, COUNT(*) FROM decisions WHERE arm=? AND is_decision=1 GROUP BY mode"
-    return {str(m): int(n) for m, n in store.conn.execute(q, (arm,))}
+def failure_cell(s: ArmSummary) -> str:
+    """`reasoning / action / feedback` verifier failures, or – when none was counted."""
+    if not s.failures:
+        return "–"
+    return " / ".join(str(s.failures.get(k, 0)) for k in ("reasoning_verifier", "action_verifier", "feedback"))
 
 
 def mode_cell(s: ArmSummary) -> str:
@@ -244,8 +251,9 @@ def format_table(summaries: list[ArmSummary]) -> str:
     reps = any(s.repeats > 1 for s in summaries)
     rep_head = " SR mean ± s.d. (repeats) |" if reps else ""
     head = (f"| arm | success | SR | 95% CI |{rep_head} mean steps | decision ms (mean / p50 / p95) | step ms | "
-            f"samples/decision (R / A) | calls/decision | accept / explore / fallback (%) | {rel} | {paired} | errors |")
-    lines = [head, "|---|---|---|---|" + ("---|" if reps else "") + "---|---|---|---|---|---|---|---|---|"]
+            f"samples/decision (R / A) | calls/decision | accept / explore / fallback (%) | {rel} | {paired} | "
+            f"verifier failures (R / A / F) | errors |")
+    lines = [head, "|---|---|---|---|" + ("---|" if reps else "") + "---|---|---|---|---|---|---|---|---|---|"]
     for s in summaries:
         star = "*" if s.latency_scope != "decision" else ""
         lines.append(
@@ -257,12 +265,15 @@ def format_table(summaries: list[ArmSummary]) -> str:
             f"{s.reasoning_samples_per_decision:.1f} / {s.samples_per_decision:.1f} | "
             f"{s.model_calls_per_decision:.1f} | {mode_cell(s)} | "
             f"{_pct(s.rel_sr_gain, True)} / {_pct(s.rel_latency_increase, True)} | "
-            f"{s.paired.cell() if s.paired else '–'} | {s.errors} |"
+            f"{s.paired.cell() if s.paired else '–'} | {failure_cell(s)} | {s.errors} |"
         )
     if any(s.latency_scope != "decision" for s in summaries):
         lines.append("\n\\* no verified decision steps: latency and per-decision counts over all steps.")
     if reps:
         lines.append("\nSR and 95% CI pool every repeat's episodes (Wilson); mean ± s.d. is over the repeats' SRs.")
+    if any(any(s.failures.values()) for s in summaries):
+        lines.append("\nVerifier failures: reasoning traces whose S_c, and candidates whose S_a, is a failure (no verdict: "
+                     "an unparsable answer, a backend error) scored as the worst, and unusable feedback.")
     return "\n".join(lines)
 
 

@@ -10,9 +10,10 @@ about which arm is better. `compare` counts them and gives the exact two-sided M
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any
+
+from etts.eval.rows import EpisodeRow
 
 EpisodeKey = tuple[str, int, int]
 
@@ -56,14 +57,13 @@ def format_p(p: float) -> str:
     return "p < 0.001" if p < 1e-3 else f"p = {p:.3f}" if p < 0.01 else f"p = {p:.2f}"
 
 
-def outcomes(episodes: Iterable[Mapping[str, Any]], arm: str) -> dict[EpisodeKey, bool]:
+def outcomes(episodes: Iterable[EpisodeRow], arm: str) -> dict[EpisodeKey, bool]:
     """(task, episode, seed) → success of `arm`'s episodes that finished without error."""
-    return {(e["task"], int(e["episode"]), int(e["seed"])): bool(e["success"])
-            for e in episodes if e["arm"] == arm and e["status"] == "ok"}
+    return {(e.task, e.episode, e.seed): e.success for e in episodes if e.arm == arm and e.ok}
 
 
-def compare(episodes: Iterable[Mapping[str, Any]], arm: str, against: str) -> Paired | None:
-    """`arm` against `against` on the episodes both ran (store rows); None when they share none."""
+def compare(episodes: Iterable[EpisodeRow], arm: str, against: str) -> Paired | None:
+    """`arm` against `against` on the episodes both ran (`Run.episodes`); None when they share none."""
     rows = list(episodes)
     a, b = outcomes(rows, arm), outcomes(rows, against)
     shared = a.keys() & b.keys()

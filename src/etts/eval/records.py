@@ -1,5 +1,8 @@
 """JSON-ready forms of the engine's records (for the results store and reports).
 
+Every candidate carries `s_c_ok` / `s_a_ok` (False: the score is a verifier failure, not a
+verdict) and, where not ok, a short `s_c_note` / `s_a_note`.
+
 A step record lists each distinct reasoning trace once (`reasonings`: text, format, completeness,
 S_c and, where the env can tell, its ground-truth `label`) and every candidate with a
 `reasoning_id` into that list: with N actions per trace this keeps stores ~N times smaller than
@@ -37,6 +40,11 @@ def _action(a: Any) -> Any:
     return [_action(v) for v in x]
 
 
+#: Failure component -> the score it concerns (the record's `<score>_ok` / `<score>_note` keys).
+SCORE_OF = {"reasoning_verifier": "s_c", "action_verifier": "s_a"}
+NOTE_CHARS = 200
+
+
 def candidate_dict(c: Candidate, reasoning_id: int) -> dict[str, Any]:
     """One scored candidate; its trace is `record["reasonings"][reasoning_id]`."""
     return {
@@ -48,6 +56,9 @@ def candidate_dict(c: Candidate, reasoning_id: int) -> dict[str, Any]:
         "s_a": _num(c.s_a),
         "s_a_hat": _num(c.s_a_hat),
         "score": _num(c.score),
+        "s_c_ok": c.s_c_ok,
+        "s_a_ok": c.s_a_ok,
+        **{f"{SCORE_OF[k]}_note": note[:NOTE_CHARS] for k, note in c.failures.items() if k in SCORE_OF},
     }
 
 
@@ -87,11 +98,3 @@ def record_dict(rec: StepRecord, obs: Observation | None = None) -> dict[str, An
         "calls": dict(rec.calls),
         "timings": {k: round(v, 7) for k, v in rec.timings.items()},
     }
-
-
-def candidate_reasoning(record: dict[str, Any], index: int) -> str:
-    """The reasoning text of candidate `index` (also for records that stored it per candidate)."""
-    c = record["candidates"][index]
-    if "reasoning_id" in c:
-        return str(record["reasonings"][c["reasoning_id"]]["text"])
-    return str(c.get("reasoning", ""))

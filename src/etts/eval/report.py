@@ -22,7 +22,8 @@ from etts.eval import plots, provenance, tables
 from etts.eval.diagnostics import critique_stats, verifier_diagnostics
 from etts.eval.metrics import ArmSummary, summarize_store
 from etts.eval.paired import compare, format_p
-from etts.eval.store import EpisodeKey, ResultsStore
+from etts.eval.reader import Run, read_run
+from etts.eval.rows import EpisodeRow
 
 
 @dataclass
@@ -83,27 +84,26 @@ def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "_"
 
 
-def _video_blocks(store: ResultsStore, run_dir: Path, max_videos: int) -> list[Block]:
+def _video_blocks(run: Run, run_dir: Path, max_videos: int) -> list[Block]:
     from etts.eval.videos import annotate_video, video_relpath
 
-    configs = {a["name"]: a["config"] for a in store.arms()}
-    by_arm: dict[str, list[dict[str, Any]]] = defaultdict(list)
-    for e in store.episodes():
-        if e.get("video") and (run_dir / e["video"]).is_file():
-            by_arm[e["arm"]].append(e)
+    configs = {a.name: a.config for a in run.arms()}
+    by_arm: dict[str, list[EpisodeRow]] = defaultdict(list)
+    for e in run.episodes():
+        if e.video and (run_dir / e.video).is_file():
+            by_arm[e.arm].append(e)
     order = [a for a in configs if a in by_arm] + [a for a in by_arm if a not in configs]
-    picked = [sorted(by_arm[a], key=lambda e: (_natural(e["task"]), e["episode"]))[0] for a in order][:max_videos]
+    picked = [sorted(by_arm[a], key=lambda e: (_natural(e.task), e.episode))[0] for a in order][:max_videos]
     blocks = []
     for e in picked:
-        key = EpisodeKey(e["arm"], e["task"], e["episode"], e["seed"])
-        cfg = configs.get(e["arm"], {})
-        out = run_dir / video_relpath(key, "annotated")
-        raw = run_dir / e["video"]
+        cfg = configs.get(e.arm, {})
+        out = run_dir / video_relpath(e.key, "annotated")
+        raw = run_dir / str(e.video)
         if not out.is_file() or out.stat().st_mtime < raw.stat().st_mtime:
-            annotate_video(raw, store.episode_records(key), out, fps=int(cfg.get("video_fps", 10)),
-                           threshold=cfg.get("strategy", {}).get("threshold"))
-        outcome = "success" if e["success"] else ("error" if e["status"] != "ok" else "failure")
-        caption = f"{e['arm']} — {e['task']} episode {e['episode']}: {outcome} in {e['steps']} steps"
+            annotate_video(raw, run.episode_steps(e.key), out, fps=int(cfg.get("video_fps", 10)),
+                           threshold=(cfg.get("strategy") or {}).get("threshold"))
+        outcome = "success" if e.success else ("error" if not e.ok else "failure")
+        caption = f"{e.arm} — {e.task} episode {e.episode}: {outcome} in {e.steps} steps"
         blocks.append(Block("video", caption, data=out.read_bytes(), path=str(out.relative_to(run_dir))))
     return blocks
 
@@ -116,9 +116,9 @@ def _last_line(tb: str | None) -> str:
     return lines[-1][:200] if lines else ""
 
 
-def _task_blocks(summaries: list[ArmSummary], tasks: list[str], episodes: list[dict[str, Any]],
+def _task_blocks(summaries: list[ArmSummary], tasks: list[str], episodes: list[EpisodeRow],
                  reference: str | None) -> list[Block]:
-    instructions = {e["task"]: e["instruction"] for e in episodes}
+    instructions = {e.task: e.instruction for e in episodes}
     methods = [s for s in summaries if s.group != "ablation"]
     ablations = [s for s in summaries if s.group == "ablation"]
     b = [Block("h2", "Success rate by task"),
@@ -132,8 +132,8 @@ def _task_blocks(summaries: list[ArmSummary], tasks: list[str], episodes: list[d
     return b
 
 
-def _diagnostic_blocks(store: ResultsStore) -> list[Block]:
-    diags = verifier_diagnostics(store)
+def _diagnostic_blocks(run: Run, summaries: list[ArmSummary]) -> list[Block]:
+    diags = verifier_diagnostics(run)
     b = [Block("h2", "Verifier diagnostics")]
     if not diags:
         b.append(Block("p", "No verified decision steps with verifier scores."))
@@ -141,7 +141,9 @@ def _diagnostic_blocks(store: ResultsStore) -> list[Block]:
         pooled = [d for d in diags if d.arm == "all"]
         b += [Block("table", table=tables.diagnostics_table(diags)),
               Block("img", "reliability", data=plots.reliability_plot(pooled), path="report_files/reliability.png")]
-    if stats := critique_stats(store.decision_rows()):
+    if any(any(s.failures.values()) for s in summaries):
+        b += [Block("h3", "Verifier failures"), Block("table", table=tables.failure_table(summaries))]
+    if stats := critique_stats(run.steps()):
         b += [Block("h3", "Critiques"), Block("table", table=tables.critique_table(stats))]
     return b
 
@@ -156,11 +158,11 @@ def _png(frame: Any) -> bytes:
     return buf.getvalue()
 
 
-def _batch_blocks(store: ResultsStore, run_dir: Path) -> list[Block]:
+def _batch_blocks(run: Run, run_dir: Path) -> list[Block]:
     """The paper's representative-batches table for picked decisions of every E-TTS arm."""
     from etts.eval.batches import representative_batches
 
-    picked = representative_batches(store, run_dir)
+    picked = representative_batches(run, run_dir)
     if not picked:
         return []
     b = [Block("h2", "Representative batches"),
@@ -174,11 +176,11 @@ def _batch_blocks(store: ResultsStore, run_dir: Path) -> list[Block]:
     return b
 
 
-def _error_blocks(episodes: list[dict[str, Any]]) -> list[Block]:
-    errors = [e for e in episodes if e["status"] != "ok"]
+def _error_blocks(episodes: list[EpisodeRow]) -> list[Block]:
+    errors = [e for e in episodes if not e.ok]
     if not errors:
         return []
-    rows = [[e["arm"], e["task"], str(e["episode"]), _last_line(e["error"])] for e in errors[:MAX_ERRORS]]
+    rows = [[e.arm, e.task, str(e.episode), _last_line(e.error)] for e in errors[:MAX_ERRORS]]
     note = f"First {MAX_ERRORS} shown; full tracebacks in `episodes.error`." if len(errors) > MAX_ERRORS else ""
     return [Block("h2", f"Errors ({len(errors)} episodes)"),
             Block("table", table=tables.Table(["Arm", "Task", "Episode", "Error"], rows, note=note))]
@@ -195,18 +197,19 @@ def _environment_blocks(envs: list[dict[str, Any]]) -> list[Block]:
                        f"{len(envs)} package environments ({changes}); the same episode can differ between them.")]
 
 
-def build_blocks(store: ResultsStore, run_dir: Path, max_videos: int = 12) -> list[Block]:
-    """The page's content, in order."""
-    plan = store.get_meta("plan", {}) or {}
-    summaries = summarize_store(store)
-    episodes = store.episodes()
-    tasks = sorted({e["task"] for e in episodes}, key=_natural)
+def build_blocks(run: Any, run_dir: Path, max_videos: int = 12) -> list[Block]:
+    """The page's content, in order (`run`: a `Run`, or an open results store)."""
+    run = run if isinstance(run, Run) else read_run(run)
+    plan = run.plan
+    summaries = summarize_store(run)
+    episodes = run.episodes()
+    tasks = sorted({e.task for e in episodes}, key=_natural)
     b: list[Block] = [Block("h1", f"Run {plan.get('name', run_dir.name)}")]
     b.append(Block("p", f"{_n(len(summaries), 'arm')}, {_n(len(tasks), 'task')}, {_n(len(episodes), 'episode')} "
                         f"({_n(sum(s.errors for s in summaries), 'error')}). Baseline: {plan.get('baseline', '–')}."))
     if head := _headline(summaries, plan.get("reference")):
         b.append(Block("p", head))
-    b += _environment_blocks(provenance.environments(store))
+    b += _environment_blocks(provenance.environments(run.store))
     b += _task_blocks(summaries, tasks, episodes, plan.get("reference"))
     b += [Block("h2", "Efficiency"), Block("table", table=tables.efficiency_table(summaries))]
     if any(s.episodes for s in summaries):
@@ -217,10 +220,10 @@ def build_blocks(store: ResultsStore, run_dir: Path, max_videos: int = 12) -> li
     b += [Block("h3", "Time per component"), Block("table", table=tables.component_table(summaries))]
     if sweeps := _sweep_blocks(summaries):
         b += [Block("h2", "Parameter sweeps"), *sweeps]
-    b += _diagnostic_blocks(store)
-    b += _batch_blocks(store, run_dir)
+    b += _diagnostic_blocks(run, summaries)
+    b += _batch_blocks(run, run_dir)
     b += _error_blocks(episodes)
-    if videos := _video_blocks(store, run_dir, max_videos):
+    if videos := _video_blocks(run, run_dir, max_videos):
         b.append(Block("h2", "Rollouts"))
         b.append(Block("p", "Under each frame: the step's mode and executed reasoning, and the candidate scores "
                             "of the latest verified decision (executed in green, threshold η dashed)."))
@@ -295,9 +298,9 @@ def write_report(run_dir: str | Path, max_videos: int = 12) -> tuple[Path, Path]
     db = run_dir / "results.sqlite"
     if not db.is_file():
         raise FileNotFoundError(f"{db} not found: is {run_dir} a run directory?")
-    with ResultsStore(db) as store:
-        blocks = build_blocks(store, run_dir, max_videos)
-        title = str((store.get_meta("plan", {}) or {}).get("name", run_dir.name))
+    with read_run(db) as run:
+        blocks = build_blocks(run, run_dir, max_videos)
+        title = str(run.plan.get("name", run_dir.name))
     for bl in blocks:
         if bl.kind == "img":
             path = run_dir / bl.path

@@ -97,6 +97,7 @@ def _empty(db: Path) -> bool:
 
 def _run(plan: RunPlan, args: argparse.Namespace, db: Path) -> int:
     from etts.eval.metrics import dump_summaries, format_table, summarize_store
+    from etts.eval.reader import read_run
 
     out = db.parent
     with ResultsStore(db) as store:
@@ -111,9 +112,10 @@ def _run(plan: RunPlan, args: argparse.Namespace, db: Path) -> int:
 
             run_local(plan, store, **kw)
         # with --arms, every arm in the store: a store filled a few arms at a time gets its whole table
-        summaries = summarize_store(store, None if args.arms else list(plan.arms), baseline=plan.baseline)
-        episodes = store.episodes(plan.arms)
-    errors = Counter(e["arm"] for e in episodes if e["status"] != "ok")
+        run = read_run(store)
+        summaries = summarize_store(run, None if args.arms else list(plan.arms), baseline=plan.baseline)
+        episodes = [e for e in run.episodes() if e.arm in plan.arms]
+    errors = Counter(e.arm for e in episodes if not e.ok)
     table = format_table(summaries)
     (out / "summary.md").write_text(table + "\n")
     (out / "summary.json").write_text(dump_summaries(summaries) + "\n")

@@ -1,7 +1,8 @@
 """The results store: SQLite in WAL mode, one row per episode and one per control step.
 
 An episode's rows are written in one transaction when it ends, so a run killed at any moment
-holds only whole episodes, and `--resume` redoes exactly the unfinished ones. A file that is not
+holds only whole episodes, and `--resume` redoes exactly the unfinished ones. The store carries a
+schema version (`SCHEMA_VERSION`; read it with `etts.eval.reader.read_run`). A file that is not
 a readable SQLite database (truncated, overwritten) raises `StoreError` with what is wrong and
 how to go on, never a bare `sqlite3` error.
 """
@@ -10,7 +11,7 @@ from __future__ import annotations
 
 import json
 import sqlite3
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,6 +37,12 @@ CREATE TABLE IF NOT EXISTS arms (name TEXT PRIMARY KEY, config TEXT NOT NULL, me
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 """
 
+#: The layout of the store and of its step records (`meta.schema_version`). 1: stores written before
+#: the store carried a version; 2: candidates carry `s_c_ok` / `s_a_ok` (+ notes). A writer migrates
+#: a version-1 store on open (the new fields read as ok); a newer version than this is refused.
+SCHEMA_VERSION = 2
+VERSION_KEY = "schema_version"
+
 # Columns added after the first schema: (table, column, SQL type). Older stores are migrated on open.
 _ADDED_COLUMNS = [("episodes", "video", "TEXT"), ("arms", "meta", "TEXT"), ("arms", "position", "INTEGER"),
                   ("arms", "config_hash", "TEXT")]
@@ -49,7 +56,7 @@ class EpisodeKey:
     seed: int
 
 
-StepRow = tuple[int, int, str, int, float | None, str]
+EncodedStep = tuple[int, int, str, int, float | None, str]
 """(step, is_decision, mode, batches, total seconds, record JSON) — one `decisions` row."""
 
 
@@ -68,7 +75,7 @@ class EpisodeResult:
     decisions: Sequence[dict[str, Any]] = ()
     video: bytes | None = None  # encoded MP4 from the worker; the driver writes it to `video_path`
     video_path: str | None = None  # relative to the run directory
-    step_rows: list[StepRow] | None = None  # `decisions` already encoded (see `encode_steps`)
+    step_rows: list[EncodedStep] | None = None  # `decisions` already encoded (see `encode_steps`)
 
     def encode_steps(self) -> None:
         """Encodes `decisions` to store rows and drops the dicts.
@@ -113,6 +120,10 @@ class ResultsStore:
                 self.conn.executescript(SCHEMA)
                 self._migrate()
             self._probe()
+            self.schema_version = self._check_schema()
+        except StoreError:
+            self.conn.close()
+            raise
         except sqlite3.DatabaseError as e:
             self.conn.close()
             if not is_damage(e):
@@ -125,6 +136,21 @@ class ResultsStore:
         for table in ("episodes", "arms", "meta"):
             if table in tables:
                 self.conn.execute(f"SELECT count(*) FROM {table}").fetchone()
+
+    def _check_schema(self) -> int:
+        """The store's schema version (1 when unversioned); a writer stamps the current one."""
+        raw = self.get_meta(VERSION_KEY)
+        version = 1 if raw is None else raw
+        if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+            raise StoreError(f"{self.path}: schema version {raw!r} is not a version this etts knows "
+                             f"(it reads versions 1 to {SCHEMA_VERSION})")
+        if version > SCHEMA_VERSION:
+            raise StoreError(f"{self.path} has results-store schema version {version}, newer than this etts "
+                             f"reads (versions 1 to {SCHEMA_VERSION}): upgrade etts to read it")
+        if not self.readonly and version < SCHEMA_VERSION:
+            self.set_meta(VERSION_KEY, SCHEMA_VERSION)  # 1 -> 2: additive (columns above, record fields default ok)
+            version = SCHEMA_VERSION
+        return version
 
     def _migrate(self) -> None:
         for table, col, sql_type in _ADDED_COLUMNS:
@@ -179,11 +205,6 @@ class ResultsStore:
             self.conn.execute("DELETE FROM arms WHERE name=?", (name,))
         return videos
 
-    def arms(self) -> list[dict[str, Any]]:
-        """Every recorded arm as {name, config, meta}, in plan order."""
-        rows = self.conn.execute("SELECT name, config, meta FROM arms ORDER BY position IS NULL, position, rowid")
-        return [{"name": n, "config": json.loads(c), "meta": json.loads(m or "{}")} for n, c, m in rows]
-
     def set_meta(self, key: str, value: Any) -> None:
         with self.conn:
             self.conn.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, json.dumps(value, default=str)))
@@ -222,61 +243,3 @@ class ResultsStore:
                  sum(row[1] for row in rows), json.dumps(res.calls), res.error,
                  res.instruction, res.video_path),
             )
-
-    def episodes(self, arms: Iterable[str] | None = None) -> list[dict[str, Any]]:
-        cur = self.conn.execute("SELECT * FROM episodes ORDER BY arm, task, episode")
-        cols = [c[0] for c in cur.description]
-        rows = [dict(zip(cols, r, strict=True)) for r in cur]
-        wanted = set(arms) if arms is not None else None
-        return [r for r in rows if wanted is None or r["arm"] in wanted]
-
-    def step_stats(self, arm: str) -> list[tuple[int, float, dict[str, int], dict[str, float]]]:
-        """(is_decision, total seconds, calls, timings) of every step of an arm, without candidates."""
-        q = ("SELECT is_decision, total_s, json_extract(record, '$.calls'), json_extract(record, '$.timings')"
-             " FROM decisions WHERE arm=?")
-        return [(int(d), float(t or 0.0), json.loads(c or "{}"), json.loads(tm or "{}"))
-                for d, t, c, tm in self.conn.execute(q, (arm,))]
-
-    def decision_rows(self, arm: str | None = None, decisions_only: bool = True) -> list[dict[str, Any]]:
-        q = "SELECT arm, task, episode, seed, step, record FROM decisions"
-        conds, args = [], []
-        if decisions_only:
-            conds.append("is_decision=1")
-        if arm is not None:
-            conds.append("arm=?")
-            args.append(arm)
-        if conds:
-            q += " WHERE " + " AND ".join(conds)
-        out = []
-        for a, t, e, s, _step, rec in self.conn.execute(q, args):
-            d = json.loads(rec)
-            d.update(arm=a, task=t, episode=e, seed=s)
-            out.append(d)
-        return out
-
-    def executed_scores(self) -> list[dict[str, Any]]:
-        """S_c, Ŝ_a and S of the executed pair of every decision step, with its episode's outcome."""
-        q = """
-            SELECT d.arm, d.task, d.episode, d.step, e.success,
-                   json_extract(d.record, '$.candidates[' || json_extract(d.record, '$.executed') || '].s_c'),
-                   json_extract(d.record, '$.candidates[' || json_extract(d.record, '$.executed') || '].s_a_hat'),
-                   json_extract(d.record, '$.candidates[' || json_extract(d.record, '$.executed') || '].score')
-            FROM decisions d JOIN episodes e
-              ON d.arm = e.arm AND d.task = e.task AND d.episode = e.episode AND d.seed = e.seed
-            WHERE d.is_decision = 1 AND e.status = 'ok'"""
-        cols = ["arm", "task", "episode", "step", "success", "s_c", "s_a_hat", "score"]
-        return [dict(zip(cols, r, strict=True)) for r in self.conn.execute(q)]
-
-    def candidate_labels(self) -> list[dict[str, Any]]:
-        """One row per scored reasoning trace with a ground-truth label: (arm, s_c, label)."""
-        q = """
-            SELECT d.arm, json_extract(r.value, '$.s_c'), json_extract(r.value, '$.label')
-            FROM decisions d, json_each(d.record, '$.reasonings') r
-            WHERE d.is_decision = 1 AND json_extract(r.value, '$.label') IS NOT NULL
-              AND json_extract(r.value, '$.s_c') IS NOT NULL"""
-        return [{"arm": a, "s_c": float(s_c), "label": bool(y)} for a, s_c, y in self.conn.execute(q)]
-
-    def episode_records(self, key: EpisodeKey) -> list[dict[str, Any]]:
-        """Every step record of one episode, in step order."""
-        q = "SELECT record FROM decisions WHERE arm=? AND task=? AND episode=? AND seed=? ORDER BY step"
-        return [json.loads(r[0]) for r in self.conn.execute(q, (key.arm, key.task, key.episode, key.seed))]

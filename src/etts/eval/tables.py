@@ -9,7 +9,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from etts.eval.diagnostics import CritiqueStat, ScoreDiagnostic
-from etts.eval.metrics import COMPONENTS, ArmSummary, mode_cell, repeat_cell
+from etts.eval.metrics import COMPONENTS, ArmSummary, failure_cell, mode_cell, repeat_cell
 from etts.eval.paired import Paired
 
 
@@ -123,7 +123,8 @@ def efficiency_table(summaries: Sequence[ArmSummary]) -> Table:
     headers = ["Arm", "SR (%)", "95% CI", *(["SR mean ± s.d. (repeats)"] if reps else []), "episodes", "mean steps", "decision ms mean", "p50", "p95",
                "step ms", "R samples/dec", "A samples/dec", "model calls/dec",
                f"rel. SR vs {base}" if base else "rel. SR", "rel. latency",
-               f"paired vs {base}: won / lost (p)" if base else "paired", "accept / explore / fallback (%)", "errors"]
+               f"paired vs {base}: won / lost (p)" if base else "paired", "accept / explore / fallback (%)",
+               "verifier failures (R / A / F)", "errors"]
     rows = []
     for s in summaries:
         star = "*" if s.latency_scope != "decision" else ""
@@ -134,14 +135,15 @@ def efficiency_table(summaries: Sequence[ArmSummary]) -> Table:
             f"{1e3 * s.decision_latency_p95:.2f}", f"{1e3 * s.step_latency_mean:.2f}",
             f"{s.reasoning_samples_per_decision:.1f}", f"{s.samples_per_decision:.1f}",
             f"{s.model_calls_per_decision:.1f}", _pct(s.rel_sr_gain, True), _pct(s.rel_latency_increase, True),
-            s.paired.cell() if s.paired else "–", mode_cell(s), str(s.errors),
+            s.paired.cell() if s.paired else "–", mode_cell(s), failure_cell(s), str(s.errors),
         ])
     note = ("Decision latency over verified decision steps (* = no decision steps: over all steps). "
             "Step ms: mean over every control step; the relative latency increase is computed on it. "
             "Paired: episodes (same task, init state and seeds) this arm solved and the baseline did not / "
             "the reverse, with the exact two-sided McNemar p-value. Accept / explore / fallback: share of the "
             "verified decisions whose executed pair was accepted above η, a random ε pick, or the best of all "
-            "batches after M rejections (the baselines' argmax counts as accept)."
+            "batches after M rejections (the baselines' argmax counts as accept). Verifier failures: reasoning "
+            "traces whose S_c / candidates whose S_a is a failure (no verdict) / unusable feedback."
             + (" SR and 95% CI pool every repeat's episodes; mean ± s.d. is over the repeats' SRs." if reps else ""))
     return Table(headers, rows, note=note)
 
@@ -152,6 +154,18 @@ def component_table(summaries: Sequence[ArmSummary]) -> Table:
     rows = [[s.arm, *(f"{s.component_ms.get(c, 0.0):.3f}" for c in COMPONENTS), f"{1e3 * s.decision_latency_mean:.3f}"]
             for s in summaries]
     return Table(headers, rows, note="Milliseconds per decision step; `engine` is time outside model calls.")
+
+
+def failure_table(summaries: Sequence[ArmSummary]) -> Table:
+    """Verifier failures per arm and component (the efficiency table's R / A / F cell, spelled out)."""
+    keys = ("reasoning_verifier", "action_verifier", "feedback")
+    rows = [[s.arm, *(str(s.failures.get(k, 0)) for k in keys), str(s.decisions)] for s in summaries]
+    return Table(["Arm", "reasoning verifier (traces)", "action verifier (candidates)", "feedback (unusable)",
+                  "decisions"], rows,
+                 note="A failure is a score without a verdict (an answer with neither yes nor no, a backend error, a "
+                      "non-finite value): it is kept in the record (`s_c_ok` / `s_a_ok` and a note per candidate) and "
+                      "scored as the worst (S_c = 0, S_a = -inf); unusable feedback is an advisor output too empty or "
+                      "garbled to use.")
 
 
 def sweep_table(axis: str, points: Sequence[tuple[object, ArmSummary]]) -> Table:

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from etts.eval.records import candidate_reasoning
+from etts.eval.rows import StepRow
 from etts.eval.store import EpisodeKey
 
 
@@ -92,15 +92,15 @@ def _font(size: int) -> Any:
         return ImageFont.load_default()
 
 
-def _scores(rec: dict[str, Any]) -> np.ndarray:
-    s = np.array([np.nan if c.get("score") is None else c["score"] for c in rec["candidates"]], dtype=float)
+def _scores(rec: StepRow) -> np.ndarray:
+    s = np.array([np.nan if c.score is None else c.score for c in rec.candidates], dtype=float)
     return np.nan_to_num(s, nan=0.0)
 
 
-def _strip(draw: Any, rec: dict[str, Any] | None, box: tuple[int, int, int, int], threshold: float | None) -> None:
+def _strip(draw: Any, rec: StepRow | None, box: tuple[int, int, int, int], threshold: float | None) -> None:
     """Bars of the candidate scores of one decision in `box` (x0, y0, x1, y1)."""
     x0, y0, x1, y1 = box
-    if rec is None or not rec["candidates"]:
+    if rec is None or not rec.candidates:
         return
     s = _scores(rec)
     bounded = bool(np.all((s >= 0) & (s <= 1)))
@@ -110,7 +110,7 @@ def _strip(draw: Any, rec: dict[str, Any] | None, box: tuple[int, int, int, int]
     for k, v in enumerate(s):
         h = (v - lo) / (hi - lo) * (y1 - y0)
         xa = x0 + k * width
-        colour = GOOD if k == rec["executed"] else OTHER
+        colour = GOOD if k == rec.executed else OTHER
         draw.rectangle([xa, y1 - max(h, 1), xa + max(width - 1, 1), y1], fill=colour)
     if threshold is not None and bounded:
         y = y1 - threshold * (y1 - y0)
@@ -118,7 +118,7 @@ def _strip(draw: Any, rec: dict[str, Any] | None, box: tuple[int, int, int, int]
 
 
 def annotate_frames(
-    frames: Sequence[np.ndarray], records: Sequence[dict[str, Any]], threshold: float | None = None,
+    frames: Sequence[np.ndarray], records: Sequence[StepRow], threshold: float | None = None,
     width: int = 320,
 ) -> list[np.ndarray]:
     """Frames with the step's executed reasoning and the latest decision's score strip drawn below.
@@ -127,16 +127,16 @@ def annotate_frames(
     """
     from PIL import Image, ImageDraw
 
-    by_step = {int(r["step"]): r for r in records}
+    by_step = {r.step: r for r in records}
     font = _font(11)
     line_h = 13
     out: list[np.ndarray] = []
-    last_rec: dict[str, Any] | None = None
-    last_decision: dict[str, Any] | None = None
+    last_rec: StepRow | None = None
+    last_decision: StepRow | None = None
     for i, frame in enumerate(frames):
         rec = by_step.get(i, last_rec)
         last_rec = rec
-        if rec is not None and rec.get("is_decision_step"):
+        if rec is not None and rec.is_decision:
             last_decision = rec
         h, w = frame.shape[:2]
         scale = max(1, width // w)
@@ -153,30 +153,30 @@ def annotate_frames(
             draw.text((4, y), line, fill=DIM, font=font)
         top = scene.height + line_h * PANEL_LINES + 6
         if last_decision is not None:
-            draw.text((4, top), f"t={last_decision['step']}", fill=DIM, font=font)
+            draw.text((4, top), f"t={last_decision.step}", fill=DIM, font=font)
         _strip(draw, last_decision, (44, top, canvas.width - 4, top + STRIP_H), threshold)
         out.append(np.asarray(canvas))
     return out
 
 
-def _header(i: int, rec: dict[str, Any] | None) -> str:
+def _header(i: int, rec: StepRow | None) -> str:
     if rec is None:
         return f"t={i}"
-    ex = rec["candidates"][rec["executed"]] if rec["candidates"] else {}
-    score = ex.get("score")
+    ex = rec.executed_candidate
+    score = ex.score if ex is not None else None
     s = f"  S={score:.2f}" if isinstance(score, int | float) else ""
-    verified = f"  batch {rec['batches']}  {len(rec['candidates'])} cand" if rec.get("is_decision_step") else ""
-    return f"t={i}  {rec['mode']}{verified}{s}"
+    verified = f"  batch {rec.batches}  {len(rec.candidates)} cand" if rec.is_decision else ""
+    return f"t={i}  {rec.mode}{verified}{s}"
 
 
-def _reasoning(rec: dict[str, Any] | None) -> str:
-    if rec is None or not rec["candidates"]:
+def _reasoning(rec: StepRow | None) -> str:
+    if rec is None or not rec.candidates:
         return ""
-    return candidate_reasoning(rec, rec["executed"])
+    return rec.reasoning_text(rec.executed)
 
 
 def annotate_video(
-    raw_path: str | Path, records: Sequence[dict[str, Any]], out_path: str | Path, fps: int = 10,
+    raw_path: str | Path, records: Sequence[StepRow], out_path: str | Path, fps: int = 10,
     threshold: float | None = None,
 ) -> Path:
     """Reads a raw rollout, draws reasoning and score strips, writes the annotated MP4."""

@@ -164,7 +164,7 @@ def evaluate(verifier: VLMReasoningVerifier, steps: Steps, examples: Sequence[D.
     for i, group in by_step(examples).items():
         obs = D.observation(steps, i)
         p = verifier.score(obs, steps.instructions[i], [e.reasoning for e in group], D.history(steps, i, k))
-        scores += p.tolist()
+        scores += p.values.tolist()
         labels += [e.label for e in group]
         kinds += [e.kind for e in group]
         objects += [reasoning_label(obs, e.reasoning) if e.kind in ("policy", "policy_pos") else None for e in group]

@@ -6,8 +6,9 @@ style traces use the textual/multimodal prompt, with the trace's boxes and point
 current observation as a visual prompt; MolmoAct traces use the spatial prompt, where the
 trace drawn on the image is the reasoning. F writes feedback with the paper's feedback prompt.
 
-Engine answers without a yes/no token, and empty or garbage feedback, are recorded in
-`records` and count as failures (P(yes) = 0, feedback "" which the engine treats as none).
+Engine answers without a yes/no token score P(yes) = 0 with ok False (`Scores`): the engine puts
+the flag and its note on the candidates, so the results store keeps them. Empty or garbage
+feedback is "" (the engine records it as unusable). Both are also kept in `records` (recent ones).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from etts.backends.config import TransformersBackendConfig, VLMBackendConfig
 from etts.config import knob
 from etts.engine.selection import clean_feedback
 from etts.registry import ADVISORS, REASONING_VERIFIERS
-from etts.types import HistoryEntry, JointPair, Observation, Reasoning
+from etts.types import HistoryEntry, JointPair, Observation, Reasoning, Scores
 from etts.verifiers import prompts as P
 from etts.verifiers.base import AdvisorConfig, ReasoningVerifierConfig
 from etts.verifiers.overlay import draw_visual_prompt, has_visual_prompt
@@ -179,21 +180,25 @@ class VLMReasoningVerifier(_Recorder):
 
     def score(
         self, obs: Observation, instruction: str, reasonings: Sequence[Reasoning], history: Sequence[HistoryEntry]
-    ) -> np.ndarray:
-        """P(yes) per trace, shape (len(reasonings),); failures score 0."""
+    ) -> Scores:
+        """P(yes) per trace, with an ok flag each: an answer without a yes/no token, or every
+        trace of a batch the engine failed on (`on_error: fail`), scores 0 with ok False and a note."""
         if not reasonings:
-            return np.zeros(0)
+            return Scores.all_ok(np.zeros(0))
         convs = [[self.prompt(obs, instruction, r, history)] for r in reasonings]
         try:
             answers = self.backend.score_yes_no(convs)
         except BackendError as e:
             if self.config.on_error == "raise":
                 raise
-            self._record(step=obs.step, ok=False, note=f"{type(e).__name__}: {e}", p_yes=None)
-            return np.zeros(len(reasonings))
+            note = f"{type(e).__name__}: {e}"[:200]
+            self._record(step=obs.step, ok=False, note=note, p_yes=None)
+            return Scores.failed(len(reasonings), note)
         for a in answers:
             self._record(step=obs.step, ok=a.ok, note=a.note, p_yes=a.p_yes, yes=a.yes_mass, no=a.no_mass)
-        return np.clip(np.array([a.p_yes for a in answers], dtype=np.float64), 0.0, 1.0)
+        values = np.clip(np.array([a.p_yes if a.ok else 0.0 for a in answers], dtype=np.float64), 0.0, 1.0)
+        return Scores(values, np.array([a.ok for a in answers], dtype=bool),
+                      tuple("" if a.ok else (a.note or "no yes/no answer token") for a in answers))
 
 
 def _load_image(path: str) -> np.ndarray:
