@@ -172,3 +172,22 @@ def test_report_of_a_run_where_every_episode_failed(tmp_path):
     assert "## Errors (4 episodes)" in md and "ValueError" in md
     assert "sr_vs_latency.png" not in md and "No episode finished without an error" in md  # no empty plot
     _Checker().feed((out / "report.html").read_text())
+
+
+def test_report_and_summary_count_verifier_failures_per_arm_and_component(tmp_path):
+    out = tmp_path / "failing"
+    rc = main(["run", "tabletop", "--out", str(out), "--episodes", "1", "--no-progress", "--set", "tasks=[tabletop/0]",
+               "--set", "verifier={type: fixed, scores: [0.9, .nan, 0.2]}"])  # every third S_c is no verdict
+    assert rc == 0
+    from etts.eval.reader import read_run
+
+    with read_run(out) as run:
+        counts = run.failure_counts()
+    assert counts["etts"]["reasoning_verifier"] > 0 and counts["etts"]["action_verifier"] == 0
+    summary = (out / "summary.md").read_text()
+    assert "verifier failures (R / A / F)" in summary and f"| {counts['etts']['reasoning_verifier']} / 0 / 0 |" in summary
+    md = (out / "report.md").read_text()
+    assert "### Verifier failures" in md
+    row = next(line for line in md.splitlines() if line.startswith("| etts | ") and "reasoning" not in line
+               and line.count("|") == 6)
+    assert row.split(" | ")[1] == str(counts["etts"]["reasoning_verifier"])
