@@ -7,8 +7,8 @@ import json
 import pytest
 
 from etts.eval.metrics import format_table, summarize_store
-from etts.eval.rows import EpisodeRow
 from etts.eval.paired import compare, format_p, mcnemar_exact
+from etts.eval.rows import EpisodeRow
 from etts.eval.store import EpisodeKey, EpisodeResult, ResultsStore
 
 
