@@ -1,5 +1,3 @@
-import argparse
-
 import numpy as np
 import pytest
 import torch
@@ -103,8 +101,8 @@ def test_train_resumes_from_checkpoint(tmp_path, monkeypatch):
 
     s = synthetic.steps(n=40)
     monkeypatch.setattr(train_policy, "load_steps", lambda *a, **k: s)
-    args = argparse.Namespace(
-        demos="unused", out=str(tmp_path / "run"), epochs=2, max_minutes=1e9, batch=16, lr=1e-3,
+    args = train_policy.PolicyTrainConfig(
+        demos=["unused"], out=str(tmp_path / "run"), epochs=2, max_minutes=1e9, batch=16, lr=1e-3,
         image_size=16, channels=8, hidden=32, p_feedback=0.25, shift=1, held_out=0.25, eval_every=1,
         threads=1, seed=0, obs_bottleneck=128, export="", init="",
     )
@@ -124,8 +122,8 @@ def test_train_init_fine_tunes_a_checkpoint_and_rejects_labels_outside_its_vocab
     save_model(init, tmp_path / "init")
     sizes = []
     monkeypatch.setattr(train_policy, "load_steps", lambda *a, **k: sizes.append(k["image_size"]) or s)
-    args = argparse.Namespace(
-        demos="unused", out=str(tmp_path / "ft"), epochs=1, max_minutes=1e9, batch=16, lr=0.0,
+    args = train_policy.PolicyTrainConfig(
+        demos=["unused"], out=str(tmp_path / "ft"), epochs=1, max_minutes=1e9, batch=16, lr=0.0,
         image_size=64, channels=4, hidden=16, p_feedback=0.0, shift=0, held_out=0.25, eval_every=1,
         threads=1, seed=0, obs_bottleneck=128, export="", init=str(tmp_path / "init"),
     )

@@ -75,6 +75,10 @@ def test_cli_writes_summary_and_resumes(tmp_path, steps, capsys):
     assert RV.main([*common, "--max-steps", "3"]) == 0
     assert '"resumed_at_step": 2' in capsys.readouterr().out
     assert json.loads((out / "summary.json").read_text())["steps"] == 3
+    from etts.train.command import load_config
+
+    saved = load_config(RV.RVTrainConfig, out)  # the resolved config of the latest run, next to its model
+    assert (saved.max_steps, saved.hidden, saved.held_out, saved.cache) == (3, 32, 0.5, str(cache))
 
 
 def test_cli_init_fine_tunes_a_model_folder_and_a_resume_ignores_it(tmp_path, steps, capsys):

@@ -25,16 +25,20 @@ needs a good pick; demonstration states never show them.
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import json
+import sys
 import time
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
+from etts.config import knob
 from etts.models.data import Steps, step_observation
+from etts.train.command import parse_command, save_config
 from etts.train.pairs import PreferenceData, candidates_around, make_pairs, normalized_rmse
 from etts.types import Observation, Prompt
 
@@ -181,28 +185,37 @@ def rollout_action_pairs(
     return data, stats
 
 
+@dataclass
+class ActionPairsConfig:
+    """`etts data action-pairs` (flags, `--config FILE.yaml` or `--set`; saved as `<out stem>.config.yaml`)."""
+
+    demos: str = knob("", doc="HDF5 demo file or folder (etts data demos): the demos' states")
+    suite: str = knob("", doc="LIBERO suite (libero_object, libero_spatial): the policy's own states in closed loop")
+    tasks: str = knob("", doc="with suite: comma-separated task indices (default: all)")
+    episodes: int = knob(10, doc="with suite: episodes per task (random init states)")
+    every: int = knob(3, doc="with suite: grade every k-th step")
+    policy: str = knob("", doc="embedded policy checkpoint (<etts train policy --out>/model)")
+    out: str = knob("", doc="preference .npz to write")
+    steps_per_episode: int = knob(16, ge=1)
+    samples: int = knob(12, ge=1, doc="policy samples per state")
+    expert_samples: int = knob(4, ge=0, doc="candidates around the expert per state")
+    per_trace: int = knob(2, ge=1, doc="actions per sampled reasoning trace")
+    temperature: float = knob(1.0, ge=0, doc="reasoning and action temperature")
+    image_size: int = knob(128, ge=8, doc="stored agentview size (policy input is resized)")
+    max_demos: int | None = knob(None, ge=1, doc="demos per file")
+    max_pairs: int = knob(48, ge=1, doc="pairs per state")
+    min_gap: float = knob(0.002, ge=0, doc="least error gap of a pair (policy samples are close)")
+    seed: int = 0
+
+
 def main(argv: list[str]) -> int:
     """`etts data action-pairs`."""
-    ap = argparse.ArgumentParser(prog="etts data action-pairs", description=__doc__.split("\n")[0])
-    src = ap.add_mutually_exclusive_group(required=True)
-    src.add_argument("--demos", help="HDF5 demo file or folder (etts data demos): the demos' states")
-    src.add_argument("--suite", help="LIBERO suite (libero_object, libero_spatial): the policy's own states in closed loop")
-    ap.add_argument("--tasks", default="", help="with --suite: comma-separated task indices (default: all)")
-    ap.add_argument("--episodes", type=int, default=10, help="with --suite: episodes per task (random init states)")
-    ap.add_argument("--every", type=int, default=3, help="with --suite: grade every k-th step")
-    ap.add_argument("--policy", required=True, help="embedded policy checkpoint (<etts train policy --out>/model)")
-    ap.add_argument("--out", required=True, help="preference .npz to write")
-    ap.add_argument("--steps-per-episode", type=int, default=16)
-    ap.add_argument("--samples", type=int, default=12, help="policy samples per state")
-    ap.add_argument("--expert-samples", type=int, default=4, help="candidates around the expert per state")
-    ap.add_argument("--per-trace", type=int, default=2, help="actions per sampled reasoning trace")
-    ap.add_argument("--temperature", type=float, default=1.0, help="reasoning and action temperature")
-    ap.add_argument("--image-size", type=int, default=128, help="stored agentview size (policy input is resized)")
-    ap.add_argument("--max-demos", type=int, default=None, help="demos per file")
-    ap.add_argument("--max-pairs", type=int, default=48, help="pairs per state")
-    ap.add_argument("--min-gap", type=float, default=0.002, help="least error gap of a pair (policy samples are close)")
-    ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args(argv)
+    args = parse_command("etts data action-pairs", (__doc__ or "").split("\n")[0], ActionPairsConfig, argv,
+                         required=("policy", "out"))
+    if bool(args.demos) == bool(args.suite):
+        print("etts data action-pairs: error: give one of --demos (the demos' states) or --suite (the policy's own "
+              "states in closed loop)", file=sys.stderr)
+        return 2
     from etts.models.data import load_steps
     from etts.policies.embedded import EmbeddedECoTConfig
 
@@ -216,6 +229,7 @@ def main(argv: list[str]) -> int:
                               args.expert_samples, args.per_trace, min_gap=args.min_gap, max_pairs=args.max_pairs,
                               progress=True)
     data.save(args.out)
+    save_config(args, Path(args.out).parent, Path(args.out).stem + ".config.yaml")
     pol = data.errors[:, : args.samples]
     print(json.dumps({"out": args.out, "states": len(data.images), "episodes": len(np.unique(np.asarray(data.episodes))),
                       "pairs": len(data.pairs), "policy_error_mean": round(float(pol.mean()), 4),
@@ -225,7 +239,7 @@ def main(argv: list[str]) -> int:
     return 0
 
 
-def _rollouts(args: argparse.Namespace, policy: Any, t0: float) -> int:
+def _rollouts(args: ActionPairsConfig, policy: Any, t0: float) -> int:
     from etts.envs.libero import LiberoConfig
 
     if not args.suite.startswith(("libero_object", "libero_spatial")):
@@ -250,6 +264,7 @@ def _rollouts(args: argparse.Namespace, policy: Any, t0: float) -> int:
     finally:
         env.close()
     data.save(args.out)
+    save_config(args, Path(args.out).parent, Path(args.out).stem + ".config.yaml")
     pol = data.errors[:, : args.samples]
     print(json.dumps({"out": args.out, "states": len(data.images), **stats, "pairs": len(data.pairs),
                       "policy_error_mean": round(float(pol.mean()), 4),

@@ -9,8 +9,8 @@ final checkpoint is `--out` itself, loadable by `action_verifier: {type: reward_
 
 from __future__ import annotations
 
-import argparse
 import json
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -19,6 +19,8 @@ from typing import Literal
 import numpy as np
 import torch
 
+from etts.config import knob
+from etts.train.command import parse_command, save_config
 from etts.train.losses import graded_bt_loss
 from etts.train.pairs import PreferenceData, load_preferences
 from etts.verifiers.reward_net import RewardNet
@@ -235,28 +237,29 @@ def train_reward_model(
     return net, res
 
 
+@dataclass
+class ActionVerifierCommand(TrainConfig):
+    """`etts train action-verifier`: the trainer knobs plus its data and folders (flags,
+    `--config FILE.yaml` or `--set`; saved as `<out>/train_config.yaml`)."""
+
+    data: list[str] = field(default_factory=list, metadata={
+        "doc": "preference or demo .npz file(s) (see etts.train.pairs); several are joined"})
+    init: str = knob("", doc="start from this action-verifier folder (e.g. etts:weights/action_verifier; "
+                     "backbone is then ignored)")
+    out: str = knob("", doc="checkpoint folder")
+    low: list[float] | None = field(default=None, metadata={"doc": "action lower bounds (demo files; default: data min)"})
+    high: list[float] | None = field(default=None, metadata={"doc": "action upper bounds (demo files; default: data max)"})
+    candidates: int = knob(8, ge=1, doc="candidates per demo step when synthesising")
+    best_of: list[int] = field(default_factory=lambda: [4, 8], metadata={
+        "doc": "report the held-out error of the verifier's pick among N policy samples (none: skip)"})
+
+
 def main(argv: list[str]) -> int:
     """`etts train action-verifier`."""
-    ap = argparse.ArgumentParser(prog="etts train action-verifier", description="train the reward-model action verifier")
-    ap.add_argument("--data", required=True, nargs="+", help="preference or demo .npz file(s) (see etts.train.pairs); "
-                    "several are joined")
-    ap.add_argument("--init", help="start from this action-verifier folder (e.g. etts:weights/action_verifier; "
-                    "--backbone is then ignored)")
-    ap.add_argument("--out", required=True, help="checkpoint folder")
-    ap.add_argument("--low", type=float, nargs="+", help="action lower bounds (demo files; default: data min)")
-    ap.add_argument("--high", type=float, nargs="+", help="action upper bounds (demo files; default: data max)")
-    ap.add_argument("--candidates", type=int, default=8, help="candidates per demo step when synthesising")
-    ap.add_argument("--best-of", type=int, nargs="*", default=[4, 8],
-                    help="report the held-out error of the verifier's pick among N policy samples")
-    defaults = TrainConfig()
-    choices = {"finetune": ["head", "lora", "full"], "lora_impl": ["auto", "peft", "inhouse"]}
-    for name, value in asdict(defaults).items():
-        flag = "--" + name.replace("_", "-")
-        kind = (lambda v: v.lower() in ("1", "true", "yes")) if isinstance(value, bool) else type(value)
-        ap.add_argument(flag, type=kind, default=value, choices=choices.get(name))
-    args = ap.parse_args(argv)
-    cfg = TrainConfig(**{k: getattr(args, k) for k in asdict(defaults)})
-    data = PreferenceData.concat([load_preferences(d, np.random.default_rng(cfg.seed), args.low, args.high, args.candidates)
+    args = cfg = parse_command("etts train action-verifier", "train the reward-model action verifier",
+                               ActionVerifierCommand, argv, required=("data", "out"))
+    low, high = (None if b is None else np.asarray(b, np.float64) for b in (args.low, args.high))
+    data = PreferenceData.concat([load_preferences(d, np.random.default_rng(cfg.seed), low, high, args.candidates)
                                   for d in args.data])
     net = None
     if args.init:
@@ -264,8 +267,11 @@ def main(argv: list[str]) -> int:
 
         net = RewardNet.load(resolve(args.init), device=cfg.device)
         if not (np.allclose(net.bins.low, data.low) and np.allclose(net.bins.high, data.high)):
-            ap.error(f"--init {args.init} bins actions over {list(net.bins.low)}..{list(net.bins.high)}, the data over "
-                     f"{data.low.tolist()}..{data.high.tolist()}; pass --low/--high to match")
+            print(f"etts train action-verifier: error: --init {args.init} bins actions over {list(net.bins.low)}.."
+                  f"{list(net.bins.high)}, the data over {data.low.tolist()}..{data.high.tolist()}; pass --low/--high "
+                  "to match", file=sys.stderr)
+            raise SystemExit(2)
+    save_config(cfg, cfg.out)
     print(json.dumps({"samples": len(data.images), "pairs": len(data.pairs),
                       "backbone": args.init or cfg.backbone}), flush=True)
     net, res = train_reward_model(data, cfg, args.out, net=net, log=True)

@@ -24,14 +24,16 @@ constant and S = S_c·Ŝ_a ranks by S_c alone.
 
 from __future__ import annotations
 
-import argparse
 import json
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
+from etts.config import knob
 from etts.engine.scoring import CALIBRATION_FILE, Calibration, sigmoid
+from etts.train.command import parse_command, save_config
 
 
 def fit_platt(scores: np.ndarray, labels: np.ndarray, ridge: float = 1e-6, iters: int = 100) -> tuple[float, float]:
@@ -132,20 +134,25 @@ def score_all(net: Any, data: Any) -> np.ndarray:
                      for s in range(len(data.images))])
 
 
+@dataclass
+class CalibrationConfig:
+    """`etts train calibrate-action-verifier` (flags, `--config FILE.yaml` or `--set`; saved as
+    `calibration_config.yaml` next to the calibration it writes)."""
+
+    model: str = knob("etts:weights/action_verifier", doc="action-verifier folder")
+    data: list[str] = field(default_factory=list, metadata={"doc": "preference .npz file(s) the verifier was not trained on"})
+    method: Literal["platt", "temperature"] = "temperature"
+    label_quantile: float = knob(0.5, gt=0, lt=1, doc="platt: good = error at most this quantile")
+    fit_fraction: float = knob(0.7, gt=0, lt=1, doc="episodes used to fit; the rest reports")
+    seed: int = 0
+    out: str = knob("", doc=f"where to write (default: MODEL/{CALIBRATION_FILE})")
+
+
 def main(argv: list[str]) -> int:
     """`etts train calibrate-action-verifier`."""
-    ap = argparse.ArgumentParser(prog="etts train calibrate-action-verifier",
-                                 description="fit the action verifier's Ŝ_a calibration on held-out preference data")
-    ap.add_argument("--model", default="etts:weights/action_verifier", help="action-verifier folder")
-    ap.add_argument("--data", required=True, nargs="+", help="preference .npz file(s) the verifier was not trained on")
-    ap.add_argument("--method", choices=["platt", "temperature"], default="temperature")
-    ap.add_argument("--label-quantile", type=float, default=0.5, help="platt: good = error at most this quantile")
-    ap.add_argument("--fit-fraction", type=float, default=0.7, help="episodes used to fit; the rest reports")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", help=f"where to write (default: MODEL/{CALIBRATION_FILE})")
-    args = ap.parse_args(argv)
-    if not 0.0 < args.fit_fraction < 1.0:
-        ap.error(f"--fit-fraction must be in (0, 1), got {args.fit_fraction}")
+    args = parse_command("etts train calibrate-action-verifier",
+                         "fit the action verifier's Ŝ_a calibration on held-out preference data", CalibrationConfig, argv,
+                         required=("data",))
     from etts.train.pairs import PreferenceData
     from etts.verifiers.reward_net import RewardNet
     from etts.weights import resolve
@@ -162,5 +169,6 @@ def main(argv: list[str]) -> int:
                "--fit-fraction", str(args.fit_fraction), "--seed", str(args.seed)]
     cal.info.update(data=[Path(d).name for d in args.data], command=" ".join(command))
     path = cal.save(Path(args.out) if args.out else Path(resolve(args.model)))
+    save_config(args, path.parent, path.stem + "_config.yaml")
     print(json.dumps({"out": str(path), "scale": cal.scale, "bias": cal.bias, **cal.info}))
     return 0

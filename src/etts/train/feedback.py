@@ -25,28 +25,30 @@ from typing import Any
 import numpy as np
 import torch
 
+from etts.config import knob
 from etts.models.critique import critique, parse_critique
 from etts.models.data import Steps
 from etts.train import verifier_data as D
+from etts.train.command import parse_command, save_config
 from etts.train.reasoning_verifier import RVTrainConfig, prepare
 from etts.train.tiny_vlm import (
-    config_from_args,
+    TinyRunFiles,
     corpus_sample,
     fit,
     prompt_texts,
     save_fp16,
     start_from,
     tiny_model,
-    trainer_parser,
 )
 from etts.types import JointPair
 from etts.verifiers.vlm import VLMAdvisorConfig, VLMFeedbackAdvisor
 
 
 @dataclass
-class FBTrainConfig:
-    """Trainer knobs."""
+class FBTrainConfig(TinyRunFiles):
+    """`etts train feedback` (flags, `--config FILE.yaml` or `--set`; saved as `<out>/train_config.yaml`)."""
 
+    examples_from: str = knob("", doc="reuse examples_{train,test}.jsonl of a verifier run folder")
     hidden: int = 64
     layers: int = 2
     max_pixels: int = 112 * 112
@@ -187,15 +189,13 @@ def train(
 
 def main(argv: list[str]) -> int:
     """`etts train feedback`."""
-    ap = trainer_parser("etts train feedback", __doc__.splitlines()[0],
-                        "embedded policy checkpoint for sampled traces (empty: none)", FBTrainConfig())
-    ap.add_argument("--examples-from", default="", help="reuse examples_{train,test}.jsonl of a verifier run folder")
-    args = ap.parse_args(argv)
-    cfg = config_from_args(FBTrainConfig, args)
+    cfg = parse_command("etts train feedback", (__doc__ or "").splitlines()[0], FBTrainConfig, argv,
+                        required=("demos", "out"))
+    args = cfg
     torch.set_num_threads(1)
     torch.manual_seed(cfg.seed)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = Path(cfg.out)
+    save_config(cfg, out)
     for name in ("train", "test"):
         src = Path(args.examples_from) / f"examples_{name}.jsonl"
         if args.examples_from and src.is_file() and not (out / src.name).is_file():

@@ -5,15 +5,16 @@ fields before it) + box presence/corners + the action head's 256-bin cross-entro
 (Gaussian) targets, conditioned on the *label* reasoning. A fraction of steps gets a
 feedback-augmented prompt whose feedback states the correct subtask and move, so that feedback
 steers the reasoning heads. Checkpoints (model folder + optimiser/RNG state) are written every
-epoch into `--out`; rerunning the same command resumes from the last one.
+epoch into `--out`; rerunning the same command resumes from the last one. Settings:
+`PolicyTrainConfig` (flags, `--config FILE.yaml`, `--set key=value`), saved as `<out>/train_config.yaml`.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -21,11 +22,13 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
+from etts.config import knob
 from etts.models.checkpoint import load_model, save_model
 from etts.models.critique import critique
 from etts.models.data import Steps, load_steps, split_episodes
 from etts.models.reasoning_vla import ReasoningVLA, ReasoningVLAConfig
 from etts.models.vocab import REASONING_FIELDS, Vocab, encode_labels
+from etts.train.command import parse_command, save_config
 from etts.weights import resolve
 
 
@@ -132,7 +135,32 @@ def check_vocab(vocab: Vocab, labels: list[dict[str, Any]], init: str) -> None:
                          f"{' ...' if len(missing) + len(objects) > 10 else ''}); train from scratch instead")
 
 
-def train(args: argparse.Namespace) -> dict[str, Any]:
+@dataclass
+class PolicyTrainConfig:
+    """`etts train policy` (flags, `--config FILE.yaml` or `--set`; saved as `<out>/train_config.yaml`)."""
+
+    demos: list[str] = field(default_factory=list, metadata={"doc": "HDF5 demo files or directories (etts data demos)"})
+    out: str = knob("", doc="run folder: model/, trainer_state.pt, summary.json, train_config.yaml")
+    epochs: int = knob(30, ge=1)
+    max_minutes: float = knob(1e9, gt=0, doc="stop after this much training wall time")
+    batch: int = knob(64, ge=1)
+    lr: float = knob(1e-3, gt=0)
+    image_size: int = knob(64, ge=8)
+    channels: int = knob(32, ge=1)
+    hidden: int = knob(256, ge=1)
+    obs_bottleneck: int = knob(128, ge=1, doc="width of the observation features the action head sees next to the reasoning")
+    p_feedback: float = knob(0.25, ge=0, le=1, doc="share of steps with a feedback-augmented prompt")
+    shift: int = knob(3, ge=0, doc="random image shift augmentation (px)")
+    held_out: float = knob(0.2, ge=0, lt=1, doc="fraction of episodes per task held out")
+    eval_every: int = knob(1, ge=1)
+    threads: int = knob(1, ge=1)
+    seed: int = 0
+    init: str = knob("", doc="fine-tune this policy folder (e.g. etts:weights/policy) instead of a fresh model; its "
+                     "architecture wins over the size settings; ignored when `out` holds a checkpoint to resume")
+    export: str = knob("", doc="also write the final model here in float16 (e.g. src/etts/weights/policy)")
+
+
+def train(args: PolicyTrainConfig) -> dict[str, Any]:
     """Trains (or resumes) and returns the summary written to `<out>/summary.json`."""
     torch.set_num_threads(args.threads)
     out = Path(args.out)
@@ -204,27 +232,8 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
 
 def main(argv: list[str]) -> int:
     """`etts train policy --demos DIR --out DIR`: BC-train the embedded reasoning VLA (resumable)."""
-    p = argparse.ArgumentParser(prog="etts train policy", description=main.__doc__)
-    p.add_argument("--demos", required=True, nargs="+", help="HDF5 demo files or directories (etts data demos)")
-    p.add_argument("--out", required=True, help="run folder: model/, trainer_state.pt, summary.json")
-    p.add_argument("--epochs", type=int, default=30)
-    p.add_argument("--max-minutes", type=float, default=1e9, help="stop after this much training wall time")
-    p.add_argument("--batch", type=int, default=64)
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--image-size", type=int, default=64)
-    p.add_argument("--channels", type=int, default=32)
-    p.add_argument("--hidden", type=int, default=256)
-    p.add_argument("--obs-bottleneck", type=int, default=128,
-                   help="width of the observation features the action head sees next to the reasoning")
-    p.add_argument("--p-feedback", type=float, default=0.25)
-    p.add_argument("--shift", type=int, default=3, help="random image shift augmentation (px)")
-    p.add_argument("--held-out", type=float, default=0.2, help="fraction of episodes per task held out")
-    p.add_argument("--eval-every", type=int, default=1)
-    p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--init", default="", help="fine-tune this policy folder (e.g. etts:weights/policy) instead of a "
-                   "fresh model; its architecture wins over the size flags; ignored when --out holds a checkpoint to resume")
-    p.add_argument("--export", default="", help="also write the final model here in float16 (e.g. src/etts/weights/policy)")
-    summary = train(p.parse_args(argv))
+    cfg = parse_command("etts train policy", main.__doc__ or "", PolicyTrainConfig, argv, required=("demos", "out"))
+    save_config(cfg, cfg.out)
+    summary = train(cfg)
     print(json.dumps(summary))
     return 0

@@ -28,22 +28,23 @@ import torch
 from etts.eval.labels import reasoning_label
 from etts.models.data import Steps, split_episodes
 from etts.train import verifier_data as D
+from etts.train.command import parse_command, save_config
 from etts.train.tiny_vlm import (
-    config_from_args,
+    TinyRunFiles,
     corpus_sample,
     fit,
     prompt_texts,
     save_fp16,
     start_from,
     tiny_model,
-    trainer_parser,
 )
 from etts.verifiers.vlm import VLMReasoningVerifier, VLMReasoningVerifierConfig
 
 
 @dataclass
-class RVTrainConfig:
-    """Trainer knobs (the verifier prompt settings are the inference config's).
+class RVTrainConfig(TinyRunFiles):
+    """`etts train reasoning-verifier` (flags, `--config FILE.yaml` or `--set`; saved as
+    `<out>/train_config.yaml`). The verifier prompt settings are the inference config's.
 
     The defaults are the recipe of the shipped verifier's first training stage; the later stages
     fine-tune it with `--init` (docs/embedded-default.md, "How each shipped model was made").
@@ -245,14 +246,13 @@ def train(
 
 def main(argv: list[str]) -> int:
     """`etts train reasoning-verifier`."""
-    ap = trainer_parser("etts train reasoning-verifier", __doc__.splitlines()[0],
-                        "embedded policy checkpoint for policy negatives (empty: none)", RVTrainConfig())
-    args = ap.parse_args(argv)
-    cfg = config_from_args(RVTrainConfig, args)
+    cfg = parse_command("etts train reasoning-verifier", (__doc__ or "").splitlines()[0], RVTrainConfig, argv,
+                        required=("demos", "out"))
+    args = cfg
     torch.set_num_threads(1)
     torch.manual_seed(cfg.seed)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = Path(cfg.out)
+    save_config(cfg, out)
     t_start = time.perf_counter()
     train_steps, test_steps, train_ex, test_ex = prepare(args.demos, args.policy, out, cfg, args.cache or str(out / "steps128.npz"))
     data_s = time.perf_counter() - t_start

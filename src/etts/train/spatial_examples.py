@@ -14,12 +14,15 @@ they are drawn once, as files, and never computed at test time. The folder gets 
 
 from __future__ import annotations
 
-import argparse
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from etts.config import knob
+from etts.train.command import parse_command
 
 #: (suite task index, init state, answer): two aligned traces, then a misaligned one, as in the paper.
 EXAMPLES: tuple[tuple[int, int, str], ...] = ((0, 0, "yes"), (1, 0, "yes"), (2, 0, "no"))
@@ -85,13 +88,19 @@ def write_examples(out: str | Path, size: int = 224, suite: str = "libero_object
     return manifest
 
 
+@dataclass
+class SpatialExamplesConfig:
+    """`etts data spatial-examples` (flags, `--config FILE.yaml` or `--set`)."""
+
+    out: str = knob("", doc="folder for the PNGs and examples.json")
+    size: int = knob(224, ge=16, doc="image height and width (px)")
+    suite: str = "libero_object"
+
+
 def main(argv: list[str]) -> int:
     """`etts data spatial-examples`."""
-    ap = argparse.ArgumentParser(prog="etts data spatial-examples",
-                                 description="render the spatial verifier prompt's few-shot examples from LIBERO scenes")
-    ap.add_argument("--out", required=True, help="folder for the PNGs and examples.json")
-    ap.add_argument("--size", type=int, default=224, help="image height and width (px)")
-    ap.add_argument("--suite", default="libero_object")
-    args = ap.parse_args(argv)
+    args = parse_command("etts data spatial-examples",
+                         "render the spatial verifier prompt's few-shot examples from LIBERO scenes", SpatialExamplesConfig,
+                         argv, required=("out",))
     print(write_examples(args.out, args.size, args.suite))
     return 0

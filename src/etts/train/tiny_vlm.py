@@ -7,20 +7,20 @@ float16 export, and the CLI flags generated from a trainer's config dataclass.
 
 from __future__ import annotations
 
-import argparse
 import copy
 import json
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol, TypeVar
 
 import numpy as np
 import torch
 
+from etts.config import knob
+
 T = TypeVar("T")
-C = TypeVar("C")
 
 
 class LoopConfig(Protocol):
@@ -142,26 +142,13 @@ def _checkpoint(backend: Any, opt: torch.optim.Optimizer, state: dict[str, Any],
     (ckpt / "state.json").write_text(json.dumps(state))
 
 
-def trainer_parser(prog: str, description: str, policy_help: str, defaults: Any) -> argparse.ArgumentParser:
-    """The flags both trainers take (demos, policy, run folder, cache) plus `defaults`' fields."""
-    ap = argparse.ArgumentParser(prog=prog, description=description)
-    ap.add_argument("--demos", required=True, help="directory of LIBERO HDF5 demos with E-CoT labels")
-    ap.add_argument("--policy", default="", help=policy_help)
-    ap.add_argument("--out", required=True, help="run folder (resumed when it holds a checkpoint)")
-    ap.add_argument("--cache", default="", help="npz cache of the loaded demo steps (default: <out>/steps128.npz)")
-    ap.add_argument("--init", default="", help="fine-tune this model folder (e.g. etts:weights/reasoning_verifier) "
-                    "instead of a fresh tiny model; its tokenizer is kept (ignored when the run folder has a checkpoint)")
-    add_config_flags(ap, defaults)
-    return ap
+@dataclass
+class TinyRunFiles:
+    """What both tiny-VLM trainers read and write (the first settings of their configs)."""
 
-
-def add_config_flags(ap: argparse.ArgumentParser, defaults: Any) -> None:
-    """One `--flag-name` per field of the config dataclass instance `defaults`."""
-    for name, value in asdict(defaults).items():
-        ap.add_argument("--" + name.replace("_", "-"), type=type(value), default=value)
-
-
-def config_from_args(cls: type[C], args: argparse.Namespace) -> C:
-    """The config dataclass `cls` filled from the flags `add_config_flags` declared."""
-    names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
-    return cls(**{k: getattr(args, k) for k in names})
+    demos: str = knob("", doc="directory of LIBERO HDF5 demos with E-CoT labels")
+    policy: str = knob("", doc="embedded policy checkpoint whose sampled traces join the data (empty: none)")
+    out: str = knob("", doc="run folder (resumed when it holds a checkpoint; train_config.yaml is written there)")
+    cache: str = knob("", doc="npz cache of the loaded demo steps (default: <out>/steps128.npz)")
+    init: str = knob("", doc="fine-tune this model folder (e.g. etts:weights/reasoning_verifier) instead of a fresh "
+                     "tiny model; its tokenizer is kept (ignored when the run folder has a checkpoint)")
