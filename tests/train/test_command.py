@@ -95,3 +95,33 @@ def test_the_trainer_saves_its_resolved_config_next_to_the_checkpoint(tmp_path, 
 
 def _av_from(argv: list[str]) -> ActionVerifierCommand:
     return parse_command(AV, "", ActionVerifierCommand, argv, required=REQ)
+
+
+TRAINERS = {
+    "train policy": PolicyTrainConfig, "train reasoning-verifier": RVTrainConfig, "train feedback": FBTrainConfig,
+    "train action-verifier": ActionVerifierCommand, "train calibrate-action-verifier": CalibrationConfig,
+    "data action-pairs": ActionPairsConfig,
+}
+
+
+def _documented() -> list[tuple[str, list[str]]]:
+    from tests.test_docs import DOCS, code_of, etts_commands
+
+    out = []
+    for doc in DOCS:
+        for line in code_of(doc.read_text()):
+            for words in etts_commands(line):
+                name = " ".join(words[:2])
+                args = words[2:]
+                args = args[: next((k for k, a in enumerate(args) if a.startswith("[")), len(args))]  # [optional ...]
+                if name in TRAINERS and len(args) > 1:  # a command, not a name in prose (`... --suite`)
+                    out.append((name, args))
+    return out
+
+
+def test_every_documented_training_command_parses_as_written():
+    found = _documented()
+    assert {n for n, _ in found} == set(TRAINERS)
+    for name, argv in found:
+        ns = vars(build_parser(name, "", TRAINERS[name]).parse_args(argv))
+        resolve_command(TRAINERS[name], ns)  # flags exist and values have their types (required ones not checked)
