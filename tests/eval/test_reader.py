@@ -115,3 +115,12 @@ def test_a_newer_store_is_refused_with_its_version(tmp_path):
 def test_read_run_of_a_missing_dir(tmp_path):
     with pytest.raises(FileNotFoundError, match="results.sqlite not found"):
         read_run(tmp_path / "nothing")
+
+
+def test_etts_report_refuses_a_newer_store_with_a_message(tmp_path, capsys):
+    from etts.cli import main
+
+    with ResultsStore(tmp_path / "results.sqlite") as store:
+        store.set_meta(VERSION_KEY, SCHEMA_VERSION + 5)
+    assert main(["report", str(tmp_path)]) == 2
+    assert f"schema version {SCHEMA_VERSION + 5}, newer than this etts reads" in capsys.readouterr().err
