@@ -124,4 +124,5 @@ def test_every_documented_training_command_parses_as_written():
     assert {n for n, _ in found} == set(TRAINERS)
     for name, argv in found:
         ns = vars(build_parser(name, "", TRAINERS[name]).parse_args(argv))
+        ns.pop("_config", None)  # a placeholder file (`RUN/train_config.yaml`); files are tested above
         resolve_command(TRAINERS[name], ns)  # flags exist and values have their types (required ones not checked)

@@ -75,14 +75,17 @@ class MeteredCalls:
                 notes[k] = scores.notes[k] or "failed"
             elif not np.isfinite(values[k]):
                 notes[k] = f"non-finite score {values[k]}"
+        if per_item:  # the latest score of an object is what its candidates carry
+            for k in range(n):
+                if k in notes:
+                    self._failed[id(key[k])] = (key[k], {0: notes[k]})
+                else:
+                    self._failed.pop(id(key[k]), None)
+        elif notes:
+            self._failed[id(key)] = (key, notes)
         if notes:
             values = values.copy()
             values[list(notes)] = fail_value
-            if per_item:
-                for k, note in notes.items():
-                    self._failed[id(key[k])] = (key[k], {0: note})
-            else:
-                self._failed[id(key)] = (key, notes)
             self.meter.calls[f"{component}_failures"] += len(notes)
         return values
 
