@@ -29,7 +29,7 @@ def test_explain_strategies_etts_prints_every_knob_with_range_default_and_doc(ca
     assert knobs | {"strategy.type"} == set(rows)
     assert rows["strategy.epsilon"] == ["float", "[0.0, 1.0]", "0.1", "0.1", "ε: exploration probability"]
     assert rows["strategy.reasoning_samples"][:4] == ["int", "≥ 1", "20", "20"]
-    assert rows["strategy.normalizer"][1] == "sigmoid | softmax | minmax | rank"
+    assert rows["strategy.normalizer"][1] == "sigmoid | softmax | minmax | rank | calibrated"
     assert rows["strategy.type"][3] == "etts" and "robomonkey" in rows["strategy.type"][1]
     # a knob without knob(doc=...) gets its doc from the class docstring's Attributes section
     assert rows["strategy.feedback"][4].startswith("generate feedback for rejected batches")

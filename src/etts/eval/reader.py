@@ -75,7 +75,7 @@ class Run:
                 arm=d["arm"], task=d["task"], episode=int(d["episode"]), seed=int(d["seed"]), success=bool(d["success"]),
                 steps=int(d["steps"] or 0), status=str(d["status"]), wall_s=float(d["wall_s"] or 0.0),
                 decisions=int(d.get("decisions") or 0), calls=json.loads(d.get("calls") or "{}"), error=d.get("error"),
-                instruction=d.get("instruction") or "", video=d.get("video")))
+                instruction=d.get("instruction") or "", video=d.get("video"), info=json.loads(d.get("info") or "{}")))
         return out
 
     def _step_query(self, cols: str, arm: str | None, decisions_only: bool, extra: str = "") -> tuple[str, list[Any]]:
@@ -184,7 +184,7 @@ def read_run(path: str | Path | ResultsStore) -> Run:
     if isinstance(path, ResultsStore):
         return Run(path)
     p = Path(path)
-    db = p / "results.sqlite" if p.is_dir() or p.suffix != ".sqlite" else p
+    db = p if p.is_file() else p / "results.sqlite"
     if not db.is_file():
         raise FileNotFoundError(f"{db} not found: is {p} a run directory?")
     return Run(ResultsStore(db, readonly=True))

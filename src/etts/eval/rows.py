@@ -59,6 +59,7 @@ class EpisodeRow:
     error: str | None = None
     instruction: str = ""
     video: str | None = None  # relative to the run directory
+    info: Mapping[str, Any] = field(default_factory=dict)  # the task's `TaskSpec.info` (LIBERO-Plus category...)
 
     @property
     def key(self) -> EpisodeKey:

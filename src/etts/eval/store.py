@@ -23,7 +23,7 @@ CREATE TABLE IF NOT EXISTS episodes (
     arm TEXT NOT NULL, task TEXT NOT NULL, episode INTEGER NOT NULL, seed INTEGER NOT NULL,
     success INTEGER, steps INTEGER, status TEXT NOT NULL, wall_s REAL,
     decisions INTEGER, calls TEXT, error TEXT, instruction TEXT, finished_at TEXT DEFAULT CURRENT_TIMESTAMP,
-    video TEXT,
+    video TEXT, info TEXT,
     PRIMARY KEY (arm, task, episode, seed)
 );
 CREATE TABLE IF NOT EXISTS decisions (
@@ -38,14 +38,15 @@ CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 """
 
 #: The layout of the store and of its step records (`meta.schema_version`). 1: stores written before
-#: the store carried a version; 2: candidates carry `s_c_ok` / `s_a_ok` (+ notes). A writer migrates
+#: the store carried a version; 2: candidates carry `s_c_ok` / `s_a_ok` (+ notes), episodes an `info`. A writer migrates
 #: a version-1 store on open (the new fields read as ok); a newer version than this is refused.
 SCHEMA_VERSION = 2
 VERSION_KEY = "schema_version"
 
 # Columns added after the first schema: (table, column, SQL type). Older stores are migrated on open.
 _ADDED_COLUMNS = [("episodes", "video", "TEXT"), ("arms", "meta", "TEXT"), ("arms", "position", "INTEGER"),
-                  ("arms", "config_hash", "TEXT")]
+                  ("arms", "config_hash", "TEXT"),
+                  ("episodes", "info", "TEXT")]
 
 
 @dataclass(frozen=True)
@@ -76,6 +77,7 @@ class EpisodeResult:
     video: bytes | None = None  # encoded MP4 from the worker; the driver writes it to `video_path`
     video_path: str | None = None  # relative to the run directory
     step_rows: list[EncodedStep] | None = None  # `decisions` already encoded (see `encode_steps`)
+    info: dict[str, Any] | None = None  # the task's `TaskSpec.info` (e.g. LIBERO-Plus perturbation metadata)
 
     def encode_steps(self) -> None:
         """Encodes `decisions` to store rows and drops the dicts.
@@ -238,8 +240,8 @@ class ResultsStore:
             )
             self.conn.execute(
                 "INSERT OR REPLACE INTO episodes (arm, task, episode, seed, success, steps, status, wall_s,"
-                " decisions, calls, error, instruction, video) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                " decisions, calls, error, instruction, video, info) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                 (k.arm, k.task, k.episode, k.seed, int(res.success), res.steps, res.status, res.wall_s,
                  sum(row[1] for row in rows), json.dumps(res.calls), res.error,
-                 res.instruction, res.video_path),
+                 res.instruction, res.video_path, json.dumps(res.info) if res.info else None),
             )

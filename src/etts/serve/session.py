@@ -1,8 +1,24 @@
-"""One client connection's episode: a `TTSPolicy` over the shared models, and the reply it sends."""
+"""One client connection's episodes: a `TTSPolicy` over the shared models, and the reply it sends.
+
+Action chunks: every reply holds at least the embodiment's `action_chunk` (H) actions. A policy
+that declares fewer (`action_horizon`, the embedded policy: 1) has them filled as the mapping's
+`chunk_fill` says. `rollout`: one `TTSPolicy.step` per row, row k+1 on the received images with
+the state advanced by the mapping's `ChunkRollout` model from row k's action, so E-TTS decides at
+t = Δ, 2Δ, ... exactly as in `etts run` and its verifiers score the candidates of that row.
+`hold` (and any policy's own chunk): one `TTSPolicy.step(obs, span=H)` per reply, a decision step
+when any of its H control steps is one, the verifiers scoring the candidate actions (held over the
+chunk) or chunks. The reply's `etts.chunk` says which (`policy`, `hold`, `rollout`).
+
+Episodes: a connection's first frame starts an episode with the config's seed; a `reset` control
+frame starts one with the client's seed; and for clients that never send one (openpi's examples),
+a frame that crosses the embodiment's `EpisodeBoundary` (a new prompt, a jump of the state) starts
+one with a seed derived from the config's seed and the episode number.
+"""
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -17,7 +33,7 @@ class SteppablePolicy(Protocol):
 
     def reset(self, seed: int | None = None) -> None: ...
 
-    def step(self, obs: Observation) -> StepRecord: ...
+    def step(self, obs: Observation, span: int = 1) -> StepRecord: ...
 
 
 def session_policy(template: TTSPolicy) -> TTSPolicy:
@@ -64,38 +80,118 @@ def decision_summary(rec: StepRecord) -> dict[str, Any]:
 
 
 class Session:
-    """The state of one connection: its policy, the last seed, and steps since reset.
+    """The state of one connection: its policy, the last seed, steps since reset, episode boundaries.
 
     Args:
         policy: the connection's policy (see `session_policy`).
-        mapping: how request dicts map to observations.
+        mapping: how request dicts map to observations, the chunk length and episode boundaries.
+        auto_episodes: detect episode boundaries (`mapping.episodes`) until the client sends a reset.
     """
 
-    def __init__(self, policy: SteppablePolicy, mapping: ObsMapping) -> None:
+    def __init__(self, policy: SteppablePolicy, mapping: ObsMapping, auto_episodes: bool = True) -> None:
         self.policy = policy
         self.mapping = mapping
+        self.auto_episodes = auto_episodes
         self.steps = 0
+        self.last_steps = 0  # steps of the episode before the latest reset
         self.episodes = 0
         self.seed: int | None = None
+        self.new_episode: str | None = None  # why the latest frame started an episode
+        self._last: tuple[str, np.ndarray] | None = None
 
-    def reset(self, seed: int | None = None) -> dict[str, Any]:
-        """Starts a new episode (None: the config's seed); returns the acknowledgement."""
+    def reset(self, seed: int | None = None, by_client: bool = True) -> dict[str, Any]:
+        """Starts a new episode (None: the config's seed); returns the acknowledgement.
+
+        A reset the client asked for hands episode boundaries to the client from then on.
+        """
         self.policy.reset(seed)
+        self.last_steps = self.steps
         self.seed, self.steps = seed, 0
         self.episodes += 1
+        self._last = None
+        if by_client:
+            self.auto_episodes = False
         return {"__ack__": "reset", "seed": seed, "episode": self.episodes}
 
     def observe(self, frame: Any) -> Observation:
-        """Maps a request to an `Observation` (raises `ObservationError`)."""
-        return to_observation(frame, self.mapping, self.steps)
+        """Maps a request to an `Observation` (raises `ObservationError`), starting an episode first
+        when the frame crosses the embodiment's episode boundary."""
+        obs = to_observation(frame, self.mapping, self.steps)
+        self.new_episode = self._boundary(obs) if self.auto_episodes and self.episodes else None
+        if self.new_episode:
+            self.reset(self._auto_seed(), by_client=False)
+            obs = to_observation(frame, self.mapping, self.steps)
+        self._last = (obs.instruction, np.array(obs.state, dtype=np.float64))
+        return obs
+
+    def _boundary(self, obs: Observation) -> str | None:
+        if self._last is None:
+            return None
+        b, (prompt, state) = self.mapping.episodes, self._last
+        if b.prompt and obs.instruction != prompt:
+            return "prompt"
+        now = np.asarray(obs.state, dtype=np.float64)
+        if b.state_jump > 0 and now.shape == state.shape:
+            dims = list(b.state_dims) or slice(None)
+            if float(np.linalg.norm(now[dims] - state[dims])) > b.state_jump:
+                return "state_jump"
+        return None
+
+    def _auto_seed(self) -> int | None:
+        base = getattr(self.policy, "seed", None)
+        if base is None:
+            return None
+        return int(np.random.SeedSequence([int(base), self.episodes]).generate_state(1)[0])
 
     def infer(self, obs: Observation) -> dict[str, Any]:
-        """Runs one control step; the reply holds `actions` as an (H, D) chunk and the summary."""
-        rec = self.policy.step(obs)
-        actions = np.asarray(rec.decision.action)
-        if actions.ndim == 1:
-            actions = actions[None, :]  # openpi clients index a chunk: actions[:replan_steps]
-        if actions.ndim != 2:
-            raise RuntimeError(f"the policy returned an action of shape {actions.shape}; expected (D,) or (H, D)")
+        """Runs one reply's steps; the reply holds `actions` as an (H, D) chunk and the summary."""
+        need, fill = self.mapping.action_chunk, self.fill
+        if fill == "rollout":
+            recs, actions = self._rollout(obs, need)
+        else:
+            recs = [self.policy.step(obs, span=need)]
+            actions = _chunk(recs[0])
+            if actions.shape[0] < need:  # a per-step policy: hold its (last) action over the chunk
+                actions = np.concatenate([actions, np.repeat(actions[-1:], need - actions.shape[0], axis=0)])
+                fill = "hold"
+            else:
+                fill = "policy"
         self.steps = obs.step + actions.shape[0]
-        return {"actions": actions, "etts": decision_summary(rec)}
+        shown = next((r for r in recs if r.is_decision_step), recs[0])
+        summary = decision_summary(shown)
+        summary.update(chunk=fill, chunk_modes=[r.decision.mode for r in recs],
+                       episode=self.episodes, new_episode=self.new_episode)
+        return {"actions": actions, "etts": summary}
+
+    @property
+    def fill(self) -> str:
+        """`policy`, or the mapping's `chunk_fill` for a policy declaring fewer actions than needed."""
+        return chunk_fill(self.mapping, getattr(getattr(self.policy, "policy", None), "action_horizon", None))
+
+    def _rollout(self, obs: Observation, need: int) -> tuple[list[StepRecord], np.ndarray]:
+        """One policy step per row: row k+1 on the last image with the state `rollout` predicts."""
+        recs: list[StepRecord] = []
+        rows: list[np.ndarray] = []
+        for k in range(need):
+            if k:
+                obs = replace(obs, state=self.mapping.rollout.advance(obs.state, rows[-1]), step=obs.step + 1)
+            recs.append(self.policy.step(obs))
+            rows.append(_chunk(recs[-1])[0])
+        return recs, np.stack(rows)
+
+
+def chunk_fill(mapping: ObsMapping, policy_horizon: int | None) -> str:
+    """How replies are filled: `policy` (its own chunk; held if a reply comes short) unless the
+    policy declares fewer actions than `mapping.action_chunk`, then `mapping.chunk_fill`."""
+    if mapping.action_chunk > 1 and policy_horizon is not None and policy_horizon < mapping.action_chunk:
+        return mapping.chunk_fill
+    return "policy"
+
+
+def _chunk(rec: StepRecord) -> np.ndarray:
+    actions = np.asarray(rec.decision.action)
+    if actions.ndim == 1:
+        actions = actions[None, :]  # openpi clients index a chunk: actions[:replan_steps]
+    if actions.ndim != 2 or actions.shape[0] == 0:
+        raise RuntimeError(f"the policy returned an action of shape {actions.shape}; expected (D,) or (H, D)")
+    return actions
