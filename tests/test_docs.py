@@ -151,13 +151,8 @@ def problems(doc: Path) -> list[str]:
     return found
 
 
-# README.md still names the presets and anchors of before the docs were split; it is rewritten
-# as a whole, and this mark goes with that rewrite.
-_README = pytest.mark.xfail(reason="README.md predates docs/experiments (rewritten separately)", strict=False)
-
-
 @pytest.mark.parametrize(
-    "doc", [pytest.param(d, marks=_README) if d.name == "README.md" and d.parent == ROOT else d for d in DOCS],
+    "doc", DOCS,
     ids=[str(d.relative_to(ROOT)) for d in DOCS],
 )
 def test_every_path_config_and_command_named_in_the_docs_exists(doc):
