@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from etts.models.data import Steps, load_steps, split_episodes
+from etts.data.steps import Steps, load_steps, split_episodes
 from etts.reasoning.ecot import ECOT
 
 

@@ -1,4 +1,4 @@
-"""`etts.models.data.downsample` (128 px renders -> the policy's 64 px) against the float block mean
+"""`etts.data.steps.downsample` (128 px renders -> the policy's 64 px) against the float block mean
 it replaced: images per second, and whether the pixels are identical.
 
 Run: `python benchmarks/bench_downsample.py [--images 2000] [--size 64]` (one JSON line). The
@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from etts.models.data import downsample
+from etts.data.steps import downsample
 
 
 def float_mean(images: np.ndarray, size: int) -> np.ndarray:

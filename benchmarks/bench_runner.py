@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import sys
 
-from etts.eval.bench_runner import main
+from etts.bench.runner import main
 
 if __name__ == "__main__":
     sys.exit(main(sys.argv[1:]))

@@ -10,7 +10,7 @@ import sys
 
 import numpy as np
 
-from etts.engine.scoring import Calibration, sigmoid
+from etts.calibration import Calibration, sigmoid
 
 
 def row(path: str) -> str:

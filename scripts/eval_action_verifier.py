@@ -18,8 +18,8 @@ import json
 import numpy as np
 import torch
 
+from etts.data.pairs import PreferenceData, load_preferences
 from etts.train.action_verifier import TrainConfig, best_of_n, pair_accuracy
-from etts.train.pairs import PreferenceData, load_preferences
 from etts.verifiers.reward_net import RewardNet
 from etts.weights import resolve
 

@@ -14,9 +14,9 @@ import json
 import numpy as np
 import torch
 
-from etts.models.data import split_episodes
+from etts.data import verifier_data as D
+from etts.data.steps import split_episodes
 from etts.train import feedback as F
-from etts.train import verifier_data as D
 from etts.weights import resolve
 
 

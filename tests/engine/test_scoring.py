@@ -6,7 +6,6 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from etts.engine.scoring import NORMALIZERS, minmax, normalize, rank, sigmoid, softmax
-from etts.engine.selection import clean_feedback
 
 arrays = st.lists(st.floats(-50, 50), min_size=1, max_size=20).map(np.array)
 
@@ -31,10 +30,3 @@ def test_normalizer_values():
 def test_unknown_normalizer_lists_allowed():
     with pytest.raises(ValueError, match="allowed: sigmoid, softmax, minmax, rank"):
         normalize("zscore", np.zeros(2))
-
-
-def test_clean_feedback():
-    assert clean_feedback("") is None and clean_feedback(None) is None
-    assert clean_feedback("%%% 123 ### !!") is None
-    text = "Move left.  The block is there! Then descend. Finally close the gripper."
-    assert clean_feedback(text) == "Move left. The block is there! Then descend."

@@ -181,7 +181,7 @@ def test_vector_runs_workers_in_parallel_and_reports_worker_errors():
 def test_bench_env_prints_json_last(capsys):
     import json
 
-    from etts.envs.bench import main
+    from etts.bench.env import main
 
     assert main(["--steps", "3", "--workers", "1", "--size", "32"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

@@ -38,14 +38,15 @@ def _random_policy(path):
 @pytest.mark.sim
 @pytest.mark.slow
 def test_takeover_records_only_the_experts_recovery_after_the_policy_drove(tmp_path):
-    from etts.envs.libero.demos import policy_prefix
+    from etts.cli.libero import takeover_policy
+    from etts.data.demos import policy_prefix
     from etts.envs.libero.expert import run_episode
 
     checkpoint = _random_policy(tmp_path / "m")
     env = LiberoConfig(suite="libero_object", image_size=64).build()
     try:
         start = env.reset("libero_object/0", 0, 0).privileged["eef_pos"]
-        prefix = policy_prefix(checkpoint, 30, attempt=0, seed=0)
+        prefix = policy_prefix(checkpoint, 30, attempt=0, seed=0, load_policy=takeover_policy)
         r = run_episode(env, "libero_object/0", 0, 0, record=True, prefix=prefix)
     finally:
         env.close()
@@ -60,14 +61,15 @@ def test_takeover_records_only_the_experts_recovery_after_the_policy_drove(tmp_p
 def test_record_steps_keeps_the_first_expert_steps_after_a_takeover_finished_or_not(tmp_path):
     import h5py
 
-    from etts.envs.libero.demos import _write, read_demos, record_attempt
+    from etts.cli.libero import takeover_policy
+    from etts.data.demos import _write, read_demos, record_attempt
     from etts.envs.libero.labels import FUTURE
 
     checkpoint = _random_policy(tmp_path / "m")
     env = LiberoConfig(suite="libero_object", image_size=64).build()
     try:
         res = record_attempt(env, "libero_object/0", 0, 0, takeover=checkpoint, takeover_steps=12,
-                             takeover_min=10, record_steps=6)
+                             takeover_min=10, record_steps=6, load_policy=takeover_policy)
     finally:
         env.close()
     assert not res["success"]  # 6 (+FUTURE) expert steps cannot finish a pick and place
@@ -135,7 +137,7 @@ def test_an_expert_taking_over_mid_descent_keeps_descending():
 
 
 def test_record_steps_without_a_takeover_is_refused_with_the_reason(tmp_path, capsys):
-    from etts.envs.libero.cli import demos_main
+    from etts.cli.libero import demos_main
 
     with pytest.raises(SystemExit) as e:
         demos_main(["--out", str(tmp_path / "d"), "--record-steps", "5"])

@@ -204,7 +204,7 @@ def test_expert_solves_spatial_tasks(spatial_env, task, episode):
 @pytest.mark.sim
 @pytest.mark.slow
 def test_demos_write_resume_and_read_back(tmp_path):
-    from etts.envs.libero.demos import collect_demos, read_demos
+    from etts.data.demos import collect_demos, read_demos
 
     kw = {"suite": "libero_object", "tasks": [1], "out_dir": str(tmp_path), "workers": 1, "image_size": 64}
     first = collect_demos(episodes=1, **kw)

@@ -249,7 +249,7 @@ def test_vector_runs_liberoplus_workers_in_parallel():
 @pytest.mark.sim
 @pytest.mark.slow
 def test_bench_env_times_liberoplus(capsys):
-    from etts.envs.bench import main
+    from etts.bench.env import main
 
     assert main(["--env", "libero_plus", "--category", "noise", "--steps", "3", "--workers", "1", "--size", "32"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

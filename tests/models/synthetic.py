@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from etts.models.data import Steps
+from etts.data.steps import Steps
 
 OBJECTS = ("alphabet soup", "basket", "butter")
 MOVES = ("move down", "move up", "close gripper", "move left")

@@ -20,7 +20,7 @@ from openpi_client.websocket_client_policy import WebsocketClientPolicy
 from etts.eval.runner import build_policy, run_episode
 from etts.eval.spec import load_plan
 from etts.eval.store import EpisodeKey
-from etts.serve.cli import select_arm
+from etts.serve.build import select_arm
 from etts.serve.libero_client import LoopArgs, run_loop, summary
 
 pytestmark = [

@@ -10,7 +10,7 @@ import pytest
 
 from etts.config import ConfigError
 from etts.envs.tabletop import TabletopEnv
-from etts.serve.conventions import IMAGE_TRANSFORMS, transform_image
+from etts.policies.conventions import IMAGE_TRANSFORMS, transform_image
 from etts.serve.mapping import PRESETS, STEP_KEY, ObservationError, load_mapping, to_frame, to_observation
 
 

@@ -26,7 +26,7 @@ from etts.engine.strategies import BaseConfig
 from etts.engine.tts_policy import TTSPolicy
 from etts.eval.runner import build_policy
 from etts.eval.spec import RunConfig, episode_seeds, load_plan
-from etts.serve.cli import build_server, default_mapping, select_arm
+from etts.serve.build import build_server, default_mapping, select_arm
 from etts.serve.mapping import PRESETS, ObsMapping, to_frame
 from etts.serve.server import PolicyServer, ServerOptions, ServerThread
 from etts.types import Observation, Prompt, Reasoning

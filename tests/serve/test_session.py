@@ -10,7 +10,7 @@ import pytest
 
 from etts.engine.strategies import BaseConfig, EttsConfig
 from etts.engine.tts_policy import TTSPolicy
-from etts.serve.conventions import EpisodeBoundary
+from etts.policies.conventions import EpisodeBoundary
 from etts.serve.mapping import PRESETS, ObsMapping
 from etts.serve.session import Session
 from etts.verifiers.scripted import FixedActionVerifier, FixedReasoningVerifier

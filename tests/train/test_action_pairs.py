@@ -3,14 +3,14 @@ import json
 import numpy as np
 import pytest
 
+from etts.data.pairs import PreferenceData, load_preferences
+from etts.data.steps import step_observation as observation
 from etts.models.checkpoint import random_model, save_model
-from etts.models.data import step_observation as observation
 from etts.models.vocab import Vocab
 from etts.policies.embedded import EmbeddedECoTConfig
 from etts.train import action_pairs
 from etts.train.action_pairs import EXPERT, POLICY, build_action_pairs, pick_states
 from etts.train.action_verifier import TrainConfig, best_of_n, train_reward_model
-from etts.train.pairs import PreferenceData, load_preferences
 from tests.models import synthetic
 
 SAMPLES, NEAR = 6, 2
@@ -91,7 +91,7 @@ def test_trains_by_observation_batches_and_reports_best_of_n(data):
 
 
 def test_cli_writes_a_preference_file(steps, policy, tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr("etts.models.data.load_steps", lambda *a, **k: steps)
+    monkeypatch.setattr("etts.data.steps.load_steps", lambda *a, **k: steps)
     ckpt = policy.config.checkpoint
     out = tmp_path / "p.npz"
     assert action_pairs.main(["--demos", "unused", "--policy", ckpt, "--out", str(out), "--steps-per-episode", "2",

@@ -5,9 +5,9 @@ import pytest
 import torch
 
 from etts.config import parse_component
+from etts.data.pairs import synthesize_preferences
 from etts.train.action_verifier import TrainConfig, main, pair_accuracy, train_reward_model
 from etts.train.lora import LoRALinear, apply_lora, fold_adapters
-from etts.train.pairs import synthesize_preferences
 from etts.verifiers.base import ActionVerifierConfig
 from etts.verifiers.reward_net import RewardNet
 

@@ -7,11 +7,12 @@ import json
 import numpy as np
 import pytest
 
-from etts.engine.scoring import Calibration, MissingCalibrationError, normalize, sigmoid
+from etts.calibration import Calibration, sigmoid
+from etts.data.pairs import PreferenceData, make_pairs
+from etts.engine.scoring import MissingCalibrationError, normalize
 from etts.engine.strategies import EttsConfig
 from etts.engine.tts_policy import MissingComponentError, TTSPolicy
 from etts.train.calibration import calibration_metrics, fit_calibration, fit_platt, fit_temperature
-from etts.train.pairs import PreferenceData, make_pairs
 from etts.verifiers.scripted import FixedActionVerifier, FixedReasoningVerifier
 from tests.conftest import RecordingPolicy, make_obs
 

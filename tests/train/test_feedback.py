@@ -3,9 +3,9 @@ import json
 import numpy as np
 import pytest
 
+from etts.data import verifier_data as D
 from etts.models.critique import critique
 from etts.train import feedback as FB
-from etts.train import verifier_data as D
 from tests.models import synthetic
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")

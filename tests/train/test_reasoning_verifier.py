@@ -3,8 +3,8 @@ import json
 import numpy as np
 import pytest
 
+from etts.data import verifier_data as D
 from etts.train import reasoning_verifier as RV
-from etts.train import verifier_data as D
 from tests.models import synthetic
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")

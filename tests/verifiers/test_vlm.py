@@ -9,8 +9,8 @@ from PIL import Image
 from etts.backends.base import BackendError, VLMBackend, YesNo
 from etts.backends.config import OpenAIBackendConfig
 from etts.config import ConfigError, parse_component
-from etts.engine.selection import clean_feedback
 from etts.protocols import FeedbackAdvisor, ReasoningVerifier
+from etts.reasoning.feedback import clean_feedback
 from etts.types import HistoryEntry, JointPair, Observation, Reasoning
 from etts.verifiers.base import AdvisorConfig, ReasoningVerifierConfig
 from etts.verifiers.vlm import (

@@ -164,7 +164,7 @@ class MeteredCalls:
         return s
 
     def calibration(self) -> Any:
-        """The action verifier's fitted Ŝ_a calibration (`etts.engine.scoring.Calibration`), if any."""
+        """The action verifier's fitted Ŝ_a calibration (`etts.calibration.Calibration`), if any."""
         return getattr(self.c.action_verifier, "calibration", None)
 
     def feedback(

@@ -16,7 +16,8 @@ import numpy as np
 from etts.config import ComponentConfig, knob
 from etts.engine.meter import MeteredCalls
 from etts.engine.scoring import joint_scores, normalize
-from etts.engine.selection import argmax_lexicographic, clean_feedback, judge_batch
+from etts.engine.selection import argmax_lexicographic, judge_batch
+from etts.reasoning.feedback import clean_feedback
 from etts.registry import STRATEGIES
 from etts.types import Candidate, Decision, FeedbackRecord, HistoryEntry, JointPair, Observation, Prompt
 

@@ -250,3 +250,15 @@ def action_towards(privileged: Mapping[str, Any], block: str, bowl: str) -> np.n
         return np.array([*(delta if g < 0 else np.zeros(2)), g])
     g = -1.0 if dist <= BOWL_RADIUS * 0.5 else 1.0
     return np.array([*(delta if g > 0 else np.zeros(2)), g])
+
+
+_MOVES = {(1, 0): "move right", (-1, 0): "move left", (0, 1): "move down", (0, -1): "move up"}
+
+
+def move_phrase(delta: np.ndarray) -> str:
+    """Primitive move name for a 2-D delta (image convention: +y is down)."""
+    if np.linalg.norm(delta) < 1e-3:
+        return "stop"
+    axis = int(np.argmax(np.abs(delta)))
+    sign = int(np.sign(delta[axis]))
+    return _MOVES[(sign, 0) if axis == 0 else (0, sign)]

@@ -76,7 +76,7 @@ _CORPUS_WORDS = (
 
 
 def _corpus(extra: Sequence[str] = ()) -> list[str]:
-    from etts.verifiers import prompts  # the prompts are the text this model will see most
+    from etts.reasoning import prompts  # the prompts are the text this model will see most
 
     texts = [_CORPUS_WORDS] * 40 + ["yes", "Yes", "no", "No"] * 200  # answers start a turn: no space
     texts += [v for k, v in vars(prompts).items() if k.isupper() and isinstance(v, str)] * 4

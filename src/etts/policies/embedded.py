@@ -146,7 +146,7 @@ def resize(image: np.ndarray, size: int) -> np.ndarray:
     """HxWx3 uint8 -> size x size: block average when divisible (as training data), else PIL."""
     h, w = image.shape[:2]
     if h == w and h % size == 0:
-        from etts.models.data import downsample
+        from etts.data.steps import downsample
 
         return downsample(image[None], size)[0]
     from PIL import Image

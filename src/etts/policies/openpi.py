@@ -25,8 +25,8 @@ import numpy as np
 from etts.config import knob
 from etts.policies.base import PolicyConfig
 from etts.policies.composed import ComposedPolicy, FixedPlannerConfig, PlannerConfig
+from etts.policies.conventions import ImageTransform, transform_image
 from etts.registry import POLICIES
-from etts.serve.conventions import ImageTransform, transform_image
 from etts.types import Observation, Prompt, Reasoning
 
 SERVE_EXTRA = "pip install 'etts[serve]'"

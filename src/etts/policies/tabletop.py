@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from etts.config import knob
-from etts.envs.tabletop import BOWL_RADIUS, REACH, subgoal
+from etts.envs.tabletop import BOWL_RADIUS, REACH, move_phrase, subgoal
 from etts.policies.base import PolicyConfig
 from etts.registry import POLICIES
 from etts.types import Observation, Prompt, Reasoning
@@ -47,18 +47,6 @@ class TabletopScriptedConfig(PolicyConfig):
 
     def build(self, **context: Any) -> TabletopScriptedPolicy:
         return TabletopScriptedPolicy(self)
-
-
-_MOVES = {(1, 0): "move right", (-1, 0): "move left", (0, 1): "move down", (0, -1): "move up"}
-
-
-def move_phrase(delta: np.ndarray) -> str:
-    """Primitive move name for a 2-D delta (image convention: +y is down)."""
-    if np.linalg.norm(delta) < 1e-3:
-        return "stop"
-    axis = int(np.argmax(np.abs(delta)))
-    sign = int(np.sign(delta[axis]))
-    return _MOVES[(sign, 0) if axis == 0 else (0, sign)]
 
 
 def _named(feedback: str | None, kind: str, names: list[str]) -> str | None:

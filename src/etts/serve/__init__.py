@@ -4,7 +4,8 @@
   but safe against untrusted input (no object arrays, sizes checked).
 - `mapping`: robot observation dicts (LIBERO, DROID, tabletop key presets) -> `Observation`.
 - `server`: the websocket server: metadata on connect, `infer`, `reset` control frames, `/healthz`.
-- `cli`: `etts serve`; `bench`: `etts bench serve`.
+- `build`: the server for a config's arm (`etts serve` is `etts.cli.serve`; `etts bench serve` is
+  `etts.bench.serve`).
 
 See `docs/serving.md`.
 """

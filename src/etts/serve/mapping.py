@@ -30,7 +30,7 @@ from typing import Any, Literal
 import numpy as np
 
 from etts.config import ConfigError, load_yaml, parse
-from etts.serve.conventions import (
+from etts.policies.conventions import (
     IMAGE_TRANSFORMS,
     ChunkRollout,
     EpisodeBoundary,

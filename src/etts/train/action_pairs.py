@@ -6,7 +6,7 @@ At `--steps-per-episode` states of every demo episode the policy sees what it se
 simulator (agentview + wrist image, proprio, instruction), samples reasoning traces and
 actions under each of them (`--samples` in all), and a few candidates are drawn around the
 expert action (`--expert-samples`) so low errors are covered too. Each candidate is graded
-by its normalised RMSE to the expert action (`etts.train.pairs.normalized_rmse`) and graded
+by its normalised RMSE to the expert action (`etts.data.pairs.normalized_rmse`) and graded
 (winner, loser) pairs are formed. The file is a `PreferenceData` with `episodes`, `sources`
 (0: policy, 1: around the expert) and `reasoning` (the trace text of each policy sample), so
 `etts train action-verifier --data FILE` holds out whole episodes and reports best-of-N.
@@ -37,9 +37,9 @@ import numpy as np
 from tqdm import tqdm
 
 from etts.config import knob
-from etts.models.data import Steps, step_observation
+from etts.data.pairs import PreferenceData, candidates_around, make_pairs, normalized_rmse
+from etts.data.steps import Steps, step_observation
 from etts.train.command import parse_command, save_config
-from etts.train.pairs import PreferenceData, candidates_around, make_pairs, normalized_rmse
 from etts.types import Observation, Prompt
 
 POLICY, EXPERT = 0, 1
@@ -216,7 +216,7 @@ def main(argv: list[str]) -> int:
         print("etts data action-pairs: error: give one of --demos (the demos' states) or --suite (the policy's own "
               "states in closed loop)", file=sys.stderr)
         return 2
-    from etts.models.data import load_steps
+    from etts.data.steps import load_steps
     from etts.policies.embedded import EmbeddedECoTConfig
 
     t0 = time.perf_counter()

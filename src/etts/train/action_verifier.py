@@ -2,7 +2,7 @@
 
     etts train action-verifier --data demos.npz --out runs/action_verifier --backbone tiny:64
 
-`--data` is a preference file or a demo file (see `etts.train.pairs`). Each epoch writes a
+`--data` is a preference file or a demo file (see `etts.data.pairs`). Each epoch writes a
 checkpoint (`ckpt-<epoch>/`) and reports the training loss and held-out pair accuracy; the
 final checkpoint is `--out` itself, loadable by `action_verifier: {type: reward_model, path: ...}`.
 """
@@ -20,9 +20,9 @@ import numpy as np
 import torch
 
 from etts.config import knob
+from etts.data.pairs import PreferenceData, load_preferences
 from etts.train.command import parse_command, save_config
 from etts.train.losses import graded_bt_loss
-from etts.train.pairs import PreferenceData, load_preferences
 from etts.verifiers.reward_net import RewardNet
 
 
@@ -243,7 +243,7 @@ class ActionVerifierCommand(TrainConfig):
     `--config FILE.yaml` or `--set`; saved as `<out>/train_config.yaml`)."""
 
     data: list[str] = field(default_factory=list, metadata={
-        "doc": "preference or demo .npz file(s) (see etts.train.pairs); several are joined"})
+        "doc": "preference or demo .npz file(s) (see etts.data.pairs); several are joined"})
     init: str = knob("", doc="start from this action-verifier folder (e.g. etts:weights/action_verifier; "
                      "backbone is then ignored)")
     out: str = knob("", doc="checkpoint folder")

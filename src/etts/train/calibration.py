@@ -31,8 +31,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from etts.calibration import CALIBRATION_FILE, Calibration, sigmoid
 from etts.config import knob
-from etts.engine.scoring import CALIBRATION_FILE, Calibration, sigmoid
 from etts.train.command import parse_command, save_config
 
 
@@ -153,7 +153,7 @@ def main(argv: list[str]) -> int:
     args = parse_command("etts train calibrate-action-verifier",
                          "fit the action verifier's Ŝ_a calibration on held-out preference data", CalibrationConfig, argv,
                          required=("data",))
-    from etts.train.pairs import PreferenceData
+    from etts.data.pairs import PreferenceData
     from etts.verifiers.reward_net import RewardNet
     from etts.weights import resolve
 

@@ -26,9 +26,9 @@ import numpy as np
 import torch
 
 from etts.config import knob
+from etts.data import verifier_data as D
+from etts.data.steps import Steps
 from etts.models.critique import critique, parse_critique
-from etts.models.data import Steps
-from etts.train import verifier_data as D
 from etts.train.command import parse_command, save_config
 from etts.train.reasoning_verifier import RVTrainConfig, prepare
 from etts.train.tiny_vlm import (

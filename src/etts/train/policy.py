@@ -23,9 +23,9 @@ import torch
 from torch.nn import functional as F
 
 from etts.config import knob
+from etts.data.steps import Steps, load_steps, split_episodes
 from etts.models.checkpoint import load_model, save_model
 from etts.models.critique import critique
-from etts.models.data import Steps, load_steps, split_episodes
 from etts.models.reasoning_vla import ReasoningVLA, ReasoningVLAConfig
 from etts.models.vocab import REASONING_FIELDS, Vocab, encode_labels
 from etts.train.command import parse_command, save_config

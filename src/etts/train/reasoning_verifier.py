@@ -3,7 +3,7 @@
     etts train reasoning-verifier --demos $DATA/demos/clean_t01 \
         --policy etts:weights/policy --out $DATA/verifier
 
-Examples come from `etts.train.verifier_data` (label traces and agreeing policy samples are
+Examples come from `etts.data.verifier_data` (label traces and agreeing policy samples are
 "yes", corrupted labels and disagreeing policy samples "no"). Each prompt is built by
 `VLMReasoningVerifier.prompt` and encoded by the transformers engine, and the loss is the
 cross-entropy of the first assistant token ("yes"/"no") over the whole vocabulary: exactly the
@@ -25,9 +25,9 @@ from typing import Any
 import numpy as np
 import torch
 
+from etts.data import verifier_data as D
+from etts.data.steps import Steps, split_episodes
 from etts.eval.labels import reasoning_label
-from etts.models.data import Steps, split_episodes
-from etts.train import verifier_data as D
 from etts.train.command import parse_command, save_config
 from etts.train.tiny_vlm import (
     TinyRunFiles,

@@ -16,8 +16,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from etts.calibration import Calibration
 from etts.config import knob
-from etts.engine.scoring import Calibration
 from etts.registry import ACTION_VERIFIERS
 from etts.types import Observation, Reasoning
 from etts.verifiers.base import ActionVerifierConfig

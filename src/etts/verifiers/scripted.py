@@ -17,8 +17,7 @@ from typing import Any
 import numpy as np
 
 from etts.config import knob
-from etts.envs.tabletop import action_towards, subgoal
-from etts.policies.tabletop import move_phrase
+from etts.envs.tabletop import action_towards, move_phrase, subgoal
 from etts.registry import ACTION_VERIFIERS, ADVISORS, REASONING_VERIFIERS
 from etts.types import HistoryEntry, JointPair, Observation, Reasoning
 from etts.verifiers.base import ActionVerifierConfig, AdvisorConfig, ReasoningVerifierConfig

@@ -23,10 +23,10 @@ import numpy as np
 from etts.backends.base import BackendError, Message, VLMBackend
 from etts.backends.config import TransformersBackendConfig, VLMBackendConfig
 from etts.config import knob
-from etts.engine.selection import clean_feedback
+from etts.reasoning import prompts as P
+from etts.reasoning.feedback import clean_feedback
 from etts.registry import ADVISORS, REASONING_VERIFIERS
 from etts.types import HistoryEntry, JointPair, Observation, Reasoning, Scores
-from etts.verifiers import prompts as P
 from etts.verifiers.base import AdvisorConfig, ReasoningVerifierConfig
 from etts.verifiers.overlay import draw_visual_prompt, has_visual_prompt
 from etts.weights import resolve

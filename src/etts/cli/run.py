@@ -17,11 +17,14 @@ from pathlib import Path
 
 from etts.config import to_dict
 from etts.eval.binding import StoreMismatch, check_resume
-from etts.eval.cli import EXIT_EPISODE_ERRORS, EXIT_OK, EXIT_REFUSED
 from etts.eval.damage import StoreError, damage_message, is_damage
 from etts.eval.lock import StoreLock, StoreLocked
 from etts.eval.spec import RunPlan
 from etts.eval.store import ResultsStore
+
+#: `etts run` exit codes (docs/evaluation.md): 0 every episode ran; 2 nothing ran (bad config or
+#: flags, a store that is damaged, locked or holds another config); 3 the run ended with errored episodes.
+EXIT_OK, EXIT_REFUSED, EXIT_EPISODE_ERRORS = 0, 2, 3
 
 
 def damaged(e: BaseException, db: Path) -> str | None:

@@ -25,13 +25,14 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from etts.envs.libero import LiberoConfig
+from etts.protocols import ReasoningPolicy
 
 
 @dataclass
@@ -53,16 +54,28 @@ def _h5py() -> Any:
     return h5py
 
 
-_PREFIX_POLICIES: dict[str, Any] = {}
+#: checkpoint -> the policy that drives before the expert takes over
+PolicyLoader = Callable[[str], ReasoningPolicy]
+
+_PREFIX_POLICIES: dict[str, ReasoningPolicy] = {}
 
 
-def policy_prefix(checkpoint: str, max_steps: int, attempt: int, seed: int, min_steps: int = 0) -> Any:
-    """A `run_episode` prefix: the embedded policy (sampling) drives for min_steps..max_steps steps."""
-    from etts.policies.embedded import EmbeddedECoTConfig
+def policy_prefix(
+    checkpoint: str, max_steps: int, attempt: int, seed: int, min_steps: int = 0,
+    load_policy: PolicyLoader | None = None,
+) -> Any:
+    """A `run_episode` prefix: the policy `load_policy(checkpoint)` (sampling) drives for min_steps..max_steps steps.
+
+    `load_policy` is passed in by the caller (`etts data demos` passes the embedded policy's
+    loader), so that data building does not depend on the policies. It must be picklable (a
+    module-level function): demos are recorded in spawned worker processes.
+    """
     from etts.types import Prompt
 
+    if load_policy is None:
+        raise ValueError("a takeover needs load_policy: a function from a checkpoint to the policy that drives first")
     if checkpoint not in _PREFIX_POLICIES:  # one load per worker process
-        _PREFIX_POLICIES[checkpoint] = EmbeddedECoTConfig(checkpoint=checkpoint).build()
+        _PREFIX_POLICIES[checkpoint] = load_policy(checkpoint)
     policy = _PREFIX_POLICIES[checkpoint]
     rng = np.random.default_rng([seed, attempt, 11])
     steps = int(rng.integers(min(min_steps, max_steps), max_steps + 1))
@@ -83,11 +96,11 @@ def policy_prefix(checkpoint: str, max_steps: int, attempt: int, seed: int, min_
 
 def record_attempt(
     env: Any, task: str, attempt: int, seed: int, noise: float = 0.0, takeover: str = "", takeover_steps: int = 0,
-    record_steps: int = 0, takeover_min: int = 0,
+    record_steps: int = 0, takeover_min: int = 0, load_policy: PolicyLoader | None = None,
 ) -> dict[str, Any]:
     """Worker side: one expert episode from a random reset; arrays ready to write (or a failure).
 
-    With `takeover` (an embedded-policy checkpoint), that policy drives for a random
+    With `takeover` (a policy checkpoint, loaded by `load_policy`), that policy drives for a random
     `takeover_min`..`takeover_steps` steps first and the expert's recovery from there is what gets
     recorded. `record_steps` > 0 keeps only the first that many expert steps, whether or not the
     expert would have finished: labelled states where the policy went, not whole demonstrations
@@ -96,7 +109,7 @@ def record_attempt(
     from etts.envs.libero.expert import run_episode
     from etts.envs.libero.labels import FUTURE, label_episode
 
-    prefix = policy_prefix(takeover, takeover_steps, attempt, seed, takeover_min) if takeover else None
+    prefix = policy_prefix(takeover, takeover_steps, attempt, seed, takeover_min, load_policy) if takeover else None
     horizon = record_steps + FUTURE if record_steps else 0
     r = run_episode(env, task, attempt, seed, record=True, noise=noise, prefix=prefix, max_steps=horizon)
     out: dict[str, Any] = {"task": task, "attempt": attempt, "seed": seed, "noise": noise, "takeover": takeover,
@@ -177,12 +190,13 @@ def collect_demos(
     takeover_steps: int = 80,
     record_steps: int = 0,
     takeover_min: int = 0,
+    load_policy: PolicyLoader | None = None,
 ) -> dict[str, Any]:
     """Writes `episodes` successful expert demos per task (with `record_steps`, partial ones count
     too); resumes files already there.
 
     `noise` > 0 perturbs the executed actions (DART, see `expert.run_episode`); recorded actions
-    are the expert's. `takeover` (a policy checkpoint) records the expert's recovery after that
+    are the expert's. `takeover` (a policy checkpoint, loaded by `load_policy`) records the expert's recovery after that
     policy drove for a random number of steps; with `record_steps` only the first steps of each
     recovery are kept, finished or not (see `record_attempt`).
     """
@@ -206,7 +220,8 @@ def collect_demos(
                 for chunk in _chunks(todo, max(1, episodes - have), workers):
                     if have >= episodes:
                         break
-                    for _, res in vec.map(record_attempt, [(name, a, seed, noise, takeover, takeover_steps, record_steps, takeover_min) for a in chunk]):
+                    for _, res in vec.map(record_attempt, [(name, a, seed, noise, takeover, takeover_steps, record_steps, takeover_min, load_policy)
+                                                            for a in chunk]):
                         tried.add(res["attempt"])
                         if "arrays" in res and have < episodes:
                             _write(f, res, image_size)

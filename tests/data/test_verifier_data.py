@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from etts.train import verifier_data as D
+from etts.data import verifier_data as D
 from tests.models import synthetic
 
 VOCAB = {"move": list(synthetic.MOVES), "subtask": list(synthetic.SUBTASKS)}

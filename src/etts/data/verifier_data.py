@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from etts.models.data import Steps, episode_start
-from etts.models.data import step_observation as observation
+from etts.data.steps import Steps, episode_start
+from etts.data.steps import step_observation as observation
 from etts.reasoning.ecot import ECOT
 from etts.types import HistoryEntry, JointPair, Prompt, Reasoning
 
@@ -290,7 +290,7 @@ def load_examples(path: str | Path) -> list[Example]:
 
 def load_steps_cached(demos: str, cache: str | Path | None, image_size: int = 128) -> Steps:
     """`load_steps(demos)`, kept as an `.npz` at `cache` (reading the HDF5 demos takes minutes)."""
-    from etts.models.data import load_steps
+    from etts.data.steps import load_steps
 
     if cache is not None and Path(cache).is_file():
         with np.load(cache, allow_pickle=False) as z:

@@ -1,6 +1,9 @@
 """The `etts` command line.
 
-Subcommands are looked up in `COMMANDS` (name -> "module:function") and imported only when used,
+The dispatcher, and the argument parsing of `run`, `config`, `list`, `report` (`cli.eval`, `cli.run`),
+`serve` (`cli.serve`), `expert` and `data demos` (`cli.libero`) and `reasoning parse`
+(`cli.reasoning`). Trainers, benchmarks (`etts.bench`) and data tools keep their `main` next to
+their code, in the layer they belong to (docs/architecture.md). Subcommands are looked up in `COMMANDS` (name -> "module:function") and imported only when used,
 so `etts list ...` stays light. Each target is `main(argv: list[str]) -> int`. Multi-word commands
 (`bench env`, `train action-verifier`) are keys with a space.
 """
@@ -12,28 +15,28 @@ import sys
 
 COMMANDS: dict[str, tuple[str, str]] = {
     # name: ("module:function", one-line help)
-    "run": ("etts.eval.cli:run_main", "run a config (default: configs/default.yaml) and print the table"),
-    "config": ("etts.eval.cli:config_main", "print the resolved, validated config"),
-    "list": ("etts.eval.cli:list_main", "list strategies|policies|verifiers|envs|configs"),
-    "report": ("etts.eval.cli:report_main", "write report.md + self-contained report.html for a run dir"),
+    "run": ("etts.cli.eval:run_main", "run a config (default: configs/default.yaml) and print the table"),
+    "config": ("etts.cli.eval:config_main", "print the resolved, validated config"),
+    "list": ("etts.cli.eval:list_main", "list strategies|policies|verifiers|envs|configs"),
+    "report": ("etts.cli.eval:report_main", "write report.md + self-contained report.html for a run dir"),
     "recover": ("etts.eval.damage:recover_main", "copy a damaged store's readable episodes to a new run dir"),
-    "bench runner": ("etts.eval.bench_runner:main", "episodes/s of the local vs ray runner (JSON last line)"),
-    "bench engine": ("etts.engine.bench:main", "engine overhead per decision on tabletop (JSON)"),
-    "bench env": ("etts.envs.bench:main", "env steps/s (JSON last line)"),
-    "expert": ("etts.envs.libero.cli:expert_main", "scripted LIBERO expert success counts (JSON)"),
-    "data demos": ("etts.envs.libero.cli:demos_main", "write LIBERO expert demos (HDF5 + reasoning labels)"),
+    "bench runner": ("etts.bench.runner:main", "episodes/s of the local vs ray runner (JSON last line)"),
+    "bench engine": ("etts.bench.engine:main", "engine overhead per decision on tabletop (JSON)"),
+    "bench env": ("etts.bench.env:main", "env steps/s (JSON last line)"),
+    "expert": ("etts.cli.libero:expert_main", "scripted LIBERO expert success counts (JSON)"),
+    "data demos": ("etts.cli.libero:demos_main", "write LIBERO expert demos (HDF5 + reasoning labels)"),
     "data spatial-examples": ("etts.train.spatial_examples:main", "render the spatial verifier prompt's few-shot examples"),
     "data liberoplus-assets": ("etts.envs.libero.plus_coverage:main", "which LIBERO-Plus tasks an asset tree covers (cached for etts list envs)"),
     "data action-pairs": ("etts.train.action_pairs:main", "policy-sampled action preference pairs at demo states"),
-    "serve": ("etts.serve.cli:main", "serve a config's TTSPolicy over openpi's websocket protocol"),
-    "bench serve": ("etts.serve.bench:main", "served vs in-process latency per call (JSON last line)"),
-    "reasoning parse": ("etts.reasoning.cli:parse_main", "parse raw VLA reasoning output to JSON fields"),
+    "serve": ("etts.cli.serve:main", "serve a config's TTSPolicy over openpi's websocket protocol"),
+    "bench serve": ("etts.bench.serve:main", "served vs in-process latency per call (JSON last line)"),
+    "reasoning parse": ("etts.cli.reasoning:parse_main", "parse raw VLA reasoning output to JSON fields"),
     "train action-verifier": ("etts.train.action_verifier:main", "train the reward-model action verifier (graded BT)"),
     "train calibrate-action-verifier": ("etts.train.calibration:main", "fit the action verifier's calibrated Ŝ_a on held-out pairs"),
     "train policy": ("etts.train.policy:main", "BC-train the embedded reasoning VLA on LIBERO demos (resumable)"),
     "train reasoning-verifier": ("etts.train.reasoning_verifier:main", "train the tiny VLM reasoning verifier (yes/no CE)"),
     "train feedback": ("etts.train.feedback:main", "train the tiny VLM feedback advisor (critique LM)"),
-    "bench verifier": ("etts.eval.bench_verifier:main", "VLM verifier candidates/s: single, batched, prefix (JSON)"),
+    "bench verifier": ("etts.bench.verifier:main", "VLM verifier candidates/s: single, batched, prefix (JSON)"),
     "serve-vlm": ("etts.serve.vlm:main", "OpenAI-compatible chat-completions server for a local VLM (loopback)"),
 }
 
@@ -73,7 +76,3 @@ def main(argv: list[str] | None = None) -> int:
     mod_name, fn_name = target.split(":")
     fn = getattr(importlib.import_module(mod_name), fn_name)
     return int(fn(rest) or 0)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

@@ -9,6 +9,8 @@ import sys
 import time
 from typing import Any
 
+from etts.protocols import ReasoningPolicy
+
 
 def _task_list(spec: str, n: int = 10) -> list[int]:
     if spec == "all":
@@ -91,6 +93,13 @@ def _row(task: str, row: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def takeover_policy(checkpoint: str) -> ReasoningPolicy:
+    """The policy that drives before the expert takes over (`--takeover`): the embedded policy at `checkpoint`."""
+    from etts.policies.embedded import EmbeddedECoTConfig
+
+    return EmbeddedECoTConfig(checkpoint=checkpoint).build()
+
+
 def demos_main(argv: list[str]) -> int:
     """`etts data demos --suite S --tasks ... --episodes N --out DIR`: expert demos in LIBERO's HDF5 layout."""
     p = argparse.ArgumentParser(prog="etts data demos", description=demos_main.__doc__)
@@ -113,7 +122,7 @@ def demos_main(argv: list[str]) -> int:
     if args.record_steps and not args.takeover:
         p.error("--record-steps keeps the expert's first steps after a takeover: it needs --takeover CKPT")
 
-    from etts.envs.libero.demos import collect_demos
+    from etts.data.demos import collect_demos
 
     summary = collect_demos(
         suite=args.suite,
@@ -129,6 +138,7 @@ def demos_main(argv: list[str]) -> int:
         takeover_steps=args.takeover_steps,
         record_steps=args.record_steps,
         takeover_min=args.takeover_min,
+        load_policy=takeover_policy,
     )
     print(json.dumps(summary))
     return 0

@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> dict[str, object]:
 
     from etts.eval.runner import build_policy
     from etts.eval.spec import episode_seeds, load_plan
-    from etts.serve.cli import build_server, default_mapping, select_arm
+    from etts.serve.build import build_server, default_mapping, select_arm
     from etts.serve.mapping import to_frame
     from etts.serve.server import ServerOptions, ServerThread
 

@@ -36,8 +36,8 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str]) -> int:
     """Runs the benchmark; returns the exit code."""
     args = _parser().parse_args(argv)
+    from etts.bench.libero_env import run_bench
     from etts.envs.libero import LiberoConfig
-    from etts.envs.libero.bench import run_bench
 
     extra: dict = {} if args.mesh_detail is None else {"mesh_detail": args.mesh_detail}
     tasks = None

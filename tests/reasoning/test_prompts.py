@@ -1,4 +1,4 @@
-from etts.verifiers import prompts as P
+from etts.reasoning import prompts as P
 
 
 def test_verbatim_sentences_of_the_paper():

@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from etts.eval.bench_verifier import bench_hidden, main
+from etts.bench.verifier import bench_hidden, main
 
 
 def test_bench_reports_three_paths():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from etts.config import ConfigError
-from etts.serve.cli import adjust_mapping, chunk_metadata
+from etts.serve.build import adjust_mapping, chunk_metadata
 from etts.serve.mapping import PRESETS
 
 

@@ -1,6 +1,6 @@
 """Demonstration steps as training arrays for the embedded reasoning VLA.
 
-Reads LIBERO-layout HDF5 demos (`etts.envs.libero.demos`) into flat per-step arrays: images
+Reads LIBERO-layout HDF5 demos (`etts.data.demos`) into flat per-step arrays: images
 (downsampled, uint8), proprio (8 floats, openpi layout), instruction, E-CoT labels and expert
 actions. Only what a real VLA sees is kept as model input; the labels are training targets.
 Splits are by episode (held-out steps come from demos never trained on).
@@ -101,7 +101,7 @@ def downsample(images: np.ndarray, size: int) -> np.ndarray:
 
 def load_steps(paths: Sequence[str] | str, image_size: int = 64, max_demos: int | None = None) -> Steps:
     """Loads every demo of the given HDF5 files (or directories of them) into `Steps`."""
-    from etts.envs.libero.demos import read_demos
+    from etts.data.demos import read_demos
 
     if isinstance(paths, str):
         paths = [paths]

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from etts.train.pairs import (
+from etts.data.pairs import (
     PreferenceData,
     candidates_around,
     load_preferences,

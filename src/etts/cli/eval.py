@@ -62,11 +62,6 @@ def _workers(text: str) -> int:
     return n
 
 
-#: `etts run` exit codes (docs/evaluation.md): 0 every episode ran; 2 nothing ran (bad config or
-#: flags, a store that is damaged, locked or holds another config); 3 the run ended with errored episodes.
-EXIT_OK, EXIT_REFUSED, EXIT_EPISODE_ERRORS = 0, 2, 3
-
-
 def run_main(argv: list[str]) -> int:
     """`etts run [CONFIG] [--set K=V]... [--arms A,B] [--out DIR] [--episodes N] [--runner local|ray] [--workers N] [--resume]`."""
     p = argparse.ArgumentParser(prog="etts run", description="Run every arm of a config, print the table, write the report.",
@@ -102,7 +97,7 @@ def run_main(argv: list[str]) -> int:
     except (ConfigError, RegistryError) as e:
         return _fail(e)
     _warn_shadowed(plan)
-    from etts.eval.run_cli import execute
+    from etts.cli.run import execute
 
     return execute(plan, args)
 
@@ -113,8 +108,8 @@ def report_main(argv: list[str]) -> int:
     p.add_argument("dir", help="run directory (holds results.sqlite)")
     p.add_argument("--max-videos", type=int, default=12, help="annotated rollouts to include (one per arm)")
     args = p.parse_args(argv)
+    from etts.cli.run import damaged
     from etts.eval.report import write_report
-    from etts.eval.run_cli import damaged
 
     try:
         md, page = write_report(args.dir, max_videos=args.max_videos)
