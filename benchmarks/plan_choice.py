@@ -64,7 +64,7 @@ def main() -> int:
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
 
-    import etts.envs.libero
+    import etts.envs.libero  # registers the envs
     from etts.policies.embedded import EmbeddedECoTConfig
     from etts.registry import ENVS
 

@@ -169,7 +169,7 @@ def test_the_checker_finds_what_a_rename_leaves_behind(tmp_path):
     doc.write_text(
         "See [x](missing.md), [y](page.md#nowhere) and [z](page.md#a-heading).\n\n# A heading\n\n"
         "`etts run default_tune` and `src/etts/nope.py`, `etts frobnicate`, `experiments/nope`,\n"
-        "`python -m etts.nope` and `src/etts/{config,cli}.py` and `etts run $DATA/x.yaml`.\n\n"
+        "`python -m etts.nope` and `src/etts/{config,registry}.py` and `etts run $DATA/x.yaml`.\n\n"
         "```bash\netts config --explain strategies/etts && etts run configs/libero.yaml \\\n  --runner ray\n```\n"
     )
     assert problems(doc) == [
