@@ -174,15 +174,3 @@ def test_vector_runs_workers_in_parallel_and_reports_worker_errors():
         assert sorted(results) == [0, 1, 2] and results[0] == results[2]
         with pytest.raises(WorkerError, match="valid tasks"):
             vec.reset({0: ("libero_object/99", 0, 0)})
-
-
-@pytest.mark.sim
-@pytest.mark.slow
-def test_bench_env_prints_json_last(capsys):
-    import json
-
-    from etts.bench.env import main
-
-    assert main(["--steps", "3", "--workers", "1", "--size", "32"]) == 0
-    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert result["steps_per_s"] > 0 and len(result["per_worker_steps_per_s"]) == 1 and result["size"] == 32

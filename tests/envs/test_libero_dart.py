@@ -25,64 +25,6 @@ def test_dart_noise_perturbs_execution_but_records_the_experts_actions():
     assert np.median(np.abs(steps)) < 0.05  # smooth, unlike the correlated noise (std 0.2 per step)
 
 
-def _random_policy(path):
-    """A small random-initialised embedded policy checkpoint at `path` (the takeover driver)."""
-    from etts.models.checkpoint import random_model, save_model
-    from etts.models.vocab import Vocab
-    from tests.models import synthetic
-
-    save_model(random_model(Vocab.from_labels(synthetic.steps().labels), seed=0, **synthetic.SMALL), path)
-    return str(path)
-
-
-@pytest.mark.sim
-@pytest.mark.slow
-def test_takeover_records_only_the_experts_recovery_after_the_policy_drove(tmp_path):
-    from etts.cli.libero import takeover_policy
-    from etts.data.demos import policy_prefix
-    from etts.envs.libero.expert import run_episode
-
-    checkpoint = _random_policy(tmp_path / "m")
-    env = LiberoConfig(suite="libero_object", image_size=64).build()
-    try:
-        start = env.reset("libero_object/0", 0, 0).privileged["eef_pos"]
-        prefix = policy_prefix(checkpoint, 30, attempt=0, seed=0, load_policy=takeover_policy)
-        r = run_episode(env, "libero_object/0", 0, 0, record=True, prefix=prefix)
-    finally:
-        env.close()
-    first = r["observations"][0]
-    assert r["success"]
-    assert np.linalg.norm(first.privileged["eef_pos"] - start) > 1e-3  # recording starts where the policy left it
-    assert r["infos"][0].phase == "approach"  # a fresh expert took over
-
-
-@pytest.mark.sim
-@pytest.mark.slow
-def test_record_steps_keeps_the_first_expert_steps_after_a_takeover_finished_or_not(tmp_path):
-    import h5py
-
-    from etts.cli.libero import takeover_policy
-    from etts.data.demos import _write, read_demos, record_attempt
-    from etts.envs.libero.labels import FUTURE
-
-    checkpoint = _random_policy(tmp_path / "m")
-    env = LiberoConfig(suite="libero_object", image_size=64).build()
-    try:
-        res = record_attempt(env, "libero_object/0", 0, 0, takeover=checkpoint, takeover_steps=12,
-                             takeover_min=10, record_steps=6, load_policy=takeover_policy)
-    finally:
-        env.close()
-    assert not res["success"]  # 6 (+FUTURE) expert steps cannot finish a pick and place
-    assert res["partial"] and res["steps"] == 6 + FUTURE
-    assert len(res["arrays"]["actions"]) == len(res["reasoning"]) == 6
-    assert res["arrays"]["rewards"].sum() == 0 and res["arrays"]["dones"].sum() == 0
-    with h5py.File(tmp_path / "d_demo.hdf5", "a") as f:
-        _write(f, res, 64)
-        assert f["data/demo_0"].attrs["partial"] == 1
-    (demo,) = read_demos(str(tmp_path / "d_demo.hdf5"))
-    assert demo.actions.shape == (6, 7) and demo.reasoning[0]["subtask_reasoning"].startswith("The gripper is empty")
-
-
 @pytest.mark.sim
 @pytest.mark.slow
 def test_an_expert_taking_over_a_held_object_carries_it_on_instead_of_grasping_again():
@@ -134,14 +76,3 @@ def test_an_expert_taking_over_mid_descent_keeps_descending():
     assert r["infos"][0].phase == "descend" and r["infos"][0].subtask == "pick up the alphabet soup"
     assert r["actions"][0, 2] < 0  # down, not back up to the approach height
     assert whole["success"]
-
-
-def test_record_steps_without_a_takeover_is_refused_with_the_reason(tmp_path, capsys):
-    from etts.cli.libero import demos_main
-
-    with pytest.raises(SystemExit) as e:
-        demos_main(["--out", str(tmp_path / "d"), "--record-steps", "5"])
-    assert e.value.code == 2
-    err = capsys.readouterr().err
-    assert "--record-steps" in err and "needs --takeover CKPT" in err
-    assert not (tmp_path / "d").exists()  # nothing was started

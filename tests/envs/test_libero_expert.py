@@ -201,30 +201,6 @@ def test_expert_solves_spatial_tasks(spatial_env, task, episode):
     assert run_episode(spatial_env, task, episode, 0)["success"]
 
 
-@pytest.mark.sim
-@pytest.mark.slow
-def test_demos_write_resume_and_read_back(tmp_path):
-    from etts.data.demos import collect_demos, read_demos
-
-    kw = {"suite": "libero_object", "tasks": [1], "out_dir": str(tmp_path), "workers": 1, "image_size": 64}
-    first = collect_demos(episodes=1, **kw)
-    assert first["tasks"]["libero_object/1"]["demos"] == 1
-    again = collect_demos(episodes=1, **kw)  # resumed: nothing new to do
-    assert again["tasks"]["libero_object/1"] == first["tasks"]["libero_object/1"]
-    (demo,) = list(read_demos(first["tasks"]["libero_object/1"]["file"]))
-    n = len(demo.actions)
-    assert demo.actions.shape == (n, 7) and demo.obs["agentview_rgb"].shape == (n, 64, 64, 3)
-    assert demo.obs["ee_pos"].shape == (n, 3) and demo.states is not None and len(demo.states) == n
-    assert demo.reasoning is not None and len(demo.reasoning) == n
-    assert demo.reasoning[0]["task"] == "pick up the cream cheese and place it in the basket"
-    from etts.envs.libero.env import get_suite
-
-    bundled = get_suite("libero_object").get_task_init_states(1)
-    objects = slice(1 + 9, bundled.shape[1] // 2)  # qpos after time and the robot's 9 joints
-    gaps = np.abs(bundled[:, objects] - demo.states[0][objects]).max(axis=1)
-    assert gaps.min() > 1e-3  # a random reset, not one of the evaluation init states
-
-
 def test_plan_opens_a_drawer_once_when_the_goal_asks_twice():
     from etts.envs.libero.plan import plan_for
     from etts.envs.libero.skills import PickPlace

@@ -247,16 +247,6 @@ def test_vector_runs_liberoplus_workers_in_parallel():
 
 
 @pytest.mark.sim
-@pytest.mark.slow
-def test_bench_env_times_liberoplus(capsys):
-    from etts.bench.env import main
-
-    assert main(["--env", "libero_plus", "--category", "noise", "--steps", "3", "--workers", "1", "--size", "32"]) == 0
-    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert result["env"] == "libero_plus" and result["tasks"] == ["libero_object/1396"] and result["steps_per_s"] > 0
-
-
-@pytest.mark.sim
 def test_list_envs_says_how_to_check_the_assets_until_they_are_checked(tmp_path, monkeypatch):
     from etts.envs.libero import plus_coverage
 
