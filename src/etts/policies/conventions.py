@@ -1,7 +1,8 @@
 """Per-embodiment conventions of robot clients: image orientation and episode boundaries.
 
 Light (numpy only): adapters that send images to remote models (`etts.policies.openpi`) use the
-same transforms as the server's observation mapping.
+same transforms as the server's observation mapping (`etts.serve.mapping`), which sits above the
+policies and imports them from here.
 """
 
 from __future__ import annotations

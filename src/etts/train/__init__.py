@@ -1,1 +1,1 @@
-"""Training: preference-data synthesis and the action verifier (graded Bradley-Terry)."""
+"""Training: the embedded policy, the verifiers and the advisor, on data built by `etts.data`."""
