@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import signal
-import sqlite3
 import subprocess
 import sys
 import time
@@ -13,6 +12,7 @@ import pytest
 
 from etts.cli import main
 from etts.eval.lock import StoreLock, StoreLocked
+from tests.eval.util import episode_count
 
 
 def test_a_second_lock_on_the_same_store_is_refused_with_the_holders_pid(tmp_path):
@@ -26,17 +26,6 @@ def test_a_second_lock_on_the_same_store_is_refused_with_the_holders_pid(tmp_pat
         assert again.taken_over is None
 
 
-def _count(db) -> int:
-    try:
-        con = sqlite3.connect(db, timeout=5)
-        try:
-            return int(con.execute("SELECT COUNT(*) FROM episodes").fetchone()[0])
-        finally:
-            con.close()
-    except sqlite3.OperationalError:
-        return 0
-
-
 def test_two_writers_the_second_is_refused_and_a_killed_writers_lock_is_taken_over(tmp_path, capsys):
     out = tmp_path / "run"
     args = ["run", "tabletop", "--out", str(out), "--episodes", "100", "--no-progress", "--no-report"]
@@ -45,7 +34,7 @@ def test_two_writers_the_second_is_refused_and_a_killed_writers_lock_is_taken_ov
                             stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 90
-        while _count(db) < 2:
+        while episode_count(db) < 2:
             assert proc.poll() is None and time.monotonic() < deadline, "the first run ended or stalled"
             time.sleep(0.05)
         assert main([*args, "--resume"]) == 2
@@ -56,8 +45,8 @@ def test_two_writers_the_second_is_refused_and_a_killed_writers_lock_is_taken_ov
         proc.wait(10)
     lock = out / "results.sqlite.lock"
     assert lock.read_text().split()[0] == str(proc.pid)  # left behind by the killed run
-    done = _count(db)
+    done = episode_count(db)
     assert main([*args, "--resume", "--episodes", "2", "--set", "tasks=[tabletop/0]"]) == 0
     err = capsys.readouterr().err
     assert f"took over the lock of {db} left by PID {proc.pid} (no longer running)" in err
-    assert not lock.exists() and _count(db) >= done
+    assert not lock.exists() and episode_count(db) >= done

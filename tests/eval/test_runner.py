@@ -24,6 +24,7 @@ from etts.eval.videos import read_mp4
 from etts.policies.tabletop import TabletopScriptedConfig, TabletopScriptedPolicy
 from etts.registry import POLICIES
 from etts.types import Observation, Prompt, Reasoning
+from tests.eval.util import episode_count
 
 BUILDS: list[str] = []
 #: Instructions whose episodes crash from step `at_step` on: outside the config, like a server
@@ -93,21 +94,10 @@ def test_models_are_built_once_per_worker_and_shared_by_arms(tmp_path):
     assert len(BUILDS) == 1
 
 
-def _count(db) -> int:
-    try:
-        con = sqlite3.connect(db, timeout=5)
-        try:
-            return int(con.execute("SELECT COUNT(*) FROM episodes").fetchone()[0])
-        finally:
-            con.close()
-    except sqlite3.OperationalError:
-        return 0
-
-
 def _kill_when(proc: subprocess.Popen, db, at_least: int, timeout: float = 90.0) -> int:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline and proc.poll() is None:
-        n = _count(db)
+        n = episode_count(db)
         if n >= at_least:
             os.kill(proc.pid, signal.SIGKILL)
             proc.wait(10)
@@ -125,7 +115,7 @@ def test_resume_after_kill_9_runs_every_episode_exactly_once(tmp_path):
         proc = subprocess.Popen([sys.executable, "-m", "etts.cli", *args, *extra],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         _kill_when(proc, db, at_least)
-    assert 0 < _count(db) < 24
+    assert 0 < episode_count(db) < 24
     assert main([*args, "--resume"]) == 0
     ref = tmp_path / "ref"
     assert main(["run", "tabletop", "--out", str(ref), "--episodes", "6", "--no-progress", "--no-report"]) == 0

@@ -3,14 +3,8 @@
 
 from __future__ import annotations
 
-import os
 import signal
-import socket
 import subprocess
-import sys
-import time
-import urllib.error
-import urllib.request
 from collections.abc import Iterator
 
 import numpy as np
@@ -22,6 +16,7 @@ from etts.eval.spec import load_plan
 from etts.eval.store import EpisodeKey
 from etts.serve.build import select_arm
 from etts.serve.libero_client import LoopArgs, run_loop, summary
+from tests.serve.util import free_port, start_server
 
 pytestmark = [
     pytest.mark.sim,
@@ -30,30 +25,13 @@ pytestmark = [
 TASK, STATES = 0, 2  # libero_object/0 (alphabet soup), init states 0 and 1: short episodes
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.fixture(scope="module")
 def served() -> Iterator[int]:
     """`etts serve default --arm base` (the embedded policy, libero preset) on loopback."""
     pytest.importorskip("libero")
-    port = _free_port()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "etts.cli", "serve", "default", "--arm", "base", "--port", str(port)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env={**os.environ, "ETTS_API_KEY": ""},
-    )
+    port = free_port()
+    proc = start_server(["default", "--arm", "base"], port, timeout_s=180, poll_s=0.5, stdout=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + 180
-        while True:
-            try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{port}/healthz", timeout=1):
-                    break
-            except (urllib.error.URLError, ConnectionError):
-                assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read() if proc.stderr else ""
-                time.sleep(0.5)
         yield port
     finally:
         proc.send_signal(signal.SIGTERM)

@@ -3,11 +3,8 @@
 from __future__ import annotations
 
 import math
-import os
 import signal
 import socket
-import subprocess
-import sys
 import threading
 import time
 import urllib.error
@@ -30,6 +27,7 @@ from etts.serve.build import build_server, default_mapping, select_arm
 from etts.serve.mapping import PRESETS, ObsMapping, to_frame
 from etts.serve.server import PolicyServer, ServerOptions, ServerThread
 from etts.types import Observation, Prompt, Reasoning
+from tests.serve.util import free_port, start_server
 
 # openpi's client calls websockets' connect() outside a context manager (deprecated in websockets 14+).
 pytestmark = pytest.mark.filterwarnings("ignore:connect\\(\\) must be used as a context manager:DeprecationWarning")
@@ -301,27 +299,10 @@ def test_client_limit_answers_503_until_a_slot_frees() -> None:
 # ------------------------------------------------------------------ the CLI process
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def test_etts_serve_process_answers_and_stops_on_sigterm() -> None:
-    port = _free_port()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "etts.cli", "serve", "tabletop", "--port", str(port), "--set", "strategy.epsilon=0.0"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "ETTS_API_KEY": ""},
-    )
+    port = free_port()
+    proc = start_server(["tabletop", "--set", "strategy.epsilon=0.0"], port, timeout_s=30)
     try:
-        deadline = time.monotonic() + 30
-        while True:
-            try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{port}/healthz", timeout=1):
-                    break
-            except (urllib.error.URLError, ConnectionError):
-                assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read() if proc.stderr else ""
-                time.sleep(0.1)
         client = WebsocketClientPolicy(f"ws://127.0.0.1:{port}")
         assert client.get_server_metadata()["strategy"]["epsilon"] == 0.0
         env = load_plan("tabletop").base.env.build()
