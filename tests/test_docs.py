@@ -151,13 +151,8 @@ def problems(doc: Path) -> list[str]:
     return found
 
 
-# README.md still names the presets and anchors of before the docs were split; it is rewritten
-# as a whole, and this mark goes with that rewrite.
-_README = pytest.mark.xfail(reason="README.md predates docs/experiments (rewritten separately)", strict=False)
-
-
 @pytest.mark.parametrize(
-    "doc", [pytest.param(d, marks=_README) if d.name == "README.md" and d.parent == ROOT else d for d in DOCS],
+    "doc", DOCS,
     ids=[str(d.relative_to(ROOT)) for d in DOCS],
 )
 def test_every_path_config_and_command_named_in_the_docs_exists(doc):
@@ -169,7 +164,7 @@ def test_the_checker_finds_what_a_rename_leaves_behind(tmp_path):
     doc.write_text(
         "See [x](missing.md), [y](page.md#nowhere) and [z](page.md#a-heading).\n\n# A heading\n\n"
         "`etts run default_tune` and `src/etts/nope.py`, `etts frobnicate`, `experiments/nope`,\n"
-        "`python -m etts.nope` and `src/etts/{config,cli}.py` and `etts run $DATA/x.yaml`.\n\n"
+        "`python -m etts.nope` and `src/etts/{config,registry}.py` and `etts run $DATA/x.yaml`.\n\n"
         "```bash\netts config --explain strategies/etts && etts run configs/libero.yaml \\\n  --runner ray\n```\n"
     )
     assert problems(doc) == [

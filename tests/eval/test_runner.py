@@ -16,6 +16,7 @@ import pytest
 
 from etts.cli import main
 from etts.config import ConfigError
+from etts.eval.reader import read_run
 from etts.eval.runner import EpisodeWorker, run_local
 from etts.eval.spec import load_plan
 from etts.eval.store import ResultsStore
@@ -23,6 +24,7 @@ from etts.eval.videos import read_mp4
 from etts.policies.tabletop import TabletopScriptedConfig, TabletopScriptedPolicy
 from etts.registry import POLICIES
 from etts.types import Observation, Prompt, Reasoning
+from tests.eval.util import episode_count
 
 BUILDS: list[str] = []
 #: Instructions whose episodes crash from step `at_step` on: outside the config, like a server
@@ -68,16 +70,16 @@ def test_error_episodes_are_recorded_with_traceback_and_the_run_goes_on(tmp_path
             run_local(plan, store, progress=False)
         finally:
             CRASH_ON.clear()
-        eps = store.episodes()
-        errors = [e for e in eps if e["status"] == "error"]
-        assert len(eps) == 8 and {e["task"] for e in errors} == {bad.name} and len(errors) == 2
-        assert all("RuntimeError: simulated model crash" in e["error"] and "Traceback" in e["error"] for e in errors)
-        assert all(e["error"] is None and e["steps"] > 3 for e in eps if e["status"] == "ok")
+        eps = read_run(store).episodes()
+        errors = [e for e in eps if e.status == "error"]
+        assert len(eps) == 8 and {e.task for e in errors} == {bad.name} and len(errors) == 2
+        assert all("RuntimeError: simulated model crash" in str(e.error) and "Traceback" in str(e.error) for e in errors)
+        assert all(e.error is None and e.steps > 3 for e in eps if e.status == "ok")
         # resume keeps failures; --retry-errors reruns exactly those
         assert run_local(plan, store, resume=True, progress=False) == []
         rerun = run_local(plan, store, resume=True, retry_errors=True, progress=False)
         assert sorted((r.key.task, r.key.episode) for r in rerun) == [(bad.name, 0), (bad.name, 1)]
-        assert all(e["status"] == "ok" for e in store.episodes()) and len(store.episodes()) == 8
+        assert all(e.status == "ok" for e in read_run(store).episodes()) and len(read_run(store).episodes()) == 8
 
 
 def test_models_are_built_once_per_worker_and_shared_by_arms(tmp_path):
@@ -88,25 +90,14 @@ def test_models_are_built_once_per_worker_and_shared_by_arms(tmp_path):
     plan = load_plan(cfg, episodes=3)
     with ResultsStore(tmp_path / "r.sqlite") as store:
         run_local(plan, store, progress=False)
-        assert len(store.episodes()) == 6
+        assert len(read_run(store).episodes()) == 6
     assert len(BUILDS) == 1
-
-
-def _count(db) -> int:
-    try:
-        con = sqlite3.connect(db, timeout=5)
-        try:
-            return int(con.execute("SELECT COUNT(*) FROM episodes").fetchone()[0])
-        finally:
-            con.close()
-    except sqlite3.OperationalError:
-        return 0
 
 
 def _kill_when(proc: subprocess.Popen, db, at_least: int, timeout: float = 90.0) -> int:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline and proc.poll() is None:
-        n = _count(db)
+        n = episode_count(db)
         if n >= at_least:
             os.kill(proc.pid, signal.SIGKILL)
             proc.wait(10)
@@ -124,7 +115,7 @@ def test_resume_after_kill_9_runs_every_episode_exactly_once(tmp_path):
         proc = subprocess.Popen([sys.executable, "-m", "etts.cli", *args, *extra],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         _kill_when(proc, db, at_least)
-    assert 0 < _count(db) < 24
+    assert 0 < episode_count(db) < 24
     assert main([*args, "--resume"]) == 0
     ref = tmp_path / "ref"
     assert main(["run", "tabletop", "--out", str(ref), "--episodes", "6", "--no-progress", "--no-report"]) == 0
@@ -144,12 +135,12 @@ def test_videos_of_the_first_k_episodes(tmp_path):
     plan = load_plan("tabletop", ["tasks=[tabletop/0, tabletop/2]", "videos=1"], episodes=2, out=str(tmp_path))
     with ResultsStore(tmp_path / "results.sqlite") as store:
         run_local(plan, store, progress=False)
-        eps = store.episodes()
-    with_video = [e for e in eps if e["video"]]
-    assert sorted((e["task"], e["episode"]) for e in with_video) == [("tabletop/0", 0), ("tabletop/2", 0)]
+        eps = read_run(store).episodes()
+    with_video = [e for e in eps if e.video]
+    assert sorted((e.task, e.episode) for e in with_video) == [("tabletop/0", 0), ("tabletop/2", 0)]
     for e in with_video:
-        frames = read_mp4(tmp_path / e["video"])
-        assert len(frames) == e["steps"] + 1 and frames[0].shape == (64, 64, 3)
+        frames = read_mp4(tmp_path / str(e.video))
+        assert len(frames) == e.steps + 1 and frames[0].shape == (64, 64, 3)
         assert np.ptp(np.asarray(frames[0], dtype=int)) > 50  # a real picture, not a blank frame
     assert not list(tmp_path.rglob("*.part"))
     con = sqlite3.connect(tmp_path / "results.sqlite")
@@ -172,8 +163,8 @@ def test_store_from_the_first_schema_is_migrated(tmp_path):
     with ResultsStore(db) as store:
         done = run_local(plan, store, resume=True, progress=False)
         assert [(r.key.episode) for r in done] == [1]
-        assert {e["episode"]: e["video"] for e in store.episodes()} == {0: None, 1: None}
-        assert store.arms()[0]["meta"]["family"] == "etts"
+        assert {e.episode: e.video for e in read_run(store).episodes()} == {0: None, 1: None}
+        assert read_run(store).arms()[0].family == "etts"
 
 
 @pytest.mark.parametrize("flag", ["--resume", "--retry-errors"])

@@ -10,7 +10,7 @@ import pytest
 
 from etts.engine.strategies import BaseConfig, EttsConfig
 from etts.engine.tts_policy import TTSPolicy
-from etts.serve.conventions import EpisodeBoundary
+from etts.policies.conventions import EpisodeBoundary
 from etts.serve.mapping import PRESETS, ObsMapping
 from etts.serve.session import Session
 from etts.verifiers.scripted import FixedActionVerifier, FixedReasoningVerifier
@@ -192,7 +192,7 @@ def test_head_fill_with_the_embedded_policy_and_its_chunk_head(tmp_path) -> None
     from etts.models.chunk_head import for_policy, save_chunk_head, weights_digest
     from etts.models.vocab import Vocab
     from etts.policies.embedded import EmbeddedECoTConfig
-    from etts.serve.cli import load_head
+    from etts.serve.build import load_head
     from tests.models import synthetic
 
     model = random_model(Vocab.from_labels(synthetic.steps().labels), seed=1, **synthetic.SMALL)
@@ -219,7 +219,7 @@ def test_head_fill_with_the_embedded_policy_and_its_chunk_head(tmp_path) -> None
 
 def test_head_fill_without_a_chunk_head_is_a_config_error() -> None:
     from etts.config import ConfigError
-    from etts.serve.cli import load_head
+    from etts.serve.build import load_head
 
     with pytest.raises(ConfigError, match="has no chunk head; use --chunk-fill rollout or hold"):
         load_head(PerStepPolicy(), 5)

@@ -200,13 +200,13 @@ def summary(results: list[dict[str, Any]]) -> dict[str, Any]:
 def compare(store: str, runs: dict[str, str], suite: str = "libero_object") -> str:
     """A markdown table: per arm, success of `etts run` (the store) and of the openpi loop (its
     JSON lines) on the same (task, init state) pairs."""
-    from etts.eval.store import ResultsStore
+    from etts.eval.reader import read_run
 
     lines = ["| arm | episodes | `etts run` | openpi loop | difference (points) | both / only run / only loop |",
              "|---|---|---|---|---|---|"]
-    with ResultsStore(store) as st:
+    with read_run(store) as run:
         for arm, path in runs.items():
-            ran = {(e["task"], int(e["episode"])): bool(e["success"]) for e in st.episodes([arm])}
+            ran = {(e.task, e.episode): e.success for e in run.episodes(arm)}
             with open(path) as f:
                 loop = {(f"{suite}/{r['task']}", int(r["episode"])): bool(r["success"]) for r in map(json.loads, f)}
             keys = sorted(ran.keys() & loop.keys())

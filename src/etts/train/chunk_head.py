@@ -22,9 +22,9 @@ from typing import Any
 import numpy as np
 import torch
 
+from etts.data.steps import Steps, load_steps, split_episodes
 from etts.models.checkpoint import load_model
 from etts.models.chunk_head import ChunkHead, for_policy, save_chunk_head, weights_digest
-from etts.models.data import Steps, load_steps, split_episodes
 from etts.models.reasoning_vla import ReasoningVLA
 from etts.models.vocab import REASONING_FIELDS, encode_labels
 from etts.train.policy import random_shift, soft_ce

@@ -17,11 +17,14 @@ from pathlib import Path
 
 from etts.config import to_dict
 from etts.eval.binding import StoreMismatch, check_resume
-from etts.eval.cli import EXIT_EPISODE_ERRORS, EXIT_OK, EXIT_REFUSED
 from etts.eval.damage import StoreError, damage_message, is_damage
 from etts.eval.lock import StoreLock, StoreLocked
 from etts.eval.spec import RunPlan
 from etts.eval.store import ResultsStore
+
+#: `etts run` exit codes (docs/evaluation.md): 0 every episode ran; 2 nothing ran (bad config or
+#: flags, a store that is damaged, locked or holds another config); 3 the run ended with errored episodes.
+EXIT_OK, EXIT_REFUSED, EXIT_EPISODE_ERRORS = 0, 2, 3
 
 
 def damaged(e: BaseException, db: Path) -> str | None:
@@ -97,6 +100,7 @@ def _empty(db: Path) -> bool:
 
 def _run(plan: RunPlan, args: argparse.Namespace, db: Path) -> int:
     from etts.eval.metrics import dump_summaries, format_table, summarize_store
+    from etts.eval.reader import read_run
 
     out = db.parent
     with ResultsStore(db) as store:
@@ -111,9 +115,10 @@ def _run(plan: RunPlan, args: argparse.Namespace, db: Path) -> int:
 
             run_local(plan, store, **kw)
         # with --arms, every arm in the store: a store filled a few arms at a time gets its whole table
-        summaries = summarize_store(store, None if args.arms else list(plan.arms), baseline=plan.baseline)
-        episodes = store.episodes(plan.arms)
-    errors = Counter(e["arm"] for e in episodes if e["status"] != "ok")
+        run = read_run(store)
+        summaries = summarize_store(run, None if args.arms else list(plan.arms), baseline=plan.baseline)
+        episodes = [e for e in run.episodes() if e.arm in plan.arms]
+    errors = Counter(e.arm for e in episodes if not e.ok)
     table = format_table(summaries)
     (out / "summary.md").write_text(table + "\n")
     (out / "summary.json").write_text(dump_summaries(summaries) + "\n")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from etts.config import ConfigError
-from etts.serve.cli import adjust_mapping, chunk_metadata
+from etts.serve.build import adjust_mapping, chunk_metadata
 from etts.serve.mapping import PRESETS
 
 
@@ -36,7 +36,7 @@ def test_auto_fill_resolves_to_the_policys_chunk_head_else_rollout_else_hold(tmp
     from etts.models.chunk_head import for_policy, save_chunk_head, weights_digest
     from etts.models.vocab import Vocab
     from etts.policies.embedded import EmbeddedECoTConfig
-    from etts.serve.cli import resolve_fill
+    from etts.serve.build import resolve_fill
     from tests.models import synthetic
 
     model = random_model(Vocab.from_labels(synthetic.steps().labels), seed=1, **synthetic.SMALL)
