@@ -1,6 +1,5 @@
 """`etts train chunk-head`: targets, a training run on a tiny frozen policy, and the export."""
 
-import argparse
 
 import numpy as np
 import pytest
@@ -30,7 +29,7 @@ def _args(tmp_path, policy, **kw):
                 batch=32, lr=3e-3, weight_decay=0.0, views=1, shift=1, held_out=0.25, eval_every=30, threads=1,
                 seed=0, export="")
     base.update(kw)
-    return argparse.Namespace(**base)
+    return train_chunk.ChunkHeadConfig(**base)
 
 
 def test_training_leaves_the_policy_frozen_and_predicts_the_chunk_better_than_holding(tmp_path, monkeypatch):

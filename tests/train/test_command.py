@@ -11,6 +11,7 @@ from etts.config import ConfigError
 from etts.train.action_pairs import ActionPairsConfig
 from etts.train.action_verifier import ActionVerifierCommand, main
 from etts.train.calibration import CalibrationConfig
+from etts.train.chunk_head import ChunkHeadConfig
 from etts.train.command import build_parser, load_config, parse_command, resolve_command, save_config
 from etts.train.feedback import FBTrainConfig
 from etts.train.policy import PolicyTrainConfig
@@ -68,7 +69,7 @@ def test_a_yaml_file_then_flags_then_set(tmp_path):
 
 
 @pytest.mark.parametrize("cls", [ActionVerifierCommand, PolicyTrainConfig, RVTrainConfig, FBTrainConfig,
-                                 CalibrationConfig, ActionPairsConfig])
+                                 CalibrationConfig, ActionPairsConfig, ChunkHeadConfig])
 def test_every_trainer_config_round_trips_through_its_saved_yaml(cls, tmp_path):
     ns = vars(build_parser("p", "", cls).parse_args(["--seed", "3", "--out", str(tmp_path / "o")]))
     cfg = resolve_command(cls, ns)
@@ -100,7 +101,7 @@ def _av_from(argv: list[str]) -> ActionVerifierCommand:
 TRAINERS = {
     "train policy": PolicyTrainConfig, "train reasoning-verifier": RVTrainConfig, "train feedback": FBTrainConfig,
     "train action-verifier": ActionVerifierCommand, "train calibrate-action-verifier": CalibrationConfig,
-    "data action-pairs": ActionPairsConfig,
+    "data action-pairs": ActionPairsConfig, "train chunk-head": ChunkHeadConfig,
 }
 
 

@@ -12,21 +12,23 @@ float16 into DIR, which must hold the same policy weights (e.g. src/etts/weights
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from etts.config import knob
 from etts.data.steps import Steps, load_steps, split_episodes
 from etts.models.checkpoint import load_model
 from etts.models.chunk_head import ChunkHead, for_policy, save_chunk_head, weights_digest
 from etts.models.reasoning_vla import ReasoningVLA
 from etts.models.vocab import REASONING_FIELDS, encode_labels
+from etts.train.command import parse_command, save_config
 from etts.train.policy import random_shift, soft_ce
 from etts.weights import resolve
 
@@ -72,7 +74,7 @@ def evaluate(model: ReasoningVLA, head: ChunkHead, z: torch.Tensor, first: torch
             "mse": round(float(mse.mean()), 5), "mse_hold": round(float(hold.mean()), 5)}
 
 
-def train(args: argparse.Namespace) -> dict[str, Any]:
+def train(args: ChunkHeadConfig) -> dict[str, Any]:
     """Trains the head and returns the summary written to `<out>/summary.json`."""
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(args.seed)
@@ -132,28 +134,34 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     return summary
 
 
+@dataclass
+class ChunkHeadConfig:
+    """`etts train chunk-head` (flags, `--config FILE.yaml` or `--set`; saved as
+    `train_config.yaml` in `--out`)."""
+
+    policy: str = knob("etts:weights/policy", doc="policy folder (frozen); etts:<path> allowed")
+    demos: list[str] = field(default_factory=list, metadata={"doc": "HDF5 demo files or directories (etts data demos)"})
+    out: str = knob("", doc="run folder: model/ (the policy with its head), summary.json")
+    horizon: int = knob(5, ge=2, doc="chunk length H including the policy's first action")
+    hidden: int = knob(96, ge=1, doc="hidden width of the head")
+    epochs: int = knob(40, ge=1, doc="training epochs")
+    batch: int = knob(256, ge=1, doc="batch size")
+    lr: float = knob(2e-3, gt=0, doc="peak learning rate (cosine decay to 5 %)")
+    weight_decay: float = knob(1e-4, ge=0, doc="AdamW weight decay")
+    views: int = knob(1, ge=0, doc="randomly shifted copies of the images besides the clean one")
+    shift: int = knob(3, ge=0, doc="image shift of those copies (px)")
+    held_out: float = knob(0.1, ge=0, lt=1, doc="fraction of episodes per task held out")
+    eval_every: int = knob(5, ge=1, doc="held-out evaluation every N epochs")
+    threads: int = knob(1, ge=1, doc="torch threads")
+    seed: int = 0
+    export: str = knob("", doc="also write the head in float16 into this policy folder (it must hold the same "
+                                "weights; e.g. src/etts/weights/policy)")
+
+
 def main(argv: list[str]) -> int:
     """`etts train chunk-head --policy DIR --demos DIR --out DIR`: the embedded policy's chunk head."""
-    p = argparse.ArgumentParser(prog="etts train chunk-head", description=main.__doc__)
-    p.add_argument("--policy", default="etts:weights/policy", help="policy folder (frozen); etts:<path> allowed")
-    p.add_argument("--demos", required=True, nargs="+", help="HDF5 demo files or directories (etts data demos)")
-    p.add_argument("--out", required=True, help="run folder: model/ (the policy with its head), summary.json")
-    p.add_argument("--horizon", type=int, default=5, help="chunk length H including the policy's first action")
-    p.add_argument("--hidden", type=int, default=96)
-    p.add_argument("--epochs", type=int, default=40)
-    p.add_argument("--batch", type=int, default=256)
-    p.add_argument("--lr", type=float, default=2e-3)
-    p.add_argument("--weight-decay", type=float, default=1e-4)
-    p.add_argument("--views", type=int, default=1, help="randomly shifted copies of the images besides the clean one")
-    p.add_argument("--shift", type=int, default=3, help="image shift of those copies (px)")
-    p.add_argument("--held-out", type=float, default=0.1, help="fraction of episodes per task held out")
-    p.add_argument("--eval-every", type=int, default=5)
-    p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--export", default="", help="also write the head in float16 into this policy folder "
-                   "(it must hold the same weights; e.g. src/etts/weights/policy)")
-    args = p.parse_args(argv)
-    if args.horizon < 2:
-        p.error(f"--horizon must be >= 2, got {args.horizon}")
-    print(json.dumps(train(args)))
+    args = parse_command("etts train chunk-head", main.__doc__ or "", ChunkHeadConfig, argv, required=("demos", "out"))
+    summary = train(args)
+    save_config(args, args.out)
+    print(json.dumps(summary))
     return 0
