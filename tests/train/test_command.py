@@ -127,3 +127,13 @@ def test_every_documented_training_command_parses_as_written():
         ns = vars(build_parser(name, "", TRAINERS[name]).parse_args(argv))
         ns.pop("_config", None)  # a placeholder file (`RUN/train_config.yaml`); files are tested above
         resolve_command(TRAINERS[name], ns)  # flags exist and values have their types (required ones not checked)
+
+
+def test_every_training_command_prints_its_help():
+    """A knob doc with a literal % must not break argparse's %-formatted help."""
+    from etts.cli import main
+
+    for name in TRAINERS:
+        with pytest.raises(SystemExit) as e:
+            main([*name.split(), "--help"])
+        assert e.value.code in (0, None), name

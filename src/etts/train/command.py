@@ -47,7 +47,8 @@ def build_parser(prog: str, description: str, cls: type, required: tuple[str, ..
     hints = get_type_hints(cls)
     for f in dataclasses.fields(cls):
         tp = _base(hints[f.name])
-        kw: dict[str, Any] = {"dest": f.name, "help": f.metadata.get("doc") or None}
+        doc = f.metadata.get("doc")
+        kw: dict[str, Any] = {"dest": f.name, "help": doc.replace("%", "%%") if doc else None}  # argparse %-formats help
         if f.name in required:
             kw["help"] = (kw["help"] or "") + " (required)"
         if get_origin(tp) in (list, tuple) or tp in (list, tuple):
