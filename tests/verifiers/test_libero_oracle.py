@@ -99,6 +99,17 @@ def test_oracles_prefer_what_the_expert_would_do(episode):
     noisy = ACTION_VERIFIERS.get("libero_oracle")(noise=0.5).build()
     np.testing.assert_array_equal(noisy.score(obs, "", None, acts), noisy.score(obs, "", None, acts))  # seeded by content
 
+    # the plan: a right first subtask under another task's plan is wrong (unless plan: false)
+    def planned(plan: str) -> Reasoning:
+        fields = {"plan": plan, "subtask": want["subtask"], "move": want["move"]}
+        return Reasoning(text=f"PLAN: {plan}", format="ecot", fields=fields)
+
+    other = want["plan"].replace("basket", "plate")
+    assert other != want["plan"] and want["plan"].startswith(want["subtask"])
+    np.testing.assert_allclose(v.score(obs, obs.instruction, [planned(want["plan"]), planned(other)], ()), [0.95, 0.05])
+    lax = REASONING_VERIFIERS.get("libero_oracle")(plan=False).build()
+    np.testing.assert_allclose(lax.score(obs, obs.instruction, [planned(other)], ()), [0.95])
+
     adv = ADVISORS.get("libero_oracle")().build()
     assert isinstance(adv, FeedbackAdvisor)
     text = adv.feedback(obs, obs.instruction, JointPair(traces[2], acts[0], 1, 0), 0.05, None, ())

@@ -9,11 +9,14 @@ At every call the expert takes over at the current state (`etts.envs.libero.labe
 fresh, resuming expert, so the answer depends on the state alone) and says which subtask, move and
 action it would take now:
 
-- `libero_oracle` reasoning verifier: P(yes) = 0.05 + 0.9 · [subtask right] · (0.3 + 0.7 · move
-  agreement), where move agreement is 1 for the same move, the overlap of the direction words for
-  two translations (`move forward left` against `move left`: 0.5) and 0 otherwise. A trace with the
-  wrong subtask scores 0.05, one with the right subtask and the wrong move 0.32 (below the default
-  η = 0.4), the right subtask and move 0.95.
+- `libero_oracle` reasoning verifier: P(yes) = 0.05 + 0.9 · [plan and subtask right] · (0.3 + 0.7 ·
+  move agreement), where move agreement is 1 for the same move, the overlap of the direction words
+  for two translations (`move forward left` against `move left`: 0.5) and 0 otherwise. A trace with
+  the wrong plan or subtask scores 0.05, one with the right subtask and the wrong move 0.32 (below
+  the default η = 0.4), the right subtask and move 0.95. The plan is checked when the trace states
+  one (`plan: false` checks the subtask and move only): tasks that share a first subtask (LIBERO-Goal's
+  "put the wine bottle on the rack" and "... on top of the cabinet" both start by moving to the
+  bottle) differ in the plan alone.
 - `libero_oracle` action verifier: raw S_a = −(‖Δ translation‖ + 0.5 ‖Δ rotation‖ + [gripper
   open/close differs]) against the expert's action, in action units.
 - `libero_oracle` advisor: the critique the embedded advisor is trained to write
@@ -64,22 +67,28 @@ def move_agreement(got: str, want: str) -> float:
 @REASONING_VERIFIERS.register("libero_oracle")
 @dataclass
 class LiberoReasoningOracleConfig(ReasoningVerifierConfig):
-    """P(yes) from the trace's subtask and move against the LIBERO expert's at this state (privileged).
+    """P(yes) from the trace's plan, subtask and move against the LIBERO expert's at this state (privileged).
 
     Attributes:
         noise: std of Gaussian noise added to P(yes) (a less reliable oracle).
+        plan: a trace that states a plan other than the expert's is wrong (as a wrong subtask is).
     """
 
     noise: float = knob(0.0, ge=0.0)
     seed: int = knob(0, ge=0)
+    plan: bool = knob(True, doc="also check the trace's plan (when it states one) against the expert's")
 
     def build(self, **context: Any) -> LiberoReasoningOracle:
-        return LiberoReasoningOracle(self.noise, self.seed)
+        return LiberoReasoningOracle(self.noise, self.seed, self.plan)
+
+
+def _norm(text: Any) -> str:
+    return " ".join(str(text).lower().split())
 
 
 class LiberoReasoningOracle:
-    def __init__(self, noise: float, seed: int) -> None:
-        self.noise, self.seed = noise, seed
+    def __init__(self, noise: float, seed: int, plan: bool = True) -> None:
+        self.noise, self.seed, self.plan = noise, seed, plan
 
     def score(
         self, obs: Observation, instruction: str, reasonings: Sequence[Reasoning], history: Sequence[HistoryEntry]
@@ -88,6 +97,8 @@ class LiberoReasoningOracle:
         out = []
         for r in reasonings:
             right = str(r.fields.get("subtask", "")) == want["subtask"]
+            if self.plan and r.fields.get("plan"):
+                right = right and _norm(r.fields["plan"]) == _norm(want["plan"])
             p = 0.05 + 0.9 * right * (0.3 + 0.7 * move_agreement(str(r.fields.get("move", "")), want["move"]))
             if self.noise > 0:
                 p += _rng(self.seed, obs.step, r.text.encode()).normal(0.0, self.noise)

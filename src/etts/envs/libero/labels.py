@@ -136,7 +136,7 @@ def _subjects(subtask: str, obs: Observation) -> tuple[str, str]:
 
 
 def expert_now(obs: Observation) -> dict[str, Any]:
-    """What the scripted expert would do from this state: subtask, phase, move and its 7-D action.
+    """What the scripted expert would do from this state: plan, subtask, phase, move and its 7-D action.
 
     A fresh expert takes over at `obs` (`PickPlace.resume`) (stateless, so any worker and any resume
     gives the same answer); phases the state has already completed (a descent that has arrived, a lift
@@ -169,4 +169,5 @@ def expert_now(obs: Observation) -> dict[str, Any]:
         move = GRIPPER_PHASES[cmd.phase]
     else:
         move = move_primitive(action, CLOSE if closed else OPEN)
-    return {"subtask": skill.subtask(), "phase": cmd.phase, "move": move, "action": action}
+    plan = ", ".join(skill.subtasks())  # the label's `plan` field (`label_step`)
+    return {"plan": plan, "subtask": skill.subtask(), "phase": cmd.phase, "move": move, "action": action}
