@@ -47,7 +47,7 @@ def test_training_leaves_the_policy_frozen_and_predicts_the_chunk_better_than_ho
     assert load_chunk_head(out).config.horizon == 4
 
 
-def test_export_writes_a_float16_head_only_into_a_folder_with_the_same_weights(tmp_path, monkeypatch):
+def test_export_writes_the_trained_head_only_into_a_folder_with_the_same_weights(tmp_path, monkeypatch):
     s = synthetic.steps(n=32, episodes=2)
     vocab = Vocab.from_labels(s.labels)
     policy = save_model(random_model(vocab, seed=1, **synthetic.SMALL), tmp_path / "policy")
@@ -57,6 +57,8 @@ def test_export_writes_a_float16_head_only_into_a_folder_with_the_same_weights(t
         train_chunk.train(_args(tmp_path, policy, epochs=1, export=str(other)))
     train_chunk.train(_args(tmp_path, policy, epochs=1, export=str(policy)))
     assert has_chunk_head(policy) and load_chunk_head(policy).config.horizon == 4
+    exported, trained = load_chunk_head(policy).state_dict(), load_chunk_head(tmp_path / "run" / "model").state_dict()
+    assert all(torch.equal(exported[k], trained[k]) for k in trained)  # bit for bit: what serve was measured with
 
 
 def test_cli_rejects_a_horizon_below_two():

@@ -6,8 +6,9 @@ input (`ReasoningVLA.action_inputs`) at step t with the step's label reasoning, 
 was trained. The policy is frozen, so its input vectors are computed once (the clean images plus
 `--views` randomly shifted copies) and the head trains on them. Loss: the 256-bin cross-entropy
 with Gaussian soft targets of `etts train policy`'s action head. The head is written next to the
-policy's weights in `--out/model` (a copy of the policy folder), and with `--export DIR` also in
-float16 into DIR, which must hold the same policy weights (e.g. src/etts/weights/policy).
+policy's weights in `--out/model` (a copy of the policy folder), and with `--export DIR` the same
+head (float32, 0.8 MB: what `etts serve` was measured with) into DIR, which must hold the same
+policy weights (e.g. src/etts/weights/policy).
 """
 
 from __future__ import annotations
@@ -130,7 +131,7 @@ def train(args: ChunkHeadConfig) -> dict[str, Any]:
         export = Path(args.export)
         if weights_digest(export) != head.config.policy_digest:
             raise ValueError(f"--export {export}: its model.safetensors differs from --policy {args.policy}'s")
-        save_chunk_head(head, export, half=True)
+        save_chunk_head(head, export)
     return summary
 
 
@@ -154,7 +155,7 @@ class ChunkHeadConfig:
     eval_every: int = knob(5, ge=1, doc="held-out evaluation every N epochs")
     threads: int = knob(1, ge=1, doc="torch threads")
     seed: int = 0
-    export: str = knob("", doc="also write the head in float16 into this policy folder (it must hold the same "
+    export: str = knob("", doc="also write the head into this policy folder (it must hold the same "
                                 "weights; e.g. src/etts/weights/policy)")
 
 
