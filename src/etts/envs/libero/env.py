@@ -244,6 +244,7 @@ class LiberoEnv:
         eef_mat = np.array(env.sim.data.site_xmat[robot.eef_site_id]).reshape(3, 3)  # what OSC rotates
         privileged.update(eef_pos=eef_pos, eef_quat=eef_quat, eef_mat=eef_mat, gripper_qpos=gripper)
         privileged["gripper_qvel"] = np.array(env.sim.data.qvel[robot._ref_gripper_joint_vel_indexes])
+        privileged["eef_vel"] = np.array(robot._hand_vel)  # m/s (robot base frame): a stalled descent reads ~0
         privileged["joint_pos"] = np.array(env.sim.data.qpos[robot._ref_joint_pos_indexes])
         privileged["sim_state"] = env.sim.get_state().flatten()
         if self.config.segmentation and renderer is not None:

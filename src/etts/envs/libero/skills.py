@@ -15,6 +15,9 @@ from etts.envs.libero.scene import display_name
 
 OPEN, CLOSE = -1.0, 1.0
 HELD_WIDTH = (0.01, 0.074)  # finger gap (m) of a closed grasp on an object: empty closes to ~0, open is ~0.078
+# a grasp on a thin part (the bowl's rim) settles at a gap of 4-5 mm; an empty grip settles below 2 mm
+HELD_MIN_GAP = 0.0035
+STALL_SPEED = 0.01  # m/s of end-effector speed below which a descent counts as stalled
 
 
 @dataclass
@@ -190,11 +193,12 @@ class PickPlace(Skill):
         return best[1], best[2]
 
     def holding(self, priv: dict[str, Any]) -> bool:
-        """True when the object sits between partly closed fingers (a grasp someone else made)."""
+        """True when the object sits between partly closed fingers (a grasp someone else made; a
+        thin part such as a bowl's rim leaves only a few millimetres between them)."""
         lo, hi = _extent(priv["objects"][self.obj])
         eef = np.asarray(priv["eef_pos"], dtype=np.float64)
         inside = bool(np.all(eef[:2] > lo[:2] - 0.01) and np.all(eef[:2] < hi[:2] + 0.01) and lo[2] - 0.01 < eef[2] < hi[2] + 0.02)
-        return HELD_WIDTH[0] < _finger_gap(priv) < HELD_WIDTH[1] and inside
+        return HELD_MIN_GAP < _finger_gap(priv) < HELD_WIDTH[1] and inside
 
     def resume(self, priv: dict[str, Any]) -> None:
         """Takes over mid-task from the state it finds, instead of always starting at `approach`:
@@ -207,11 +211,19 @@ class PickPlace(Skill):
         eef, o = np.asarray(priv["eef_pos"], dtype=np.float64), priv["objects"][self.obj]
         gap, speed = _finger_gap(priv), _gap_speed(priv)
         if not self.holding(priv):
-            aligned = float(np.linalg.norm((self.grasp - eef)[:2])) < 0.015
-            lowered = self.grasp[2] - 0.005 < eef[2] < self.grasp[2] + 0.10 - 0.02
-            if aligned and lowered and speed < -FINGER_SPEED and gap >= HELD_WIDTH[0]:
+            # looser than `approach`'s 12 mm, so that a takeover at every step does not flip between
+            # approach and descend on that edge
+            aligned = float(np.linalg.norm((self.grasp - eef)[:2])) < 0.02
+            height = float(eef[2] - self.grasp[2])
+            still = float(np.linalg.norm(priv.get("eef_vel", np.ones(3)))) < STALL_SPEED
+            is_open = gap >= HELD_WIDTH[1]
+            if aligned and -0.03 < height < 0.08 and speed < -FINGER_SPEED and gap >= HELD_MIN_GAP:
                 self._grasp_here(eef)  # closing around it already
-            elif gap >= HELD_WIDTH[1] and aligned and lowered:
+            elif is_open and aligned and (-0.03 < height < 0.008 or (height < 0.045 and still)):
+                # at the grasp point (or a little past it), or stopped on the way down (the descent
+                # `step` ends when it stalls): close here
+                self._grasp_here(eef)
+            elif is_open and aligned and 0.008 <= height < 0.08:
                 self._to("descend")
             return
         self.offset = eef - o["pos"]
