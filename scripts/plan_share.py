@@ -1,0 +1,76 @@
+"""Were an arm's lost episodes choices among its samples? Per episode of a LIBERO run: the share of
+sampled traces (at decision steps) whose plan is the task's, and the share of decisions that
+executed such a trace; then the lost episodes split by those shares.
+
+    python scripts/plan_share.py runs/goal_plus_gate_126 --arm oracle_all_d1
+
+The task's plan is the scripted expert's (`etts.envs.libero.labels.expert_now` at the episode's
+first state: privileged, read here for the diagnosis only). Needs the LIBERO simulator.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+from collections import Counter
+from pathlib import Path
+
+from etts.eval.reader import read_run
+
+_PLAN = re.compile(r"PLAN:\s*(.*?)\s*(?:VISIBLE OBJECTS:|SUBTASK REASONING:|SUBTASK:|$)", re.S)
+NEVER, ALWAYS = 0.15, 0.95  # sampled-right share below which the plan was not a choice; executed-right above which it was made
+
+
+def plan_of(text: str) -> str:
+    m = _PLAN.search(text)
+    return " ".join(m.group(1).lower().split()) if m else ""
+
+
+def expert_plans(run_config: dict, tasks: list[str], episodes: dict[str, int]) -> dict[str, str]:
+    """The expert's plan of each task, from the env the run was made with."""
+    from etts.envs.libero.labels import expert_now
+    from etts.registry import ENVS
+
+    env_cfg = dict(run_config["env"])
+    cfg = ENVS.get(env_cfg.pop("type"))(**{**env_cfg, "cameras": []})
+    env = cfg.build()
+    try:
+        return {t: " ".join(expert_now(env.reset(t, episodes[t], 0))["plan"].lower().split()) for t in tasks}
+    finally:
+        env.close()
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    ap.add_argument("run", help="run directory (etts run --out)")
+    ap.add_argument("--arm", required=True)
+    args = ap.parse_args(argv)
+    import yaml
+
+    with read_run(args.run) as run:
+        config = yaml.safe_load(Path(args.run, "config.yaml").read_text())
+        arm_cfg = config["arms"][args.arm] if "arms" in config and args.arm in config["arms"] else config
+        eps = [e for e in run.episodes(args.arm) if e.ok]
+        plans = expert_plans(arm_cfg, sorted({e.task for e in eps}), {e.task: e.episode for e in eps})
+        print("| task | episode | success | sampled traces with the task's plan | decisions that executed it | instruction |")
+        print("|---|---|---|---|---|---|")
+        kinds: Counter[str] = Counter()
+        for e in eps:
+            want = plans[e.task]
+            steps = [s for s in run.episode_steps(e.key) if s.is_decision]
+            sampled = [plan_of(r.text) == want for s in steps for r in s.reasonings]
+            executed = [plan_of(s.reasonings[s.candidates[s.executed].reasoning_id or 0].text) == want
+                        for s in steps if s.candidates and s.reasonings]
+            share_s = sum(sampled) / max(1, len(sampled))
+            share_e = sum(executed) / max(1, len(executed))
+            print(f"| {e.task} | {e.episode} | {int(e.success)} | {sum(sampled)}/{len(sampled)} | "
+                  f"{sum(executed)}/{len(executed)} | {e.instruction[:60]} |")
+            if not e.success:
+                kinds["plan never sampled" if share_s < NEVER else "plan executed, lost" if share_e >= ALWAYS else "mixed"] += 1
+        print(f"\nlost episodes: {sum(kinds.values())} of {len(eps)}; plan never sampled (< {NEVER:.0%} of samples): "
+              f"{kinds['plan never sampled']}; plan executed (>= {ALWAYS:.0%} of decisions) and lost: "
+              f"{kinds['plan executed, lost']}; mixed: {kinds['mixed']}")
+
+
+if __name__ == "__main__":
+    main()
