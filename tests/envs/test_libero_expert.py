@@ -121,7 +121,8 @@ def test_a_resumed_pick_starts_from_the_state_it_finds():
     assert held.phase == "lift"  # carried on, not dropped to grasp again
     assert held.carry_z >= 0.93 and held.carry_z >= 0.98 + 0.04
     high = _resumed([0.1, 0.2, 1.30], gap=0.04, obj_center=(0.1, 0.2, 1.29))
-    assert high.phase == "lift" and high.carry_z == pytest.approx(1.30)  # never down from where it is
+    # never down from where it is; already at the carry height: transport on (no lift/transport flip)
+    assert high.phase == "transport" and high.carry_z == pytest.approx(1.30)
     assert _resumed([0.1, 0.0, 0.93], gap=0.0).phase == "approach"  # closed on nothing: start over
     assert _resumed([0.1, 0.0, grasp_z + 0.03], gap=0.078).phase == "descend"  # open, over the grasp point
     assert _resumed([0.13, 0.0, grasp_z + 0.03], gap=0.078).phase == "approach"  # 3 cm off: align first
@@ -132,7 +133,9 @@ def test_a_resumed_pick_starts_from_the_state_it_finds():
     assert _resumed([0.1, 0.0, 0.93], gap=0.05, closing=0.001).phase == "lift"  # settled on it: carry on
     # held and lowered over the basket's centre (release height: bottom 0.90 + eef above the box bottom + 1 cm)
     assert _resumed([0.0, 0.3, 0.95], gap=0.04, obj_center=(0.0, 0.3, 0.945)).phase == "release"
-    assert _resumed([0.0, 0.3, 1.10], gap=0.04, obj_center=(0.0, 0.3, 1.095)).phase == "lift"  # still high
+    # over it and still high: lowered on (lifting first would undo it)
+    assert _resumed([0.0, 0.3, 1.10], gap=0.04, obj_center=(0.0, 0.3, 1.095)).phase == "lower"
+    assert _resumed([0.1, 0.3, 1.10], gap=0.04, obj_center=(0.1, 0.3, 1.095)).phase == "transport"  # 10 cm off: carried over
 
 
 @pytest.fixture(scope="module")

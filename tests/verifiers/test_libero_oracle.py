@@ -147,7 +147,8 @@ def test_a_takeover_at_every_step_completes_the_task():
     """The oracle judges with a fresh expert at each state, so that expert alone, asked at every
     step, must finish the task: a takeover that flips between phases (approach and descend on the
     alignment edge, a descent stalled on the object, a thin rim between nearly closed fingers) makes
-    every oracle score wrong. Five LIBERO-Object tasks and the bowl-on-stove LIBERO-Goal task."""
+    every oracle score wrong. Five LIBERO-Object tasks, and LIBERO-Goal's bowl on the stove and
+    cream cheese in the bowl (a carried bowl flipped lift and transport, and lower and lift)."""
     env = LiberoConfig(suite="libero_object", cameras=()).build()
     try:
         done = [_takeover_rollout(env, f"libero_object/{t}", 40) for t in (0, 1, 2, 7, 9)]
@@ -157,5 +158,6 @@ def test_a_takeover_at_every_step_completes_the_task():
     env = LiberoConfig(suite="libero_goal", cameras=()).build()
     try:
         assert _takeover_rollout(env, "libero_goal/1", 40, steps=300)
+        assert _takeover_rollout(env, "libero_goal/6", 40, steps=300)
     finally:
         env.close()

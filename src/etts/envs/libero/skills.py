@@ -242,7 +242,14 @@ class PickPlace(Skill):
         # high enough to clear the target, as after a grasp; not 12 cm above an object already
         # lifted, and never down from where the policy already carried it
         self.carry_z = max(float(eef[2]), place.top_z + 0.04 + (eef[2] - o["aabb"][0][2]))
-        self._to("lift")
+        if float(np.linalg.norm(place.xy - o["pos"][:2])) < 0.03:
+            # over the target already (looser than transport's 1 cm, so that a swinging object does
+            # not flip lower and transport): go on lowering (lifting first would undo it)
+            self._to("lower")
+        elif self.carry_z - eef[2] < 0.045:
+            self._to("transport")  # near the carry height: transport climbs the rest (no lift/transport flip)
+        else:
+            self._to("lift")
 
     def _grasp_here(self, eef: np.ndarray) -> None:
         self.grasp = np.asarray(eef, dtype=np.float64).copy()
