@@ -11,19 +11,19 @@ first state: privileged, read here for the diagnosis only). Needs the LIBERO sim
 from __future__ import annotations
 
 import argparse
-import re
 from collections import Counter
 from pathlib import Path
 
 from etts.eval.reader import read_run
+from etts.reasoning.ecot import ECOT
+from etts.verifiers.libero_oracle import same_plan
 
-_PLAN = re.compile(r"PLAN:\s*(.*?)\s*(?:VISIBLE OBJECTS:|SUBTASK REASONING:|SUBTASK:|$)", re.S)
 NEVER, ALWAYS = 0.15, 0.95  # sampled-right share below which the plan was not a choice; executed-right above which it was made
 
 
-def plan_of(text: str) -> str:
-    m = _PLAN.search(text)
-    return " ".join(m.group(1).lower().split()) if m else ""
+def plans_task(text: str, want: str) -> bool:
+    """The trace (E-CoT text) plans `want`, as the oracle reasoning verifier compares plans."""
+    return same_plan(ECOT.parse(text).fields.get("plan", ""), want)
 
 
 def expert_plans(run_config: dict, tasks: list[str], episodes: dict[str, int]) -> dict[str, str]:
@@ -35,7 +35,7 @@ def expert_plans(run_config: dict, tasks: list[str], episodes: dict[str, int]) -
     cfg = ENVS.get(env_cfg.pop("type"))(**{**env_cfg, "cameras": []})
     env = cfg.build()
     try:
-        return {t: " ".join(expert_now(env.reset(t, episodes[t], 0))["plan"].lower().split()) for t in tasks}
+        return {t: expert_now(env.reset(t, episodes[t], 0))["plan"] for t in tasks}
     finally:
         env.close()
 
@@ -58,8 +58,8 @@ def main(argv: list[str] | None = None) -> None:
         for e in eps:
             want = plans[e.task]
             steps = [s for s in run.episode_steps(e.key) if s.is_decision]
-            sampled = [plan_of(r.text) == want for s in steps for r in s.reasonings]
-            executed = [plan_of(s.reasonings[s.candidates[s.executed].reasoning_id or 0].text) == want
+            sampled = [plans_task(r.text, want) for s in steps for r in s.reasonings]
+            executed = [plans_task(s.reasonings[s.candidates[s.executed].reasoning_id or 0].text, want)
                         for s in steps if s.candidates and s.reasonings]
             share_s = sum(sampled) / max(1, len(sampled))
             share_e = sum(executed) / max(1, len(executed))

@@ -10,6 +10,7 @@ from etts.train.action_verifier import TrainConfig, main, pair_accuracy, train_r
 from etts.train.lora import LoRALinear, apply_lora, fold_adapters
 from etts.verifiers.base import ActionVerifierConfig
 from etts.verifiers.reward_net import RewardNet
+from tests.train.util import random_demo_file
 
 LOW, HIGH = -np.ones(3), np.ones(3)
 
@@ -75,10 +76,7 @@ def test_peft_lora_path_trains_and_checkpoints(tmp_path):
 
 
 def test_cli_trains_from_a_demo_file(tmp_path, capsys):
-    rng = np.random.default_rng(0)
-    demo = tmp_path / "demo.npz"
-    np.savez(demo, images=rng.integers(0, 256, (4, 56, 56, 3), dtype=np.uint8),
-             instructions=np.array(["pick up the bowl"] * 4), actions=rng.uniform(-1, 1, (4, 3)))
+    demo = random_demo_file(tmp_path)
     out = tmp_path / "av"
     assert main(["--data", str(demo), "--out", str(out), "--backbone", "tiny:32", "--epochs", "1",
                  "--finetune", "head", "--candidates", "4", "--low", "-1", "-1", "-1", "--high", "1", "1", "1"]) == 0
@@ -130,10 +128,7 @@ def test_cli_joins_data_files_and_fine_tunes_from_init(tmp_path, capsys):
 
 
 def test_init_with_other_action_bounds_is_refused_and_writes_nothing(tmp_path, capsys):
-    rng = np.random.default_rng(0)
-    demo = tmp_path / "demo.npz"
-    np.savez(demo, images=rng.integers(0, 256, (3, 56, 56, 3), dtype=np.uint8),
-             instructions=np.array(["pick up the bowl"] * 3), actions=rng.uniform(-1, 1, (3, 3)))
+    demo = random_demo_file(tmp_path, 3)
     first = tmp_path / "first"
     assert main(["--data", str(demo), "--out", str(first), "--backbone", "tiny:32", "--epochs", "1", "--finetune", "head",
                  "--candidates", "4", "--low", "-1", "-1", "-1", "--high", "1", "1", "1"]) == 0

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
 import pytest
 
 from etts.config import ConfigError
@@ -16,6 +15,7 @@ from etts.train.command import build_parser, load_config, parse_command, resolve
 from etts.train.feedback import FBTrainConfig
 from etts.train.policy import PolicyTrainConfig
 from etts.train.reasoning_verifier import RVTrainConfig
+from tests.train.util import random_demo_file
 
 AV = "etts train action-verifier"
 REQ = ("data", "out")
@@ -78,10 +78,7 @@ def test_every_trainer_config_round_trips_through_its_saved_yaml(cls, tmp_path):
 
 
 def test_the_trainer_saves_its_resolved_config_next_to_the_checkpoint(tmp_path, capsys):
-    rng = np.random.default_rng(0)
-    demo = tmp_path / "demo.npz"
-    np.savez(demo, images=rng.integers(0, 256, (4, 56, 56, 3), dtype=np.uint8),
-             instructions=np.array(["pick up the bowl"] * 4), actions=rng.uniform(-1, 1, (4, 3)))
+    demo = random_demo_file(tmp_path)
     out = tmp_path / "av"
     argv = ["--data", str(demo), "--out", str(out), "--backbone", "tiny:32", "--epochs", "1", "--finetune", "head",
             "--candidates", "4", "--low", "-1", "-1", "-1", "--high", "1", "1", "1", "--eval-train", "false",

@@ -82,8 +82,13 @@ class LiberoReasoningOracleConfig(ReasoningVerifierConfig):
         return LiberoReasoningOracle(self.noise, self.seed, self.plan)
 
 
-def _norm(text: Any) -> str:
-    return " ".join(str(text).lower().split())
+def same_plan(got: Any, want: str) -> bool:
+    """True when a trace's plan text is the expert's (case and spacing aside).
+
+    >>> same_plan("Move to the milk,  pick up the milk", "move to the milk, pick up the milk")
+    True
+    """
+    return " ".join(str(got).lower().split()) == " ".join(want.lower().split())
 
 
 class LiberoReasoningOracle:
@@ -98,7 +103,7 @@ class LiberoReasoningOracle:
         for r in reasonings:
             right = str(r.fields.get("subtask", "")) == want["subtask"]
             if self.plan and r.fields.get("plan"):
-                right = right and _norm(r.fields["plan"]) == _norm(want["plan"])
+                right = right and same_plan(r.fields["plan"], want["plan"])
             p = 0.05 + 0.9 * right * (0.3 + 0.7 * move_agreement(str(r.fields.get("move", "")), want["move"]))
             if self.noise > 0:
                 p += _rng(self.seed, obs.step, r.text.encode()).normal(0.0, self.noise)

@@ -235,14 +235,14 @@ class PickPlace(Skill):
             self._to("release")
             return
         place = self.place_fn(priv)
-        over = float(np.linalg.norm(place.xy - o["pos"][:2])) < 0.015
-        if over and o["aabb"][0][2] < place.bottom_z + 0.02:
+        off_target = float(np.linalg.norm(place.xy - o["pos"][:2]))
+        if off_target < 0.015 and o["aabb"][0][2] < place.bottom_z + 0.02:
             self._to("release")  # already lowered over the target (as `lower` leaves it): let go
             return
         # high enough to clear the target, as after a grasp; not 12 cm above an object already
         # lifted, and never down from where the policy already carried it
         self.carry_z = max(float(eef[2]), place.top_z + 0.04 + (eef[2] - o["aabb"][0][2]))
-        if float(np.linalg.norm(place.xy - o["pos"][:2])) < 0.03:
+        if off_target < 0.03:
             # over the target already (looser than transport's 1 cm, so that a swinging object does
             # not flip lower and transport): go on lowering (lifting first would undo it)
             self._to("lower")
