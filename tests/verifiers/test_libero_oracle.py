@@ -129,19 +129,6 @@ def test_oracle_refuses_plans_it_cannot_take_over():
         env.close()
 
 
-def _takeover_rollout(env, task: str, state: int, steps: int = 280) -> bool:
-    """Drives the robot with the oracle's answer at every step (a fresh takeover each time)."""
-    from etts.envs.libero.labels import expert_now
-
-    obs = env.reset(task, state, 0)
-    for _ in range(steps):
-        result = env.step(np.asarray(expert_now(obs)["action"]))
-        obs = result.observation
-        if result.done:
-            return bool(result.success)
-    return False
-
-
 @pytest.mark.sim
 def test_a_takeover_at_every_step_completes_the_task():
     """The oracle judges with a fresh expert at each state, so that expert alone, asked at every
@@ -149,15 +136,17 @@ def test_a_takeover_at_every_step_completes_the_task():
     alignment edge, a descent stalled on the object, a thin rim between nearly closed fingers) makes
     every oracle score wrong. Five LIBERO-Object tasks, and LIBERO-Goal's bowl on the stove and
     cream cheese in the bowl (a carried bowl flipped lift and transport, and lower and lift)."""
+    from etts.envs.libero.labels import takeover_succeeds
+
     env = LiberoConfig(suite="libero_object", cameras=()).build()
     try:
-        done = [_takeover_rollout(env, f"libero_object/{t}", 40) for t in (0, 1, 2, 7, 9)]
+        done = [takeover_succeeds(env, f"libero_object/{t}", 40, 280) for t in (0, 1, 2, 7, 9)]
     finally:
         env.close()
     assert sum(done) >= 4, done
     env = LiberoConfig(suite="libero_goal", cameras=()).build()
     try:
-        assert _takeover_rollout(env, "libero_goal/1", 40, steps=300)
-        assert _takeover_rollout(env, "libero_goal/6", 40, steps=300)
+        assert takeover_succeeds(env, "libero_goal/1", 40, 300)
+        assert takeover_succeeds(env, "libero_goal/6", 40, 300)
     finally:
         env.close()

@@ -171,3 +171,17 @@ def expert_now(obs: Observation) -> dict[str, Any]:
         move = move_primitive(action, CLOSE if closed else OPEN)
     plan = ", ".join(skill.subtasks())  # the label's `plan` field (`label_step`)
     return {"plan": plan, "subtask": skill.subtask(), "phase": cmd.phase, "move": move, "action": action}
+
+
+def takeover_succeeds(env: Any, task: str, state: int, steps: int) -> bool:
+    """Drives `env` from init state `state` of `task` with `expert_now`'s action at every step (a
+    fresh takeover each time) for at most `steps` steps; True when the task succeeds. The oracle
+    verifiers judge by that answer, so where this fails they are no judge of the task."""
+    obs = env.reset(task, state, 0)
+    for _ in range(steps):
+        result = env.step(np.asarray(expert_now(obs)["action"]))
+        obs = result.observation
+        if result.done:
+            return bool(result.success)
+    return False
+
