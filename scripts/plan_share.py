@@ -51,6 +51,8 @@ def main(argv: list[str] | None = None) -> None:
         config = yaml.safe_load(Path(args.run, "config.yaml").read_text())
         arm_cfg = config["arms"][args.arm] if "arms" in config and args.arm in config["arms"] else config
         eps = [e for e in run.episodes(args.arm) if e.ok]
+        if not eps:
+            ap.error(f"no finished episodes of arm {args.arm!r} in {args.run}; its arms: {', '.join(a.name for a in run.arms())}")
         plans = expert_plans(arm_cfg, sorted({e.task for e in eps}), {e.task: e.episode for e in eps})
         print("| task | episode | success | sampled traces with the task's plan | decisions that executed it | instruction |")
         print("|---|---|---|---|---|---|")
