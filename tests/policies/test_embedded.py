@@ -99,6 +99,31 @@ def test_constrained_feedback_fixes_the_subtask_and_move_it_asks_for(checkpoint)
     assert len({t.fields["subtask"] for t in traces}) > 1 and {t.fields["move"] for t in traces} == {"move down"}
 
 
+def test_constrained_feedback_fixes_the_plan_it_states(tmp_path):
+    """A critique that states the plan (`critique(..., plan=True)`) fixes the plan field, so the
+    subtasks are drawn from that plan's steps: a policy two plans share a first subtask with is
+    steered to the other goal."""
+    from etts.models.critique import critique
+
+    s = synthetic.steps()
+    other = "move to the alphabet soup, pick up the alphabet soup, move to the butter"
+    labels = [dict(lab, plan=other) if i % 2 else lab for i, lab in enumerate(s.labels)]
+    vocab = Vocab.from_labels(labels)
+    save_model(random_model(vocab, seed=1, **synthetic.SMALL), tmp_path / "model")
+    policy = EmbeddedECoTConfig(checkpoint=str(tmp_path / "model"), reasoning_temperature=3.0,
+                                feedback_steering="constrain").build()
+    obs = _obs()
+    free = policy.sample_reasoning(obs, Prompt(synthetic.INSTRUCTION), 32, np.random.default_rng(0))
+    assert {t.fields["plan"] for t in free} >= {other, ", ".join(synthetic.SUBTASKS)}  # both sampled unsteered
+    text = critique({"plan": other, "subtask": "move to the alphabet soup", "move": "move down"},
+                    {"plan": ", ".join(synthetic.SUBTASKS), "subtask": "move to the alphabet soup", "move": "move down"},
+                    plan=True)
+    assert text.startswith(f"The plan should be: {other}; not: ")
+    steered = policy.sample_reasoning(obs, Prompt(synthetic.INSTRUCTION, text, "prev"), 32, np.random.default_rng(0))
+    assert {t.fields["plan"] for t in steered} == {other}
+    assert {t.fields["subtask"] for t in steered} == {"move to the alphabet soup"}
+
+
 def test_resize_matches_training_downsample():
     img = np.random.default_rng(0).integers(0, 255, (32, 32, 3), dtype=np.uint8)
     assert resize(img, 16).shape == (16, 16, 3) and resize(img[:30, :30], 16).shape == (16, 16, 3)

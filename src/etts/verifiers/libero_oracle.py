@@ -20,7 +20,8 @@ action it would take now:
 - `libero_oracle` action verifier: raw S_a = −(‖Δ translation‖ + 0.5 ‖Δ rotation‖ + [gripper
   open/close differs]) against the expert's action, in action units.
 - `libero_oracle` advisor: the critique the embedded advisor is trained to write
-  (`etts.models.critique`), against the expert's subtask and move.
+  (`etts.models.critique`), against the expert's subtask and move; when the trace's plan is not the
+  expert's it first states the expert's plan (`plan: false` leaves that out).
 
 Each takes `noise` (std of Gaussian noise on the score, seeded by what is scored) for a less
 reliable oracle. Defined for plans of one pick-and-place (LIBERO-Object, LIBERO-Spatial); other
@@ -149,13 +150,24 @@ class LiberoActionOracle:
 @ADVISORS.register("libero_oracle")
 @dataclass
 class LiberoAdvisorOracleConfig(AdvisorConfig):
-    """The embedded advisor's critique, written against the LIBERO expert's subtask and move (privileged)."""
+    """The embedded advisor's critique, written against the LIBERO expert's subtask and move (privileged).
+
+    Attributes:
+        plan: when the criticised trace's plan is not the expert's, the critique first states the
+            expert's plan (`etts.models.critique.critique(..., plan=True)`), which an embedded policy
+            with `feedback_steering: constrain` then fixes.
+    """
+
+    plan: bool = knob(True, doc="state the expert's plan when the trace's plan is wrong")
 
     def build(self, **context: Any) -> LiberoAdvisorOracle:
-        return LiberoAdvisorOracle()
+        return LiberoAdvisorOracle(self.plan)
 
 
 class LiberoAdvisorOracle:
+    def __init__(self, plan: bool = True) -> None:
+        self.plan = plan
+
     def feedback(
         self,
         obs: Observation,
@@ -167,4 +179,4 @@ class LiberoAdvisorOracle:
     ) -> str:
         from etts.models.critique import critique
 
-        return critique(_expert(obs), pair.reasoning.fields)
+        return critique(_expert(obs), pair.reasoning.fields, plan=self.plan)
