@@ -1,7 +1,7 @@
 """Can the LIBERO oracles judge a task? The expert takeover they judge by, asked at every step and
 followed alone (`etts.envs.libero.labels.takeover_succeeds`): which tasks and init states it finishes.
 
-Run: `python benchmarks/takeover.py --suite libero_goal --tasks 1,2,4,6,8,9 --states 40,41`
+Run: `python benchmarks/takeover.py --suite libero_goal --tasks 1,2,4,6,8,9 --states 40,41,42`
 (one JSON line: successes per task, and the total). Where it fails, `libero_oracle` scores for that
 task are no upper bound.
 """

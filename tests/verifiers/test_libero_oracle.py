@@ -140,7 +140,9 @@ def test_a_takeover_at_every_step_completes_the_task():
     step, must finish the task: a takeover that flips between phases (approach and descend on the
     alignment edge, a descent stalled on the object, a thin rim between nearly closed fingers) makes
     every oracle score wrong. Five LIBERO-Object tasks, and LIBERO-Goal's bowl on the stove and
-    cream cheese in the bowl (a carried bowl flipped lift and transport, and lower and lift)."""
+    cream cheese in the bowl (a carried bowl flipped lift and transport, and lower and lift; a jolt
+    in transit read as letting go), the bowl on the cabinet top (the wrist chased the carried
+    bowl's axis) and the bottle on the rack (a descent pushed off by the bottle's neck went back up)."""
     from etts.envs.libero.labels import takeover_succeeds
 
     env = LiberoConfig(suite="libero_object", cameras=()).build()
@@ -148,10 +150,10 @@ def test_a_takeover_at_every_step_completes_the_task():
         done = [takeover_succeeds(env, f"libero_object/{t}", 40, 280) for t in (0, 1, 2, 7, 9)]
     finally:
         env.close()
-    assert sum(done) >= 4, done
+    assert all(done), done
     env = LiberoConfig(suite="libero_goal", cameras=()).build()
     try:
-        assert takeover_succeeds(env, "libero_goal/1", 40, 300)
-        assert takeover_succeeds(env, "libero_goal/6", 40, 300)
+        done = [takeover_succeeds(env, f"libero_goal/{t}", 40, 300) for t in (1, 4, 6, 9)]
+        assert all(done), done
     finally:
         env.close()

@@ -71,6 +71,8 @@ def _gap_speed(priv: dict[str, Any]) -> float:
 
 FINGER_SPEED = 0.004  # m/s of gap change above which the fingers count as moving (the expert's settled
 # test is 2e-4 m per 20 Hz step)
+OPENING_SPEED = 0.03  # m/s of gap growth that counts as letting go: an opening gripper widens at ~0.15 m/s,
+# while a held object jolting in transit can widen the gap at ~0.01 m/s for a step
 
 
 def _extent(o: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
@@ -213,8 +215,12 @@ class PickPlace(Skill):
         if not self.holding(priv):
             # looser than `approach`'s 12 mm, so that a takeover at every step does not flip between
             # approach and descend on that edge
-            aligned = float(np.linalg.norm((self.grasp - eef)[:2])) < 0.02
+            off = float(np.linalg.norm((self.grasp - eef)[:2]))
             height = float(eef[2] - self.grasp[2])
+            # a descent whose fingers already reach down past the object's top may be pushed a
+            # little off its grasp point (a bottle's neck against a finger): 3.5 cm still counts
+            around = off < 0.035 and eef[2] < o["aabb"][1][2] - 0.01
+            aligned = off < 0.02 or around
             still = float(np.linalg.norm(priv.get("eef_vel", np.ones(3)))) < STALL_SPEED
             is_open = gap >= HELD_WIDTH[1]
             if aligned and -0.03 < height < 0.08 and speed < -FINGER_SPEED and gap >= HELD_MIN_GAP:
@@ -228,16 +234,22 @@ class PickPlace(Skill):
             return
         self.offset = eef - o["pos"]
         self.last_gripper = CLOSE
+        # keep the wrist as it holds the object: a finger axis planned from the carried object's
+        # pose turns with the wrist, so chasing it spins the wrist for the whole carry
+        self.axis = None
         if speed < -FINGER_SPEED:  # still closing on it: finish the grasp where it is
             self._grasp_here(eef)
             return
-        if speed > FINGER_SPEED:  # letting go of it: go on opening
+        if speed > OPENING_SPEED:  # letting go of it: go on opening
             self._to("release")
             return
         place = self.place_fn(priv)
         off_target = float(np.linalg.norm(place.xy - o["pos"][:2]))
-        if off_target < 0.015 and o["aabb"][0][2] < place.bottom_z + 0.02:
-            self._to("release")  # already lowered over the target (as `lower` leaves it): let go
+        slow = float(np.linalg.norm(priv.get("eef_vel", np.zeros(3)))) < 0.05
+        if off_target < 0.015 and o["aabb"][0][2] < place.bottom_z + 0.02 and slow:
+            # already lowered over the target (as `lower` leaves it, at rest): let go; not in passing
+            # while carried low over a target next to the pick
+            self._to("release")
             return
         # high enough to clear the target, as after a grasp; not 12 cm above an object already
         # lifted, and never down from where the policy already carried it
