@@ -123,3 +123,27 @@ def test_steps_cache_round_trips(tmp_path, steps):
     assert back.labels == steps.labels and back.instructions == steps.instructions
     np.testing.assert_array_equal(back.agentview, steps.agentview)
     assert len(D.sample_indices(back, 4, np.random.default_rng(0))) == 6
+
+
+def test_wrong_plan_is_another_goal_that_shares_the_current_subtask():
+    lab = _lab(0)  # moving to the alphabet soup
+    stove = "move to the alphabet soup, pick up the alphabet soup, move to the stove"
+    vocab = {**VOCAB, "plan": [lab["plan"], stove, "move to the butter, pick up the butter"]}
+    bad = D.wrong_plan(lab, np.random.default_rng(0), vocab)
+    assert _changed(lab, bad) == {"plan"} and bad["plan"] == stove  # the butter's plan lacks the subtask
+    assert D.wrong_plan(lab, np.random.default_rng(0), {**VOCAB, "plan": [lab["plan"]]}) is None
+    assert D.agrees(bad, lab) and not D.agrees(bad, lab, plan=True)
+    assert D.agrees({**lab, "plan": lab["plan"].upper()}, lab, plan=True)  # case aside
+
+
+def test_plan_checked_examples_draw_wrong_plans(steps):
+    other = "move to the alphabet soup, pick up the alphabet soup, move to the butter"
+    from dataclasses import replace
+
+    mixed = replace(steps, labels=[dict(lab, plan=other) if i >= 12 else lab for i, lab in enumerate(steps.labels)])
+    kinds = {e.kind for i in range(12) for e in D.step_examples(mixed, i, np.random.default_rng(i), D.field_vocab(mixed),
+                                                                 n_corrupt=8, plan=True)}
+    assert "wrong_plan" in kinds
+    plain = {e.kind for i in range(12) for e in D.step_examples(mixed, i, np.random.default_rng(i), D.field_vocab(mixed),
+                                                                 n_corrupt=8)}
+    assert "wrong_plan" not in plain

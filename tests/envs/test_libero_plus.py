@@ -258,3 +258,21 @@ def test_list_envs_says_how_to_check_the_assets_until_they_are_checked(tmp_path,
     rows = plus_coverage.lines(cov)
     assert rows[0] == "    assets A: 2 of 5 tasks runnable (every missing file of every task: C)"
     assert rows[2].split() == ["light", "0", "/", "3", "runnable;", "1", "files", "missing,", "e.g.", "scenes/x.xml"]
+
+
+def test_rewrite_splits_partition_each_tasks_rewrites():
+    """The first ten rewrites of each task are the gates' tuning set; the rest alternate between
+    what the verifier and advisor may learn from and what only evaluations read."""
+    from etts.data.rewrites import rewrite_table
+    from etts.envs.libero import plus_tasks as pt
+
+    tune, train, ev = (pt.rewrites("libero_goal", (s,)) for s in pt.REWRITE_SPLITS)
+    assert [t.index for t in tune if t.base == "put_the_bowl_on_the_stove"] == list(range(1144, 1154))
+    language = [t for t in pt.suite_tasks("libero_goal") if t.category == "language"]
+    assert sorted(t.index for t in tune + train + ev) == [t.index for t in language]
+    assert abs(len(train) - len(ev)) <= 10 and len(tune) == 100
+    with pytest.raises(ValueError, match="rewrite split"):
+        pt.rewrite_split(pt.suite_tasks("libero_goal")[0])
+    table = rewrite_table("libero_goal:eval")
+    assert sum(map(len, table.values())) == len(ev) and "put the bowl on the stove" in table
+    assert not set(table["put the bowl on the stove"]) & set(rewrite_table("libero_goal:tune,train")["put the bowl on the stove"])

@@ -30,6 +30,18 @@ def test_judge_reads_the_stated_subtask_and_move():
     assert FB.judge("", lab, wrong) == {"exact": False, "subtask": False, "move": False}
 
 
+def test_plan_critiques_are_wanted_and_judged_where_the_trace_plans_another_task(steps):
+    other = "move to the alphabet soup, pick up the alphabet soup, move to the butter"
+    ex = [D.Example(3, D.to_reasoning({**steps.labels[3], "plan": other}), 0, "wrong_plan")]
+    (plain,) = FB.requests(steps, ex, seed=0)
+    (req,) = FB.requests(steps, ex, seed=0, plan=True)
+    assert "plan" not in plain.target and req.target.startswith(f"The plan should be: {steps.labels[3]['plan']}; not: {other}.")
+    lab = steps.labels[3]
+    assert FB.judge(req.target, lab, req.target)["plan"] is True
+    assert FB.judge(plain.target, lab, req.target) == {"exact": False, "subtask": True, "move": True, "plan": False}
+    assert "plan" not in FB.judge(plain.target, lab, plain.target)  # no plan wanted: none judged
+
+
 def test_only_the_critique_and_end_token_are_supervised(steps):
     adv = FB.build_advisor(CFG)
     ex = [D.Example(3, D.to_reasoning({**steps.labels[3], "move": "move up"}), 0, "wrong_move")]

@@ -148,3 +148,21 @@ def test_evaluation_reports_auroc_among_the_policy_samples(steps):
     m = RV.evaluate(RV.build_verifier(CFG), steps, sampled + stray, CFG.history)
     # (the toy negatives' subtask, "open the drawer", heads for an object the instruction lacks too)
     assert m["n_policy_wrong_object"] == only["n_policy_wrong_object"] + 3 and 0 <= m["auroc_policy_objects"] <= 1
+
+
+def test_prepare_rewrites_training_and_held_out_instructions_from_their_own_splits(tmp_path, monkeypatch):
+    """The verifier learns under the rewrites it may see (`rewrites`) and is scored under others
+    (`test_rewrites`): what it knows of the rewrites and the policy does not."""
+    import etts.data.rewrites as R
+
+    steps = synthetic.steps(n=40, size=16, episodes=10)
+    cache = D.save_steps_cache(steps, tmp_path / "steps.npz")
+    tables = {"libero_goal:tune,train": {synthetic.INSTRUCTION: ["soup into the basket"]},
+              "libero_goal:eval": {synthetic.INSTRUCTION: ["basket gets the soup"]}}
+    monkeypatch.setattr(R, "rewrite_table", lambda spec: tables[spec])
+    cfg = RV.RVTrainConfig(rewrites="libero_goal:tune,train", test_rewrites="libero_goal:eval", rewrite_share=1.0,
+                           held_out=0.2, stride=4, test_stride=4, n_corrupt=1)
+    train, test, train_ex, test_ex = RV.prepare("", "", tmp_path, cfg, str(cache))
+    assert set(train.instructions) == {"soup into the basket"} and set(test.instructions) == {"basket gets the soup"}
+    assert all(lab["task"] == "soup into the basket" for lab in train.labels)
+    assert train_ex and all(train.labels[e.index]["task"] == "soup into the basket" for e in train_ex)

@@ -184,6 +184,17 @@ def move_points(fields: Fields, rng: np.random.Generator, vocab: Mapping[str, Se
     return {**fields, "points": new.tolist()}
 
 
+def wrong_plan(fields: Fields, rng: np.random.Generator, vocab: Mapping[str, Sequence[str]]) -> Fields | None:
+    """The plan of another task of the scene that has the current subtask too (the bowl to the
+    plate where the instruction asks for the stove, while both move to the bowl): a sound trace for
+    the wrong goal. What a policy given a rewritten instruction it cannot read samples."""
+    plan, sub = str(fields.get("plan", "")), str(fields.get("subtask", ""))
+    choices = [p for p in vocab.get("plan", ()) if p != plan and sub in p.split(", ")]
+    if not plan or not choices:
+        return None
+    return {**fields, "plan": str(rng.choice(choices))}
+
+
 Corruption = Callable[[Fields, np.random.Generator, Mapping[str, Sequence[str]]], "Fields | None"]
 CORRUPTIONS: dict[str, Corruption] = {
     "wrong_object": wrong_object,
@@ -201,12 +212,16 @@ def field_vocab(steps: Steps) -> dict[str, list[str]]:
     out: dict[str, list[str]] = {}
     for key in ("subtask", "move", "subtask_reasoning"):
         out[key] = sorted({str(lab[key]) for lab in steps.labels})
+    out["plan"] = sorted({str(lab["plan"]) for lab in steps.labels if lab.get("plan")})
     return out
 
 
-def agrees(sample: Mapping[str, Any], label: Mapping[str, Any]) -> bool:
-    """True when a sampled trace has the label's subtask and move."""
-    return sample.get("subtask") == label.get("subtask") and sample.get("move") == label.get("move")
+def agrees(sample: Mapping[str, Any], label: Mapping[str, Any], plan: bool = False) -> bool:
+    """True when a sampled trace has the label's subtask and move (and, with `plan`, its plan)."""
+    same = sample.get("subtask") == label.get("subtask") and sample.get("move") == label.get("move")
+    if plan and label.get("plan"):
+        same = same and str(sample.get("plan", "")).strip().lower() == str(label["plan"]).strip().lower()
+    return same
 
 
 # -------------------------------------------------------------------------------------- examples
@@ -229,22 +244,25 @@ def step_examples(
     policy: Any = None,
     n_policy: int = 8,
     n_corrupt: int = 2,
+    plan: bool = False,
 ) -> list[Example]:
     """Examples at step `i`: the label, an agreeing and up to two disagreeing policy samples, and
-    `n_corrupt` corruptions of distinct kinds."""
+    `n_corrupt` corruptions of distinct kinds. With `plan`, a sample agrees only with the label's
+    plan too, and `wrong_plan` joins the corruptions (tasks of one scene that share subtasks)."""
     lab = dict(steps.labels[i])
     out = [Example(i, to_reasoning(lab), 1, "label")]
     if policy is not None and n_policy:
         pos: list[Reasoning] = []
         neg: list[Reasoning] = []
         for r in policy_samples(policy, steps, i, n_policy, rng):
-            (pos if agrees(r.fields, lab) else neg).append(r)
+            (pos if agrees(r.fields, lab, plan) else neg).append(r)
         out += [Example(i, r, 1, "policy_pos") for r in pos[:1]]
         out += [Example(i, r, 0, "policy") for r in neg[:2]]
-    for kind in rng.permutation(list(CORRUPTIONS)):
-        if sum(e.kind in CORRUPTIONS for e in out) >= n_corrupt:
+    kinds = {**CORRUPTIONS, "wrong_plan": wrong_plan} if plan else CORRUPTIONS
+    for kind in rng.permutation(list(kinds)):
+        if sum(e.kind in kinds for e in out) >= n_corrupt:
             break
-        bad = CORRUPTIONS[str(kind)](lab, rng, vocab)
+        bad = kinds[str(kind)](lab, rng, vocab)
         if bad is not None:
             out.append(Example(i, to_reasoning(bad), 0, str(kind)))
     return out
@@ -258,12 +276,13 @@ def build_examples(
     n_policy: int = 8,
     n_corrupt: int = 2,
     log_every: int = 0,
+    plan: bool = False,
 ) -> list[Example]:
     """`step_examples` at each of `indices`."""
     vocab = field_vocab(steps)
     out: list[Example] = []
     for k, i in enumerate(indices):
-        out += step_examples(steps, int(i), rng, vocab, policy, n_policy, n_corrupt)
+        out += step_examples(steps, int(i), rng, vocab, policy, n_policy, n_corrupt, plan)
         if log_every and (k + 1) % log_every == 0:
             print(json.dumps({"examples_at_step": k + 1, "of": len(indices), "examples": len(out)}), flush=True)
     return out

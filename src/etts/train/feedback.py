@@ -63,6 +63,10 @@ class FBTrainConfig(TinyRunFiles):
     stride: int = 16
     test_stride: int = 32
     seed: int = 0
+    rewrites: str = knob("", doc="train under LIBERO-Plus rewrites of the demos' instructions, e.g. libero_goal:tune,train")
+    test_rewrites: str = knob("", doc="the held-out episodes' rewrites (default: `rewrites`), e.g. libero_goal:eval")
+    rewrite_share: float = knob(0.8, ge=0.0, le=1.0, doc="share of episodes whose instruction is rewritten")
+    plan_critique: bool = knob(False, doc="critiques state the plan when a trace plans another task")
 
 
 @dataclass
@@ -75,19 +79,21 @@ class Request:
     target: str
 
 
-def requests(steps: Steps, examples: Sequence[D.Example], seed: int) -> list[Request]:
-    """A request per example (scores drawn per example; half carry an action score)."""
+def requests(steps: Steps, examples: Sequence[D.Example], seed: int, plan: bool = False) -> list[Request]:
+    """A request per example (scores drawn per example; half carry an action score). With `plan`,
+    the wanted critique states the plan when the trace plans another task."""
     out = []
     for k, e in enumerate(examples):
         rng = np.random.default_rng([seed, k])
         action_score = float(rng.uniform(-2, 2)) if rng.random() < 0.5 else None
-        out.append(Request(e, float(rng.uniform(0.02, 0.5)), action_score, critique(steps.labels[e.index], e.reasoning.fields)))
+        target = critique(steps.labels[e.index], e.reasoning.fields, plan=plan)
+        out.append(Request(e, float(rng.uniform(0.02, 0.5)), action_score, target))
     return out
 
 
-def held_out_requests(steps: Steps, examples: Sequence[D.Example], seed: int, n: int) -> list[Request]:
+def held_out_requests(steps: Steps, examples: Sequence[D.Example], seed: int, n: int, plan: bool = False) -> list[Request]:
     """The held-out requests an advisor is scored on: `n` of the rejected examples, drawn by `seed`."""
-    every = requests(steps, [e for e in examples if e.label == 0], seed + 1)
+    every = requests(steps, [e for e in examples if e.label == 0], seed + 1, plan)
     pick = np.random.default_rng(seed).permutation(len(every))[:n]
     return [every[i] for i in sorted(pick)]
 
@@ -125,17 +131,23 @@ def lm_inputs(advisor: VLMFeedbackAdvisor, steps: Steps, batch: Sequence[Request
 
 
 def judge(text: str, label: dict[str, Any], target: str) -> dict[str, bool]:
-    """Exact match, and whether the critique states the correct subtask and move."""
+    """Exact match, whether the critique states the correct subtask and move, and (where the wanted
+    critique states a plan) whether it states the correct plan."""
     asked = parse_critique(text)
-    return {
+    out = {
         "exact": text.strip() == target,
         "subtask": asked["subtask"] is not None and asked["subtask"] == str(label.get("subtask")),
         "move": asked["move"] is not None and asked["move"] == str(label.get("move")),
     }
+    wanted = parse_critique(target)["plan"]
+    if wanted is not None:
+        out["plan"] = asked["plan"] == wanted
+    return out
 
 
 def evaluate(advisor: VLMFeedbackAdvisor, steps: Steps, reqs: Sequence[Request]) -> dict[str, Any]:
-    """Greedy critiques through `advisor.feedback` -> exact / subtask / move rates, ms per call."""
+    """Greedy critiques through `advisor.feedback` -> exact / subtask / move rates (and the plan rate
+    over the requests whose wanted critique states one), ms per call."""
     hits: dict[str, list[bool]] = {"exact": [], "subtask": [], "move": []}
     samples: list[dict[str, str]] = []
     t0 = time.perf_counter()
@@ -144,7 +156,7 @@ def evaluate(advisor: VLMFeedbackAdvisor, steps: Steps, reqs: Sequence[Request])
         pair = JointPair(r.example.reasoning, steps.actions[i], batch=0, index=0)
         text = advisor.feedback(D.observation(steps, i), steps.instructions[i], pair, r.score, r.action_score, [])
         for k, v in judge(text, steps.labels[i], r.target).items():
-            hits[k].append(v)
+            hits.setdefault(k, []).append(v)
         if len(samples) < 5:
             samples.append({"generated": text, "target": r.target})
     ms = 1000 * (time.perf_counter() - t0) / max(1, len(reqs))
@@ -201,11 +213,13 @@ def main(argv: list[str]) -> int:
         if args.examples_from and src.is_file() and not (out / src.name).is_file():
             shutil.copy(src, out / src.name)
     t_start = time.perf_counter()
-    rv = RVTrainConfig(stride=cfg.stride, test_stride=cfg.test_stride, seed=cfg.seed)
+    rv = RVTrainConfig(stride=cfg.stride, test_stride=cfg.test_stride, seed=cfg.seed, rewrites=cfg.rewrites,
+                       test_rewrites=cfg.test_rewrites, rewrite_share=cfg.rewrite_share, plan_check=cfg.plan_critique)
     train_steps, test_steps, train_ex, test_ex = prepare(args.demos, args.policy, out, rv, args.cache or str(out / "steps128.npz"))
     # The advisor is asked about rejected traces: the negatives, plus a few sound ones.
-    train_req = requests(train_steps, [e for e in train_ex if e.label == 0 or e.kind == "policy_pos"], cfg.seed)
-    test_req = held_out_requests(test_steps, test_ex, cfg.seed, cfg.eval_examples)
+    chosen = [e for e in train_ex if e.label == 0 or e.kind == "policy_pos"]
+    train_req = requests(train_steps, chosen, cfg.seed, cfg.plan_critique)
+    test_req = held_out_requests(test_steps, test_ex, cfg.seed, cfg.eval_examples, cfg.plan_critique)
     data_s = time.perf_counter() - t_start
     print(json.dumps({"train_requests": len(train_req), "test_requests": len(test_req), "data_s": round(data_s, 1)}), flush=True)
     advisor = build_advisor(cfg, start_from(out, args.init), train_steps, train_req)
@@ -221,5 +235,5 @@ def main(argv: list[str]) -> int:
         "train_requests": len(train_req), "held_out": metrics, "params": sum(p.numel() for p in backend.model.parameters()),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    print(json.dumps({k: metrics[k] for k in ("exact", "subtask", "move", "ms_per_call")}))
+    print(json.dumps({k: metrics[k] for k in ("exact", "subtask", "move", "plan", "ms_per_call") if k in metrics}))
     return 0

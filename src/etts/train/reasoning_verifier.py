@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from etts.config import knob
 from etts.data import verifier_data as D
 from etts.data.steps import Steps, split_episodes
 from etts.eval.labels import reasoning_label
@@ -68,6 +69,10 @@ class RVTrainConfig(TinyRunFiles):
     n_corrupt: int = 2
     ckpt_every: int = 50
     seed: int = 0
+    rewrites: str = knob("", doc="train under LIBERO-Plus rewrites of the demos' instructions, e.g. libero_goal:tune,train")
+    test_rewrites: str = knob("", doc="the held-out episodes' rewrites (default: `rewrites`), e.g. libero_goal:eval")
+    rewrite_share: float = knob(0.8, ge=0.0, le=1.0, doc="share of episodes whose instruction is rewritten")
+    plan_check: bool = knob(False, doc="a policy sample with another plan is unsound; wrong_plan negatives")
 
 
 def verifier_config(cfg: RVTrainConfig, model: str = "") -> VLMReasoningVerifierConfig:
@@ -195,7 +200,7 @@ def _examples(out: Path, name: str, steps: Steps, stride: int, cfg: RVTrainConfi
         return D.load_examples(path)
     rng = np.random.default_rng(cfg.seed + (name == "test"))
     idx = D.sample_indices(steps, stride, rng)
-    ex = D.build_examples(steps, idx, rng, policy, cfg.n_policy, cfg.n_corrupt, log_every=200)
+    ex = D.build_examples(steps, idx, rng, policy, cfg.n_policy, cfg.n_corrupt, log_every=200, plan=cfg.plan_check)
     D.save_examples(ex, path)
     return ex
 
@@ -204,6 +209,13 @@ def prepare(demos: str, policy_ckpt: str, out: Path, cfg: RVTrainConfig, cache: 
     """(train steps, held-out steps, train examples, held-out examples), reusing `out`'s files."""
     steps = D.load_steps_cached(demos, cache)
     train, test = split_episodes(steps, cfg.held_out, np.random.default_rng(cfg.seed))
+    if cfg.rewrites or cfg.test_rewrites:
+        from etts.data.rewrites import rewrite_steps, rewrite_table
+
+        train_table = rewrite_table(cfg.rewrites) if cfg.rewrites else {}
+        test_table = rewrite_table(cfg.test_rewrites) if cfg.test_rewrites else train_table
+        train = rewrite_steps(train, train_table, cfg.rewrite_share, cfg.seed)
+        test = rewrite_steps(test, test_table, cfg.rewrite_share, cfg.seed + 1)
     policy = None
     if policy_ckpt and not (out / "examples_test.jsonl").is_file():
         from etts.policies.embedded import EmbeddedECoTConfig

@@ -253,3 +253,30 @@ def init_states(t: PlusTask) -> Any:
     path = os.path.join(package_root() / "init_files", *t.init_file)
     states = torch.load(path, weights_only=False)
     return states.reshape(1, -1) if t.category == "layout" else states
+
+
+REWRITE_SPLITS = ("tune", "train", "eval")
+TUNE_REWRITES = 10  # the first rewrites of each task: the gates' tuning set
+
+
+def rewrite_split(t: PlusTask) -> str:
+    """Which split a language task belongs to: the first `TUNE_REWRITES` rewrites of its base task
+    (in the benchmark's order) are `tune` (the gates measure on them), the rest alternate `train`
+    (the verifier and advisor may learn from them) and `eval` (read only by evaluations).
+
+    The policy never sees a rewrite: it is trained on the canonical instructions alone, so what the
+    verifier and advisor learn from `train` is knowledge the policy lacks."""
+    if t.category != "language":
+        raise ValueError(f"{t.task_name} is a {t.category} task; rewrite splits are defined for language tasks")
+    same = [u.index for u in suite_tasks(t.suite) if u.category == "language" and u.base == t.base]
+    k = same.index(t.index)
+    return "tune" if k < TUNE_REWRITES else ("train", "eval")[(k - TUNE_REWRITES) % 2]
+
+
+def rewrites(suite: str, splits: tuple[str, ...], bases: tuple[str, ...] = ()) -> list[PlusTask]:
+    """The language tasks of `suite` in `splits` (of `bases` only, when given), in the benchmark's order."""
+    bad = [s for s in splits if s not in REWRITE_SPLITS]
+    if bad:
+        raise ValueError(f"unknown rewrite split(s) {bad}; allowed: {', '.join(REWRITE_SPLITS)}")
+    return [t for t in suite_tasks(suite)
+            if t.category == "language" and (not bases or t.base in bases) and rewrite_split(t) in splits]
