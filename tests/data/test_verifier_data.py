@@ -147,3 +147,13 @@ def test_plan_checked_examples_draw_wrong_plans(steps):
     plain = {e.kind for i in range(12) for e in D.step_examples(mixed, i, np.random.default_rng(i), D.field_vocab(mixed),
                                                                  n_corrupt=8)}
     assert "wrong_plan" not in plain
+
+
+def test_several_demo_folders_load_together(tmp_path, monkeypatch, steps):
+    import etts.data.steps as S
+
+    seen = []
+    monkeypatch.setattr(S, "load_steps", lambda paths, image_size: seen.append(list(paths)) or steps)
+    assert D.load_steps_cached("a,b/c", None) is steps and seen == [["a", "b/c"]]
+    D.load_steps_cached("a", None)
+    assert seen[-1] == ["a"]

@@ -308,7 +308,8 @@ def load_examples(path: str | Path) -> list[Example]:
 
 
 def load_steps_cached(demos: str, cache: str | Path | None, image_size: int = 128) -> Steps:
-    """`load_steps(demos)`, kept as an `.npz` at `cache` (reading the HDF5 demos takes minutes)."""
+    """`load_steps(demos)` (a directory or file, or several comma-separated), kept as an `.npz` at
+    `cache` (reading the HDF5 demos takes minutes)."""
     from etts.data.steps import load_steps
 
     if cache is not None and Path(cache).is_file():
@@ -318,7 +319,7 @@ def load_steps_cached(demos: str, cache: str | Path | None, image_size: int = 12
                 instructions=[str(s) for s in z["instructions"]], labels=[json.loads(str(s)) for s in z["labels"]],
                 episode=z["episode"], meta={"cache": str(cache)},
             )
-    s = load_steps(demos, image_size=image_size)
+    s = load_steps([d for d in demos.split(",") if d], image_size=image_size)
     if cache is not None:
         save_steps_cache(s, cache)
     return s

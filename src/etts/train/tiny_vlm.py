@@ -146,7 +146,7 @@ def _checkpoint(backend: Any, opt: torch.optim.Optimizer, state: dict[str, Any],
 class TinyRunFiles:
     """What both tiny-VLM trainers read and write (the first settings of their configs)."""
 
-    demos: str = knob("", doc="directory of LIBERO HDF5 demos with E-CoT labels")
+    demos: str = knob("", doc="directory of LIBERO HDF5 demos with E-CoT labels (several: comma-separated)")
     policy: str = knob("", doc="embedded policy checkpoint whose sampled traces join the data (empty: none)")
     out: str = knob("", doc="run folder (resumed when it holds a checkpoint; train_config.yaml is written there)")
     cache: str = knob("", doc="npz cache of the loaded demo steps (default: <out>/steps128.npz)")
