@@ -37,3 +37,32 @@ def test_summary_line_is_the_first_sentence_of_the_leading_comment(tmp_path):
     assert summary_line(cfg, width=20) == "Hotter reasoning: t…"
     cfg.write_text("name: x\n")
     assert summary_line(cfg) == ""
+
+
+def test_every_bundled_run_config_parses():
+    from pathlib import Path
+
+    import etts
+    from etts.eval.spec import load_plan
+
+    root = Path(etts.__file__).parent / "configs"
+    names = [str(p.relative_to(root))[:-5] for p in [*root.glob("*.yaml"), *root.glob("experiments/*.yaml")]]
+    assert "experiments/goal_plus_steer_gate" in names
+    for name in names:
+        assert load_plan(name).arms, name
+
+
+def test_the_rewrite_gates_steer_the_plan_by_feedback_at_every_step():
+    from etts.eval.spec import load_plan
+
+    steer = load_plan("experiments/goal_plus_steer_gate").arms
+    for name in ("oracle_steer_d1", "oracle_steer_va_d1", "oracle_steer"):
+        arm = steer[name]
+        assert arm.policy.feedback_steering == "constrain" and arm.strategy.epsilon_scope == "decision", name
+        assert arm.advisor.type == "libero_oracle" and arm.advisor.plan, name
+        assert len(arm.tasks) == 60 and arm.env.category == "language"
+    assert steer["oracle_steer_d1"].strategy.interval == 1 and steer["oracle_steer"].strategy.between == "reuse_reasoning"
+    assert steer["oracle_steer_va_d1"].action_verifier.type == "none"
+    trained = load_plan("experiments/goal_plus_trained_gate").arms["etts_d1"]
+    assert (trained.verifier.type, trained.advisor.type, trained.action_verifier.type) == ("vlm", "vlm", "reward_model")
+    assert trained.policy.feedback_steering == "constrain" and trained.strategy.interval == 1
