@@ -34,3 +34,6 @@ arms:
     include: [strategies/etts_embedded.yaml]
     set: {action_verifier: {type: none}, strategy.action_samples: 1, policy.feedback_steering: constrain,
           strategy.epsilon_scope: decision, strategy.interval: 1}
+  - name: etts_d1_encode
+    include: [strategies/etts_embedded.yaml]
+    set: {policy.feedback_steering: encode, strategy.epsilon_scope: decision, strategy.interval: 1}
