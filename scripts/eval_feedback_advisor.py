@@ -8,7 +8,7 @@ Usage: python scripts/eval_feedback_advisor.py --demos DIR --cache steps128.npz 
 For an advisor trained under rewrites with plan critiques (`etts train feedback --rewrites ...
 --plan-critique true`), give the trainer's `--test-rewrites` (the held-out instructions are
 rebuilt from the same seed) and `--plan-critique`; `--plan-only` scores only the requests whose
-critique should state the plan, drawn at random (seed 0) among them.
+critique should state the plan, drawn as the trainer draws its held-out requests.
 """
 
 from __future__ import annotations
@@ -46,15 +46,7 @@ def main() -> int:
         from etts.data.rewrites import rewrite_steps, rewrite_table
 
         test = rewrite_steps(test, rewrite_table(args.test_rewrites), args.rewrite_share, cfg.seed + 1)
-    examples = D.load_examples(args.examples)
-    if args.plan_only:
-        from etts.models.critique import parse_critique
-
-        every = F.requests(test, [e for e in examples if e.label == 0], cfg.seed + 1, plan=True)
-        planned = [r for r in every if parse_critique(r.target)["plan"] is not None]
-        reqs = [planned[i] for i in np.random.default_rng(cfg.seed).permutation(len(planned))[: args.n]]
-    else:
-        reqs = F.held_out_requests(test, examples, cfg.seed, args.n, args.plan_critique)
+    reqs = F.held_out_requests(test, D.load_examples(args.examples), cfg.seed, args.n, args.plan_critique, args.plan_only)
     advisor = F.advisor_config(cfg, resolve(args.model)).build()
     m = F.evaluate(advisor, test, reqs)
     print(json.dumps({k: m[k] for k in ("exact", "subtask", "move", "plan", "n") if k in m}))

@@ -15,8 +15,8 @@ from collections import Counter
 from pathlib import Path
 
 from etts.eval.reader import read_run
+from etts.models.critique import same_plan
 from etts.reasoning.ecot import ECOT
-from etts.verifiers.libero_oracle import same_plan
 
 NEVER, ALWAYS = 0.15, 0.95  # sampled-right share below which the plan was not a choice; executed-right above which it was made
 

@@ -40,6 +40,9 @@ def test_plan_critiques_are_wanted_and_judged_where_the_trace_plans_another_task
     assert FB.judge(req.target, lab, req.target)["plan"] is True
     assert FB.judge(plain.target, lab, req.target) == {"exact": False, "subtask": True, "move": True, "plan": False}
     assert "plan" not in FB.judge(plain.target, lab, plain.target)  # no plan wanted: none judged
+    held = FB.held_out_requests(steps, [*ex, D.Example(4, D.to_reasoning({**steps.labels[4], "move": "move up"}), 0, "wrong_move")],
+                                seed=0, n=10, plan_only=True)
+    assert [r.example.kind for r in held] == ["wrong_plan"]  # only the critiques that state the plan
 
 
 def test_only_the_critique_and_end_token_are_supervised(steps):

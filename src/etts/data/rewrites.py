@@ -35,17 +35,12 @@ def parse_spec(spec: str) -> tuple[str, tuple[str, ...]]:
 
 def rewrite_table(spec: str) -> dict[str, list[str]]:
     """Canonical instruction -> its LIBERO-Plus rewrites in the spec's splits (needs LIBERO-Plus)."""
-    from etts.envs.libero.plus_tasks import clean_instruction, rewrites
+    from etts.envs.libero.plus_tasks import base_instruction, clean_instruction, rewrites
 
     suite, splits = parse_spec(spec)
     out: dict[str, list[str]] = {}
-    canonical: dict[str, str] = {}
     for t in rewrites(suite, splits):
-        if t.base not in canonical:
-            from libero.libero.benchmark import grab_language_from_filename
-
-            canonical[t.base] = grab_language_from_filename(t.base + ".bddl")
-        out.setdefault(canonical[t.base], []).append(clean_instruction(t))
+        out.setdefault(base_instruction(t.base), []).append(clean_instruction(t))
     return out
 
 

@@ -20,6 +20,7 @@ import numpy as np
 
 from etts.data.steps import Steps, episode_start
 from etts.data.steps import step_observation as observation
+from etts.models.critique import same_plan
 from etts.reasoning.ecot import ECOT
 from etts.types import HistoryEntry, JointPair, Prompt, Reasoning
 
@@ -220,7 +221,7 @@ def agrees(sample: Mapping[str, Any], label: Mapping[str, Any], plan: bool = Fal
     """True when a sampled trace has the label's subtask and move (and, with `plan`, its plan)."""
     same = sample.get("subtask") == label.get("subtask") and sample.get("move") == label.get("move")
     if plan and label.get("plan"):
-        same = same and str(sample.get("plan", "")).strip().lower() == str(label["plan"]).strip().lower()
+        same = same and same_plan(sample.get("plan"), label["plan"])
     return same
 
 

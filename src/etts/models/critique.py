@@ -35,7 +35,7 @@ def critique(label: Mapping[str, Any], sample: Mapping[str, Any], plan: bool = F
     want_move, got_move = str(label.get("move", "")), str(sample.get("move", ""))
     parts = []
     want_plan, got_plan = _norm(label.get("plan")), _norm(sample.get("plan"))
-    if plan and want_plan and got_plan and got_plan != want_plan:
+    if plan and want_plan and got_plan and not same_plan(got_plan, want_plan):
         parts.append(f"The plan should be: {want_plan}; not: {got_plan}.")
     if got_sub != want_sub:
         parts.append(f"The subtask is wrong: the robot should {want_sub}, not {got_sub or 'nothing'}.")
@@ -57,6 +57,16 @@ def parse_critique(text: str) -> dict[str, str | None]:
     sub, move, plan = _ROBOT.search(text), _GRIPPER.search(text), _PLAN.search(text)
     return {"subtask": sub.group(1) if sub else None, "move": move.group(1) if move else None,
             "plan": plan.group(1) if plan else None}
+
+
+def same_plan(got: Any, want: Any) -> bool:
+    """True when two plan texts are the same plan (case and spacing aside): what the oracle, the
+    critique and the verifier's training labels all count as one plan.
+
+    >>> same_plan("Move to the milk,  pick up the milk", "move to the milk, pick up the milk")
+    True
+    """
+    return _norm(got) == _norm(want)
 
 
 def _norm(text: Any) -> str:

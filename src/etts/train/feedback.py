@@ -91,9 +91,13 @@ def requests(steps: Steps, examples: Sequence[D.Example], seed: int, plan: bool 
     return out
 
 
-def held_out_requests(steps: Steps, examples: Sequence[D.Example], seed: int, n: int, plan: bool = False) -> list[Request]:
-    """The held-out requests an advisor is scored on: `n` of the rejected examples, drawn by `seed`."""
-    every = requests(steps, [e for e in examples if e.label == 0], seed + 1, plan)
+def held_out_requests(steps: Steps, examples: Sequence[D.Example], seed: int, n: int, plan: bool = False,
+                      plan_only: bool = False) -> list[Request]:
+    """The held-out requests an advisor is scored on: `n` of the rejected examples, drawn by `seed`
+    (with `plan_only`, among those whose wanted critique states the plan)."""
+    every = requests(steps, [e for e in examples if e.label == 0], seed + 1, plan or plan_only)
+    if plan_only:
+        every = [r for r in every if parse_critique(r.target)["plan"] is not None]
     pick = np.random.default_rng(seed).permutation(len(every))[:n]
     return [every[i] for i in sorted(pick)]
 

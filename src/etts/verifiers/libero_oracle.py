@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from etts.config import knob
+from etts.models.critique import same_plan
 from etts.registry import ACTION_VERIFIERS, ADVISORS, REASONING_VERIFIERS
 from etts.types import HistoryEntry, JointPair, Observation, Reasoning
 from etts.verifiers.base import ActionVerifierConfig, AdvisorConfig, ReasoningVerifierConfig
@@ -81,15 +82,6 @@ class LiberoReasoningOracleConfig(ReasoningVerifierConfig):
 
     def build(self, **context: Any) -> LiberoReasoningOracle:
         return LiberoReasoningOracle(self.noise, self.seed, self.plan)
-
-
-def same_plan(got: Any, want: str) -> bool:
-    """True when a trace's plan text is the expert's (case and spacing aside).
-
-    >>> same_plan("Move to the milk,  pick up the milk", "move to the milk, pick up the milk")
-    True
-    """
-    return " ".join(str(got).lower().split()) == " ".join(want.lower().split())
 
 
 class LiberoReasoningOracle:

@@ -237,9 +237,14 @@ def clean_instruction(t: PlusTask) -> str:
         if not m:
             raise ValueError(f"no (:language ...) in {t.bddl_file}")
         return " ".join(m.group(1).split())
+    return base_instruction(t.base)
+
+
+def base_instruction(base: str) -> str:
+    """The canonical instruction of LIBERO task `base` (what LIBERO's benchmark gives: its name with spaces)."""
     from libero.libero.benchmark import grab_language_from_filename
 
-    return grab_language_from_filename(t.base + ".bddl")
+    return grab_language_from_filename(base + ".bddl")
 
 
 def max_steps(t: PlusTask) -> int:
@@ -268,9 +273,20 @@ def rewrite_split(t: PlusTask) -> str:
     verifier and advisor learn from `train` is knowledge the policy lacks."""
     if t.category != "language":
         raise ValueError(f"{t.task_name} is a {t.category} task; rewrite splits are defined for language tasks")
-    same = [u.index for u in suite_tasks(t.suite) if u.category == "language" and u.base == t.base]
-    k = same.index(t.index)
+    k = _rewrite_positions(t.suite)[t.index]
     return "tune" if k < TUNE_REWRITES else ("train", "eval")[(k - TUNE_REWRITES) % 2]
+
+
+@functools.cache
+def _rewrite_positions(suite: str) -> dict[int, int]:
+    """Task index -> its position among the language tasks of the same base task (benchmark order)."""
+    seen: dict[str, int] = {}
+    out: dict[int, int] = {}
+    for u in suite_tasks(suite):
+        if u.category == "language":
+            out[u.index] = seen.get(u.base, 0)
+            seen[u.base] = out[u.index] + 1
+    return out
 
 
 def rewrites(suite: str, splits: tuple[str, ...], bases: tuple[str, ...] = ()) -> list[PlusTask]:
