@@ -108,6 +108,7 @@ BUILTIN_MODULES = (
     "etts.policies.embedded",
     "etts.verifiers.scripted",
     "etts.verifiers.libero_oracle",
+    "etts.verifiers.plan_grounded",
     "etts.verifiers.none",
     "etts.verifiers.vlm",
     "etts.verifiers.reward_model",

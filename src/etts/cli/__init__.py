@@ -36,6 +36,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train policy": ("etts.train.policy:main", "BC-train the embedded reasoning VLA on LIBERO demos (resumable)"),
     "train chunk-head": ("etts.train.chunk_head:main", "train the embedded policy's action-chunk head (policy frozen)"),
     "train reasoning-verifier": ("etts.train.reasoning_verifier:main", "train the tiny VLM reasoning verifier (yes/no CE)"),
+    "train plan-grounding": ("etts.train.plan_grounding:main", "learn which plan an instruction asks for (paraphrase classifier)"),
     "train feedback": ("etts.train.feedback:main", "train the tiny VLM feedback advisor (critique LM)"),
     "bench verifier": ("etts.bench.verifier:main", "VLM verifier candidates/s: single, batched, prefix (JSON)"),
     "serve-vlm": ("etts.serve.vlm:main", "OpenAI-compatible chat-completions server for a local VLM (loopback)"),

@@ -1,0 +1,45 @@
+# Gate: trained modules whose plan judgment comes from a plan-grounding model. `goal_plus_trained_gate`'s
+# 60 LIBERO-Plus rewrites (the `tune` split), policy and trained modules, with the reasoning verifier
+# and the advisor wrapped (`type: plan_grounded`): the verifier's P(yes) is multiplied by
+# P(the trace's plan | instruction), and the advisor's critique states the most likely plan when the
+# rejected trace plans another. The plan-grounding model is trained on paraphrases the policy never
+# saw; for this gate on the `train` split alone, so that the 60 `tune` rewrites are held out from it
+# too. Models on the command line (docs/experiments/goal-paraphrase-gate.md):
+#   etts run experiments/goal_plus_grounded_gate --set all_arms.policy.checkpoint=DIR/model \
+#       --set all_arms.verifier.model=PG --set all_arms.advisor.model=PG \
+#       --set all_arms.verifier.base.backend.model=RV/model --set all_arms.advisor.base.backend.model=ADV/model \
+#       --set all_arms.action_verifier.path=AV --runner ray --workers 2
+include: goal_plus_gate.yaml
+name: goal_plus_grounded_gate
+all_arms:
+  verifier:
+    type: plan_grounded
+    model: ""
+    base:
+      type: vlm
+      backend: {type: transformers, model: ""}
+      prompt: textual
+      history_images: false
+      visual_prompt: true
+      camera: agentview
+  advisor:
+    type: plan_grounded
+    model: ""
+    min_confidence: 0.5
+    base:
+      type: vlm
+      backend: {type: transformers, model: ""}
+      max_new_tokens: 128
+      temperature: 0.0
+      visual_prompt: true
+      history: false
+  action_verifier: {type: reward_model, path: "", use_reasoning: false}
+arms:
+  - {name: base, include: [strategies/base.yaml]}
+  - name: etts_pg_d1
+    include: [strategies/etts_embedded.yaml]
+    set: {policy.feedback_steering: constrain, strategy.epsilon_scope: decision, strategy.interval: 1}
+  - name: etts_pg_va_d1
+    include: [strategies/etts_embedded.yaml]
+    set: {action_verifier: {type: none}, strategy.action_samples: 1, policy.feedback_steering: constrain,
+          strategy.epsilon_scope: decision, strategy.interval: 1}

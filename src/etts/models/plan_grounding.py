@@ -1,0 +1,141 @@
+"""Which plan does an instruction ask for? A linear text classifier over the plans of a task suite.
+
+The embedded judges are tiny VLMs trained from scratch: they read a rewritten instruction ("Position
+the dish on the cooktop") against a trace's plan far worse than the words allow
+(`benchmarks/rewrite_knowledge.py`). A 7B judge brings that language knowledge zero-shot; on a CPU
+it comes from this model: multinomial logistic regression over an instruction's words and the
+character 4-grams of its words, one class per plan the demonstrations know, trained on the
+canonical instructions and the paraphrases a judge may learn from
+(`etts train plan-grounding`). It sees text only, never the scene or a privileged state.
+
+    >>> g = fit(["put the bowl on the plate", "turn on the stove"], ["bowl to plate", "stove on"])
+    >>> g.best("place the bowl onto the plate")[0]
+    'bowl to plate'
+
+Pure numpy; saved as one JSON file (`save` / `load`).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from etts.models.critique import same_plan
+
+FILE = "plan_grounding.json"
+
+
+def featurize(text: str) -> list[str]:
+    """The features of `text`: its lower-case words and the character 4-grams of each word
+    (with word boundaries), so that "cooktop" and "cook" share some."""
+    words = re.findall(r"[a-z]+", text.lower())
+    out = [f"w:{w}" for w in words]
+    for w in words:
+        b = f"<{w}>"
+        out += [f"c:{b[i:i + 4]}" for i in range(len(b) - 3)]
+    return out
+
+
+@dataclass
+class PlanGrounding:
+    """P(plan | instruction) over `plans`.
+
+    Attributes:
+        plans: the class plans (the demonstrations' plan texts).
+        features: feature -> row of `weights`.
+        weights: (F, C) float weights; `bias`: (C,).
+    """
+
+    plans: list[str]
+    features: dict[str, int]
+    weights: np.ndarray
+    bias: np.ndarray
+
+    def vector(self, text: str) -> np.ndarray:
+        """The L2-normalised binary feature vector of `text` (features the model lacks are dropped)."""
+        v = np.zeros(len(self.features))
+        for f in featurize(text):
+            k = self.features.get(f)
+            if k is not None:
+                v[k] = 1.0
+        n = float(np.linalg.norm(v))
+        return v / n if n else v
+
+    def probs(self, instruction: str) -> np.ndarray:
+        """(C,) P(plan | instruction), in the order of `plans`."""
+        z = self.vector(instruction) @ self.weights + self.bias
+        e = np.exp(z - z.max())
+        return e / e.sum()
+
+    def prob_of(self, instruction: str, plan: str) -> float | None:
+        """P(`plan` | instruction) (plans compared by `same_plan`); None for a plan not among `plans`."""
+        for k, p in enumerate(self.plans):
+            if same_plan(plan, p):
+                return float(self.probs(instruction)[k])
+        return None
+
+    def best(self, instruction: str) -> tuple[str, float]:
+        """The most likely plan for `instruction` and its probability."""
+        p = self.probs(instruction)
+        k = int(np.argmax(p))
+        return self.plans[k], float(p[k])
+
+    def save(self, folder: str | Path) -> Path:
+        """Writes `folder/plan_grounding.json`; returns its path."""
+        path = Path(folder) / FILE
+        path.parent.mkdir(parents=True, exist_ok=True)
+        names = sorted(self.features, key=self.features.__getitem__)
+        path.write_text(json.dumps({
+            "plans": self.plans, "features": names,
+            "weights": np.round(self.weights, 5).tolist(), "bias": np.round(self.bias, 5).tolist(),
+        }))
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> PlanGrounding:
+        """A model saved by `save` (a folder or the JSON file itself); ValueError naming the file
+        when it is missing or not such a model."""
+        p = Path(path)
+        p = p / FILE if p.is_dir() else p
+        try:
+            d = json.loads(p.read_text())
+            weights = np.asarray(d["weights"], dtype=np.float64).reshape(len(d["features"]), len(d["plans"]))
+            return cls(list(d["plans"]), {f: k for k, f in enumerate(d["features"])}, weights,
+                       np.asarray(d["bias"], dtype=np.float64))
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise ValueError(f"{p} is not a plan-grounding model (written by `etts train plan-grounding`): {e}") from None
+
+
+def fit(texts: Sequence[str], plans: Sequence[str], l2: float = 1e-4, steps: int = 2000, lr: float = 4.0) -> PlanGrounding:
+    """Multinomial logistic regression of `plans` on `texts` by full-batch gradient descent
+    (deterministic: no randomness to seed).
+
+    Args:
+        texts: instructions; plans: the plan each asks for (the classes are their distinct values,
+            in order of first appearance).
+        l2: weight decay; steps, lr: gradient-descent steps and step size.
+    """
+    if len(texts) != len(plans) or not texts:
+        raise ValueError(f"fit needs as many plans as texts (got {len(texts)} texts, {len(plans)} plans), at least one")
+    classes = list(dict.fromkeys(plans))
+    features: dict[str, int] = {}
+    for t in texts:
+        for f in featurize(t):
+            features.setdefault(f, len(features))
+    model = PlanGrounding(classes, features, np.zeros((len(features), len(classes))), np.zeros(len(classes)))
+    x = np.stack([model.vector(t) for t in texts])
+    y = np.array([classes.index(p) for p in plans])
+    for _ in range(steps):
+        z = x @ model.weights + model.bias
+        z -= z.max(axis=1, keepdims=True)
+        p = np.exp(z)
+        p /= p.sum(axis=1, keepdims=True)
+        p[np.arange(len(y)), y] -= 1.0
+        model.weights -= lr * (x.T @ p / len(y) + l2 * model.weights)
+        model.bias -= lr * p.mean(axis=0)
+    return model
