@@ -45,8 +45,11 @@ def demo_plans(demos: str) -> dict[str, str]:
     read from the `reasoning` datasets of the demo files alone."""
     from etts.data.demos import _h5py
 
-    files = [f for p in demos.split(",") if p.strip()
-             for f in (sorted(glob.glob(os.path.join(p.strip(), "*.hdf5"))) if os.path.isdir(p.strip()) else [p.strip()])]
+    paths = [p.strip() for p in demos.split(",") if p.strip()]
+    missing = [p for p in paths if not os.path.exists(p)]
+    if missing:
+        raise FileNotFoundError(f"--demos: no such file or folder: {', '.join(missing)}")
+    files = [f for p in paths for f in (sorted(glob.glob(os.path.join(p, "*.hdf5"))) if os.path.isdir(p) else [p])]
     if not files:
         raise FileNotFoundError(f"no demo files (*.hdf5) in {demos!r}")
     counts: dict[str, Counter[str]] = {}
