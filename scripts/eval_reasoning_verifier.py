@@ -3,6 +3,11 @@ held-out examples, through `etts.train.reasoning_verifier.evaluate`.
 
 Usage: python scripts/eval_reasoning_verifier.py --demos DIR --cache steps128.npz \
            --examples RUN/examples_test.jsonl [--model etts:weights/reasoning_verifier]
+
+For a verifier trained under rewrites (`etts train reasoning-verifier --rewrites ... --test-rewrites
+...`), give the trainer's `--test-rewrites` (the held-out instructions are rebuilt from the same
+seed). `--plan-grounding DIR` scores through the `plan_grounded` wrapper (S_c times the plan factor
+of `etts.verifiers.plan_grounded`); `--model none` with it scores the plan factor alone.
 """
 
 from __future__ import annotations
@@ -25,14 +30,28 @@ def main() -> int:
     p.add_argument("--demos", required=True)
     p.add_argument("--cache", default="")
     p.add_argument("--examples", required=True, help="examples_test.jsonl of the trainer's run folder")
-    p.add_argument("--model", default="etts:weights/reasoning_verifier")
+    p.add_argument("--model", default="etts:weights/reasoning_verifier", help="verifier folder (`none`: no base verifier)")
+    p.add_argument("--test-rewrites", default="", help="the trainer's --test-rewrites (e.g. libero_goal:eval)")
+    p.add_argument("--rewrite-share", type=float, default=R.RVTrainConfig().rewrite_share)
+    p.add_argument("--plan-grounding", default="", help="a folder written by `etts train plan-grounding`")
     args = p.parse_args()
     torch.set_num_threads(1)
     cfg = R.RVTrainConfig()
     steps = D.load_steps_cached(args.demos, args.cache or None)
     _, test = split_episodes(steps, cfg.held_out, np.random.default_rng(cfg.seed))
-    verifier = R.build_verifier(cfg, Path(resolve(args.model)))
-    m = R.evaluate(verifier, test, D.load_examples(args.examples), cfg.history)
+    if args.test_rewrites:
+        from etts.data.rewrites import rewrite_steps, rewrite_table
+
+        test = rewrite_steps(test, rewrite_table(args.test_rewrites), args.rewrite_share, cfg.seed + 1)
+    verifier = None if args.model == "none" else R.build_verifier(cfg, Path(resolve(args.model)))
+    if args.plan_grounding:
+        from etts.verifiers.plan_grounded import PlanGroundedVerifier, PlanGroundedVerifierConfig, load_grounding
+
+        verifier = PlanGroundedVerifier(PlanGroundedVerifierConfig(model=args.plan_grounding), verifier,
+                                        load_grounding(args.plan_grounding, "--plan-grounding"))
+    if verifier is None:
+        p.error("--model none needs --plan-grounding")
+    m = R.evaluate(verifier, test, D.load_examples(args.examples), cfg.history)  # type: ignore[arg-type]
     print(json.dumps({k: m[k] for k in ("auroc", "auroc_policy_samples", "auroc_policy_objects", "auroc_per_negative", "n",
                                         "n_policy_samples", "n_policy_wrong_object")}))
     return 0

@@ -4,7 +4,9 @@
 # P(the trace's plan | instruction), and the advisor's critique states the most likely plan when the
 # rejected trace plans another. The plan-grounding model is trained on paraphrases the policy never
 # saw; for this gate on the `train` split alone, so that the 60 `tune` rewrites are held out from it
-# too. Models on the command line (docs/experiments/goal-paraphrase-gate.md):
+# too. The `_plan` arms' advisor states the plan alone (`base: {type: none}`): no subtask or move for
+# the policy to be held to, where the trained advisor's are right 65 and 72 % of the time, below the
+# policy's own. Models on the command line (docs/experiments/goal-paraphrase-gate.md):
 #   etts run experiments/goal_plus_grounded_gate --set all_arms.policy.checkpoint=DIR/model \
 #       --set all_arms.verifier.model=PG --set all_arms.advisor.model=PG \
 #       --set all_arms.verifier.base.backend.model=RV/model --set all_arms.advisor.base.backend.model=ADV/model \
@@ -42,4 +44,11 @@ arms:
   - name: etts_pg_va_d1
     include: [strategies/etts_embedded.yaml]
     set: {action_verifier: {type: none}, strategy.action_samples: 1, policy.feedback_steering: constrain,
+          strategy.epsilon_scope: decision, strategy.interval: 1}
+  - name: etts_pg_plan_d1
+    include: [strategies/etts_embedded.yaml]
+    set: {advisor.base: {type: none}, policy.feedback_steering: constrain, strategy.epsilon_scope: decision, strategy.interval: 1}
+  - name: etts_pg_plan_va_d1
+    include: [strategies/etts_embedded.yaml]
+    set: {advisor.base: {type: none}, action_verifier: {type: none}, strategy.action_samples: 1, policy.feedback_steering: constrain,
           strategy.epsilon_scope: decision, strategy.interval: 1}
