@@ -6,7 +6,8 @@ Two verifiers are only comparable on the same split: run this on the newer run's
 Usage: python scripts/eval_action_verifier.py --data pairs.npz [more.npz ...] [--model etts:weights/action_verifier]
        [--part K]
 
-Several files are joined as the trainer joins them; `--part K` reports only the held-out samples of
+`--test-rewrites libero_goal:eval` scores with every episode's instruction replaced by one of its
+LIBERO-Plus rewrites. Several files are joined as the trainer joins them; `--part K` reports only the held-out samples of
 the K-th file (e.g. the closed-loop states of `etts data action-pairs --suite`).
 """
 
@@ -35,10 +36,20 @@ def main() -> int:
     p.add_argument("--high", type=float, nargs="+", help="the trainer's --high (demo files only)")
     p.add_argument("--candidates", type=int, default=8, help="the trainer's --candidates (demo files only)")
     p.add_argument("--best-of", type=int, nargs="*", default=[4, 8], help="the trainer's --best-of")
+    p.add_argument("--test-rewrites", default="",
+                   help="SUITE:SPLIT: score under LIBERO-Plus rewrites of each episode's instruction (etts.data.rewrites)")
     args = p.parse_args()
     torch.set_num_threads(1)
     parts = [load_preferences(d, np.random.default_rng(args.seed), args.low, args.high, args.candidates) for d in args.data]
     data = PreferenceData.concat(parts)
+    if args.test_rewrites:
+        from dataclasses import replace
+
+        from etts.data.rewrites import rewrite_instructions, rewrite_table
+
+        episodes = data.episodes if data.episodes is not None else np.arange(len(data.images))
+        data = replace(data, instructions=np.array(rewrite_instructions(
+            data.instructions, episodes, rewrite_table(args.test_rewrites), 1.0, args.seed + 1)))
     _, val_idx = data.split(args.val_fraction, np.random.default_rng(args.seed))
     net = RewardNet.load(resolve(args.model))
     val = data.held_out_samples(args.val_fraction, np.random.default_rng(args.seed))

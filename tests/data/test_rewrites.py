@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from etts.data.rewrites import parse_spec, rewrite_steps
+from etts.data.rewrites import parse_spec, rewrite_instructions, rewrite_steps
 from tests.models import synthetic
 
 
@@ -30,3 +30,13 @@ def test_each_episode_gets_one_rewrite_drawn_by_seed_and_episode():
     assert rewrite_steps(steps, {"another task": ["x"]}, share=1.0, seed=3).instructions == steps.instructions
     with pytest.raises(ValueError, match="rewrite_share"):
         rewrite_steps(steps, table, share=1.5, seed=0)
+
+
+def test_instructions_of_any_items_are_rewritten_as_the_steps_of_their_episode_are():
+    """The action verifier's pairs (one instruction per sample, an episode id each) draw the same
+    rewrite as the demo steps of the same episode and seed."""
+    steps = synthetic.steps(n=40, episodes=8)
+    table = {synthetic.INSTRUCTION: ["grab the soup and drop it in the basket", "soup to basket"]}
+    assert rewrite_instructions(steps.instructions, steps.episode, table, 1.0, 5) == \
+        rewrite_steps(steps, table, share=1.0, seed=5).instructions
+    assert rewrite_instructions(np.array(["a", "a", "b"]), [0, 0, 1], {"a": ["x"]}, 1.0, 0) == ["x", "x", "b"]

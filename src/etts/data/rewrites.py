@@ -44,23 +44,33 @@ def rewrite_table(spec: str) -> dict[str, list[str]]:
     return out
 
 
-def rewrite_steps(steps: Steps, table: Mapping[str, Sequence[str]], share: float, seed: int) -> Steps:
-    """`steps` with each episode's instruction replaced, with probability `share`, by one rewrite of
-    it drawn from `table` (the same for the whole episode, and the label's `task` field with it).
-
-    The draw for an episode depends on `seed` and the episode id alone, so every trainer given the
-    same seed sees the same instructions. Instructions without rewrites are kept."""
+def rewrite_instructions(instructions: Sequence[str], episodes: Sequence[int] | np.ndarray,
+                         table: Mapping[str, Sequence[str]], share: float, seed: int) -> list[str]:
+    """`instructions` (one per item, `episodes` its episode id) with each episode's instruction
+    replaced, with probability `share`, by one rewrite of it drawn from `table` (the same for the
+    whole episode). The draw for an episode depends on `seed` and the episode id alone, so every
+    trainer and evaluation given the same seed sees the same instructions. Instructions without
+    rewrites are kept."""
     if not 0.0 <= share <= 1.0:
         raise ValueError(f"rewrite_share must be in [0, 1], got {share}")
-    instructions, labels = list(steps.instructions), list(steps.labels)
-    for e in np.unique(steps.episode):
-        idx = np.flatnonzero(steps.episode == e)
-        options = table.get(instructions[idx[0]], ())
+    out = [str(x) for x in instructions]
+    episodes = np.asarray(episodes)
+    for e in np.unique(episodes):
+        idx = np.flatnonzero(episodes == e)
+        options = table.get(out[idx[0]], ())
         rng = np.random.default_rng([seed, int(e)])
         if not options or rng.random() >= share:
             continue
         text = str(options[int(rng.integers(len(options)))])
         for i in idx:
-            instructions[i] = text
-            labels[i] = {**labels[i], "task": text}
+            out[i] = text
+    return out
+
+
+def rewrite_steps(steps: Steps, table: Mapping[str, Sequence[str]], share: float, seed: int) -> Steps:
+    """`steps` with each episode's instruction rewritten by `rewrite_instructions`, and the label's
+    `task` field with it."""
+    instructions = rewrite_instructions(steps.instructions, steps.episode, table, share, seed)
+    labels = [lab if new == old else {**lab, "task": new}
+              for lab, new, old in zip(steps.labels, instructions, steps.instructions, strict=True)]
     return replace(steps, instructions=instructions, labels=labels)

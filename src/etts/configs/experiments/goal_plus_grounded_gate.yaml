@@ -52,3 +52,8 @@ arms:
     include: [strategies/etts_embedded.yaml]
     set: {advisor.base: {type: none}, action_verifier: {type: none}, strategy.action_samples: 1, policy.feedback_steering: constrain,
           strategy.epsilon_scope: decision, strategy.interval: 1}
+  # the reasoning verifier is the plan factor alone (no trained VLM judge), the advisor states the plan alone
+  - name: etts_pgo_va_d1
+    include: [strategies/etts_embedded.yaml]
+    set: {verifier.base: {type: none}, advisor.base: {type: none}, action_verifier: {type: none}, strategy.action_samples: 1,
+          policy.feedback_steering: constrain, strategy.epsilon_scope: decision, strategy.interval: 1}
