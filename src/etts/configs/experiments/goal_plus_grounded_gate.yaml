@@ -57,3 +57,7 @@ arms:
     include: [strategies/etts_embedded.yaml]
     set: {verifier.base: {type: none}, advisor.base: {type: none}, action_verifier: {type: none}, strategy.action_samples: 1,
           policy.feedback_steering: constrain, strategy.epsilon_scope: decision, strategy.interval: 1}
+  - name: etts_pgo_va_d1_e0
+    include: [strategies/etts_embedded.yaml]
+    set: {verifier.base: {type: none}, advisor.base: {type: none}, action_verifier: {type: none}, strategy.action_samples: 1,
+          policy.feedback_steering: constrain, strategy.epsilon: 0.0, strategy.interval: 1}
