@@ -106,6 +106,7 @@ BUILTIN_MODULES = (
     "etts.policies.composed",
     "etts.policies.openpi",
     "etts.policies.embedded",
+    "etts.policies.grounded",
     "etts.verifiers.scripted",
     "etts.verifiers.libero_oracle",
     "etts.verifiers.plan_grounded",

@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -49,12 +49,15 @@ class PlanGrounding:
         plans: the class plans (the demonstrations' plan texts).
         features: feature -> row of `weights`.
         weights: (F, C) float weights; `bias`: (C,).
+        instructions: the canonical instruction of each plan ("" where unknown), for
+            `canonical`.
     """
 
     plans: list[str]
     features: dict[str, int]
     weights: np.ndarray
     bias: np.ndarray
+    instructions: list[str] = field(default_factory=list)
 
     def vector(self, text: str) -> np.ndarray:
         """The L2-normalised binary feature vector of `text` (features the model lacks are dropped)."""
@@ -85,13 +88,20 @@ class PlanGrounding:
         k = int(np.argmax(p))
         return self.plans[k], float(p[k])
 
+    def canonical(self, instruction: str) -> tuple[str, float]:
+        """The canonical instruction of the most likely plan for `instruction`, and the plan's
+        probability ("" when the model was fitted without instructions)."""
+        plan, p = self.best(instruction)
+        k = self.plans.index(plan)
+        return (self.instructions[k] if k < len(self.instructions) else ""), p
+
     def save(self, folder: str | Path) -> Path:
         """Writes `folder/plan_grounding.json`; returns its path."""
         path = Path(folder) / FILE
         path.parent.mkdir(parents=True, exist_ok=True)
         names = sorted(self.features, key=self.features.__getitem__)
         path.write_text(json.dumps({
-            "plans": self.plans, "features": names,
+            "plans": self.plans, "instructions": self.instructions, "features": names,
             "weights": np.round(self.weights, 5).tolist(), "bias": np.round(self.bias, 5).tolist(),
         }))
         return path
@@ -106,12 +116,13 @@ class PlanGrounding:
             d = json.loads(p.read_text())
             weights = np.asarray(d["weights"], dtype=np.float64).reshape(len(d["features"]), len(d["plans"]))
             return cls(list(d["plans"]), {f: k for k, f in enumerate(d["features"])}, weights,
-                       np.asarray(d["bias"], dtype=np.float64))
+                       np.asarray(d["bias"], dtype=np.float64), [str(x) for x in d.get("instructions", [])])
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise ValueError(f"{p} is not a plan-grounding model (written by `etts train plan-grounding`): {e}") from None
 
 
-def fit(texts: Sequence[str], plans: Sequence[str], l2: float = 1e-4, steps: int = 2000, lr: float = 4.0) -> PlanGrounding:
+def fit(texts: Sequence[str], plans: Sequence[str], l2: float = 1e-4, steps: int = 2000, lr: float = 4.0,
+        instructions: Mapping[str, str] | None = None) -> PlanGrounding:
     """Multinomial logistic regression of `plans` on `texts` by full-batch gradient descent
     (deterministic: no randomness to seed).
 
@@ -119,6 +130,7 @@ def fit(texts: Sequence[str], plans: Sequence[str], l2: float = 1e-4, steps: int
         texts: instructions; plans: the plan each asks for (the classes are their distinct values,
             in order of first appearance).
         l2: weight decay; steps, lr: gradient-descent steps and step size.
+        instructions: plan -> its canonical instruction (kept for `PlanGrounding.canonical`).
     """
     if len(texts) != len(plans) or not texts:
         raise ValueError(f"fit needs as many plans as texts (got {len(texts)} texts, {len(plans)} plans), at least one")
@@ -127,7 +139,8 @@ def fit(texts: Sequence[str], plans: Sequence[str], l2: float = 1e-4, steps: int
     for t in texts:
         for f in featurize(t):
             features.setdefault(f, len(features))
-    model = PlanGrounding(classes, features, np.zeros((len(features), len(classes))), np.zeros(len(classes)))
+    model = PlanGrounding(classes, features, np.zeros((len(features), len(classes))), np.zeros(len(classes)),
+                          [str((instructions or {}).get(c, "")) for c in classes])
     x = np.stack([model.vector(t) for t in texts])
     y = np.array([classes.index(p) for p in plans])
     for _ in range(steps):

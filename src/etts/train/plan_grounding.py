@@ -101,7 +101,7 @@ def main(argv: list[str]) -> int:
     plans = demo_plans(cfg.demos)
     table = rewrite_table(cfg.rewrites) if cfg.rewrites else {}
     texts, labels = examples(plans, table, cfg.canonical_copies)
-    model = fit(texts, labels, cfg.l2, cfg.steps, cfg.lr)
+    model = fit(texts, labels, cfg.l2, cfg.steps, cfg.lr, instructions={plan: task for task, plan in plans.items()})
     out = Path(cfg.out)
     model.save(out)
     save_config(cfg, out)
