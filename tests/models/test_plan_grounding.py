@@ -56,3 +56,12 @@ def test_fit_refuses_mismatched_inputs_and_load_names_a_bad_file(tmp_path):
         PlanGrounding.load(tmp_path)
     with pytest.raises(ValueError, match="not a plan-grounding model"):
         PlanGrounding.load(tmp_path / "missing")
+
+
+def test_canonical_gives_the_likely_plans_instruction_and_survives_saving(tmp_path):
+    g = fit(TEXTS, PLANS, instructions={PLATE: "put the bowl on the plate", STOVE: "put the bowl on the stove"})
+    text, p = g.canonical("place the dish on the cooktop")
+    assert text == "put the bowl on the stove" and p == g.best("place the dish on the cooktop")[1]
+    g.save(tmp_path)
+    assert PlanGrounding.load(tmp_path).canonical("set the dish onto the plate")[0] == "put the bowl on the plate"
+    assert fit(TEXTS, PLANS).canonical("the plate")[0] == ""

@@ -56,6 +56,17 @@ def _tabletop(ctx: dict[str, Any]) -> tuple[Any, Observation]:
     return POLICIES.get("tabletop_scripted")(), TabletopEnv().reset("tabletop/0", 0, 0)
 
 
+def _grounded(ctx: dict[str, Any]) -> tuple[Any, Observation]:
+    from etts.models.plan_grounding import fit
+    from etts.policies.grounded import InstructionGroundedConfig
+
+    folder = Path(ctx["ckpt"]).parent / "plan_grounding"
+    fit(["put the spoon on the towel", "spoon onto the cloth"], ["move to the spoon"] * 2,
+        instructions={"move to the spoon": "put the spoon on the towel"}).save(folder)
+    base, obs = _embedded(ctx)
+    return InstructionGroundedConfig(base=base, model=str(folder)), obs
+
+
 BUILDERS: dict[str, Callable[[dict[str, Any]], tuple[Any, Observation]]] = {
     "ecot": lambda c: (ECoTConfig(checkpoint=c["ckpt"], image_placeholder="<image>", max_reasoning_tokens=24, **HF),
                        _hf_obs(c)),
@@ -68,6 +79,7 @@ BUILDERS: dict[str, Callable[[dict[str, Any]], tuple[Any, Observation]]] = {
                                           actor=OpenPIConfig(port=c["port"])), _hf_obs(c)),
     "tabletop_scripted": _tabletop,
     "embedded_ecot": _embedded,
+    "instruction_grounded": _grounded,
 }
 
 
