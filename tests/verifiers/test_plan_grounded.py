@@ -7,8 +7,8 @@ import pytest
 
 from etts.config import ConfigError, parse
 from etts.models.plan_grounding import fit
-from etts.protocols import FeedbackAdvisor, ReasoningVerifier
-from etts.registry import ADVISORS, REASONING_VERIFIERS
+from etts.protocols import ActionVerifier, FeedbackAdvisor, ReasoningVerifier
+from etts.registry import ACTION_VERIFIERS, ADVISORS, REASONING_VERIFIERS
 from etts.types import JointPair, Observation, Reasoning, Scores
 
 PLATE = "move to the bowl, place the bowl on the plate"
@@ -85,3 +85,26 @@ def test_configs_name_the_missing_model_and_a_bad_base_type():
         ADVISORS.get("plan_grounded")().build()
     with pytest.raises(ConfigError, match="base.type"):
         parse(REASONING_VERIFIERS.get("plan_grounded"), {"base": {"type": "nope"}})
+
+
+def test_action_verifier_asks_its_base_about_the_grounded_canonical_instruction(tmp_path):
+    fit(["put the bowl on the plate", "put the bowl on the stove", "place the dish on the cooktop"], [PLATE, STOVE, STOVE],
+        instructions={PLATE: "put the bowl on the plate", STOVE: "put the bowl on the stove"}).save(tmp_path)
+    seen = []
+
+    class Base:
+        calibration = "fitted"
+
+        def score(self, obs, instruction, reasoning, actions):
+            seen.append(instruction)
+            return np.arange(len(actions), dtype=float)
+
+    cfg = parse(ACTION_VERIFIERS.get("plan_grounded"), {"model": str(tmp_path), "base": {"type": "fixed"}})
+    v = cfg.build()
+    assert isinstance(v, ActionVerifier)
+    v.base = Base()
+    np.testing.assert_array_equal(v.score(OBS, INSTRUCTION, trace(PLATE), np.zeros((3, 7))), [0, 1, 2])
+    assert seen == ["put the bowl on the stove"] and v.calibration == "fitted"
+    assert ACTION_VERIFIERS.get("plan_grounded")(model=str(tmp_path)).build() is None  # base none: no verifier
+    unsure = parse(ACTION_VERIFIERS.get("plan_grounded"), {"model": str(tmp_path), "base": {"type": "fixed"}, "min_confidence": 1.0})
+    assert unsure.build().grounded(INSTRUCTION) == INSTRUCTION

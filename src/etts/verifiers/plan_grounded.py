@@ -14,9 +14,12 @@ trained by `etts train plan-grounding` on paraphrases the policy never saw):
 - `advisor: {type: plan_grounded, base: {...}, model: DIR}` writes the base advisor's critique with
   its plan sentence replaced: "The plan should be: X; not: Y." when the most likely plan X (at
   least `min_confidence`) is not the rejected trace's plan Y, none otherwise. An embedded policy
-  with `feedback_steering: constrain` then fixes X in its next batch.
+  with `feedback_steering: constrain` then fixes X in its next batch;
+- `action_verifier: {type: plan_grounded, base: {...}, model: DIR}` asks the base action verifier
+  about the canonical instruction of the most likely plan instead of the instruction itself, so a
+  verifier trained on canonical instructions judges actions in its own distribution.
 
-Both read the instruction and the trace's text only: no privileged state.
+All read the instruction and the trace's text only: no privileged state.
 """
 
 from __future__ import annotations
@@ -31,11 +34,11 @@ import numpy as np
 from etts.config import knob
 from etts.models.critique import same_plan
 from etts.models.plan_grounding import PlanGrounding
-from etts.protocols import FeedbackAdvisor, ReasoningVerifier
-from etts.registry import ADVISORS, REASONING_VERIFIERS
+from etts.protocols import ActionVerifier, FeedbackAdvisor, ReasoningVerifier
+from etts.registry import ACTION_VERIFIERS, ADVISORS, REASONING_VERIFIERS
 from etts.types import HistoryEntry, JointPair, Observation, Reasoning, Scores
-from etts.verifiers.base import AdvisorConfig, ReasoningVerifierConfig
-from etts.verifiers.none import NoAdvisor, NoReasoningVerifier
+from etts.verifiers.base import ActionVerifierConfig, AdvisorConfig, ReasoningVerifierConfig
+from etts.verifiers.none import NoActionVerifier, NoAdvisor, NoReasoningVerifier
 
 _PLAN_SENTENCE = re.compile(r"The plan should be: [^.]*\.\s*")
 
@@ -168,3 +171,44 @@ class PlanGroundedAdvisorConfig(AdvisorConfig):
 
     def build(self, **context: Any) -> PlanGroundedAdvisor:
         return PlanGroundedAdvisor(self, self.base.build(**context), load_grounding(self.model, "advisor.model"))
+
+
+class PlanGroundedActionVerifier(_Wrapper):
+    def __init__(self, config: PlanGroundedActionVerifierConfig, base: ActionVerifier, grounding: PlanGrounding) -> None:
+        self.config, self.base, self.grounding = config, base, grounding
+        self._cache: dict[str, str] = {}
+
+    def grounded(self, instruction: str) -> str:
+        """The canonical instruction of the most likely plan (`instruction` itself when the model is
+        unsure or knows no canonical instruction)."""
+        if instruction not in self._cache:
+            text, p = self.grounding.canonical(instruction)
+            self._cache[instruction] = text if text and p >= self.config.min_confidence else instruction
+        return self._cache[instruction]
+
+    def score(self, obs: Observation, instruction: str, reasoning: Reasoning | None, actions: np.ndarray) -> Any:
+        """The base's scores, asked about the grounded instruction."""
+        return self.base.score(obs, self.grounded(instruction), reasoning, actions)
+
+
+@ACTION_VERIFIERS.register("plan_grounded")
+@dataclass
+class PlanGroundedActionVerifierConfig(ActionVerifierConfig):
+    """An action verifier asked about the canonical instruction of the plan a plan-grounding model
+    reads in the instruction.
+
+    Attributes:
+        base: the action verifier (`{type: none}`: no action verifier).
+        model: the plan-grounding model (a folder written by `etts train plan-grounding`).
+        min_confidence: below this probability of the most likely plan the instruction is kept.
+    """
+
+    base: ActionVerifierConfig = field(default_factory=NoActionVerifier)
+    model: str = knob("", doc="folder written by `etts train plan-grounding`")
+    min_confidence: float = knob(0.0, ge=0, le=1, doc="keep the instruction below this plan probability")
+
+    def build(self, **context: Any) -> PlanGroundedActionVerifier | None:
+        base = self.base.build(**context)
+        if base is None:
+            return None
+        return PlanGroundedActionVerifier(self, base, load_grounding(self.model, "action_verifier.model"))
