@@ -229,3 +229,22 @@ def test_fixed_fields_are_set_and_the_plan_is_drawn_among_plans_that_contain_the
     # a subtask no known plan contains: only the unknown plan allows it
     r = model.sample_reasoning(h, 5.0, torch.Generator().manual_seed(0), fixed={"subtask": sub("open c")})
     assert set(r["plan"].tolist()) == {0} and set(r["subtask"].tolist()) == {sub("open c")}
+
+
+def test_an_action_head_that_reads_no_text_depends_on_the_instruction_only_through_the_trace(tmp_path):
+    from etts.models.chunk_head import for_policy
+
+    s = synthetic.steps()
+    m = random_model(Vocab.from_labels(s.labels), seed=2, action_reads_text=False, **synthetic.SMALL).eval()
+    assert m.feature_dim == 2 * m.config.hidden
+    img, wr, st = torch.from_numpy(s.agentview[:1]), torch.from_numpy(s.wrist[:1]), torch.from_numpy(s.state[:1])
+    with torch.no_grad():
+        ha = m.encode(img, wr, st, ["pick up the milk"], [""])
+        hb = m.encode(img, wr, st, ["put the soup in the basket"], ["The robot should pick up the soup."])
+        r = m.sample_reasoning(ha, 0.0, torch.Generator().manual_seed(0))
+        assert ha.shape == (1, m.feature_dim)
+        assert not torch.allclose(m.head("plan", ha, r), m.head("plan", hb, r))  # the reasoning reads the text
+        torch.testing.assert_close(m.action_logits(ha, r), m.action_logits(hb, r))  # the action does not
+    save_model(m, tmp_path / "m")
+    assert load_model(tmp_path / "m").config.action_reads_text is False
+    assert for_policy(m, 4, 16, 0) is not None  # a chunk head sizes its input from the features

@@ -77,7 +77,7 @@ def for_policy(model: ReasoningVLA, horizon: int, hidden: int = 96, seed: int = 
     dummy = {k: torch.zeros(1, dtype=torch.long) for k in ("subtask", "subtask_reasoning", "move")}
     dummy["points"] = torch.zeros(1, 2 * model.config.n_points, dtype=torch.long)
     with torch.no_grad():
-        width = model.action_inputs(torch.zeros(1, model.config.hidden), dummy).shape[1]
+        width = model.action_inputs(torch.zeros(1, model.feature_dim), dummy).shape[1]
     cfg = ChunkHeadConfig(horizon=horizon, input_dim=int(width), hidden=hidden, action_dim=model.config.action_dim,
                           action_bins=model.config.action_bins)
     with torch.random.fork_rng(devices=[]):

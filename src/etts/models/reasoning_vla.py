@@ -45,6 +45,7 @@ class ReasoningVLAConfig:
     obs_bottleneck: int = 32
     film: bool = True
     plan_mask: bool = True
+    action_reads_text: bool = True
     state_mean: list[float] = field(default_factory=lambda: [0.0] * 8)
     state_std: list[float] = field(default_factory=lambda: [1.0] * 8)
 
@@ -142,25 +143,46 @@ class ReasoningVLA(nn.Module):
 
     # ---------------------------------------------------------------- encoding
 
+    @property
+    def feature_dim(self) -> int:
+        """Width of `encode`'s features: `hidden`, twice that when the action head's part is separate."""
+        return self.config.hidden * (1 if self.config.action_reads_text else 2)
+
     def encode(self, agentview: torch.Tensor, wrist: torch.Tensor, state: torch.Tensor,
                instructions: list[str], feedback: list[str]) -> torch.Tensor:
-        """uint8 (B, S, S, 3) images, (B, 8) state, texts -> features h (B, hidden)."""
+        """uint8 (B, S, S, 3) images, (B, 8) state, texts -> features h (B, feature_dim).
+
+        With `action_reads_text: false` the features are [h_reasoning, h_action]: the second is the
+        same trunk over the scene and state with no text (no instruction FiLM, zero text
+        embeddings), so the action head sees the task only through the trace.
+        """
         ii, io = hash_words(instructions, self.config.text_buckets)
         fi, fo = hash_words([directive(f) for f in feedback], self.config.text_buckets)
         instr = self.instr(ii, io)
         films = self.film(instr).chunk(2, dim=1) if self.film is not None else (None, None)
-        feats = [
-            cam(img.permute(0, 3, 1, 2).float() / 127.5 - 1.0, film)
-            for cam, img, film in zip(self.cams, (agentview, wrist), films, strict=True)
-        ]
+        imgs = [img.permute(0, 3, 1, 2).float() / 127.5 - 1.0 for img in (agentview, wrist)]
+        feats = [cam(img, film) for cam, img, film in zip(self.cams, imgs, films, strict=True)]
         s = self.state((state - self.state_mean) / self.state_std)
-        return F.relu(self.trunk(torch.cat([*feats, s, instr, self.feedback(fi, fo)], dim=1)))
+        fb = self.feedback(fi, fo)
+        h = F.relu(self.trunk(torch.cat([*feats, s, instr, fb], dim=1)))
+        if self.config.action_reads_text:
+            return h
+        plain = feats if self.film is None else [cam(img, None) for cam, img in zip(self.cams, imgs, strict=True)]
+        none = torch.zeros_like(instr)
+        return torch.cat([h, F.relu(self.trunk(torch.cat([*plain, s, none, none], dim=1)))], dim=1)
+
+    def _reasoning_features(self, h: torch.Tensor) -> torch.Tensor:
+        return h if self.config.action_reads_text else h[:, : self.config.hidden]
+
+    def _action_features(self, h: torch.Tensor) -> torch.Tensor:
+        return h if self.config.action_reads_text else h[:, self.config.hidden :]
 
     # ---------------------------------------------------------------- reasoning
 
     def head(self, f: str, h: torch.Tensor, r: dict[str, torch.Tensor]) -> torch.Tensor:
         """Logits of reasoning head `f` given features and the fields it is conditioned on."""
         E, c = self.emb, self.config
+        h = self._reasoning_features(h)
         if f == "plan":
             return self.heads["plan"](h)
         if f == "subtask":
@@ -224,7 +246,7 @@ class ReasoningVLA(nn.Module):
         deltas = (pts.view(len(h), -1, 2)[:, 1:] - pts.view(len(h), -1, 2)[:, :1]).flatten(1) * 4.0
         return torch.cat(
             [
-                self.obs_proj(h),
+                self.obs_proj(self._action_features(h)),
                 E["subtask"](r["subtask"]),
                 E["subtask_reasoning"](r["subtask_reasoning"]),
                 E["move"](r["move"]),

@@ -149,6 +149,8 @@ class PolicyTrainConfig:
     channels: int = knob(32, ge=1)
     hidden: int = knob(256, ge=1)
     obs_bottleneck: int = knob(128, ge=1, doc="width of the observation features the action head sees next to the reasoning")
+    action_reads_text: bool = knob(True, doc="the action head's observation features see the instruction and feedback "
+                                             "(false: the scene and state only; the task reaches the action through the trace)")
     p_feedback: float = knob(0.25, ge=0, le=1, doc="share of steps with a feedback-augmented prompt")
     shift: int = knob(3, ge=0, doc="random image shift augmentation (px)")
     held_out: float = knob(0.2, ge=0, lt=1, doc="fraction of episodes per task held out")
@@ -182,7 +184,7 @@ def train(args: PolicyTrainConfig) -> dict[str, Any]:
     else:
         st = train_steps.state
         cfg = ReasoningVLAConfig(image_size=args.image_size, channels=args.channels, hidden=args.hidden,
-                                 obs_bottleneck=args.obs_bottleneck,
+                                 obs_bottleneck=args.obs_bottleneck, action_reads_text=args.action_reads_text,
                                  state_mean=st.mean(0).tolist(), state_std=(st.std(0) + 1e-3).tolist())
         torch.manual_seed(args.seed)
         model = ReasoningVLA(cfg, Vocab.from_labels(train_steps.labels)).train()
