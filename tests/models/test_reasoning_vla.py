@@ -248,3 +248,17 @@ def test_an_action_head_that_reads_no_text_depends_on_the_instruction_only_throu
     save_model(m, tmp_path / "m")
     assert load_model(tmp_path / "m").config.action_reads_text is False
     assert for_policy(m, 4, 16, 0) is not None  # a chunk head sizes its input from the features
+
+
+def test_the_trainer_builds_a_text_free_action_head_when_asked(tmp_path, monkeypatch):
+    from etts.train import policy as train_policy
+
+    s = synthetic.steps(n=24)
+    monkeypatch.setattr(train_policy, "load_steps", lambda *a, **k: s)
+    args = train_policy.PolicyTrainConfig(
+        demos=["unused"], out=str(tmp_path / "run"), epochs=1, max_minutes=1e9, batch=16, lr=1e-3,
+        image_size=16, channels=8, hidden=32, p_feedback=0.25, shift=1, held_out=0.25, eval_every=1,
+        threads=1, seed=0, obs_bottleneck=16, export="", init="", action_reads_text=False,
+    )
+    train_policy.train(args)
+    assert load_model(tmp_path / "run" / "model").config.action_reads_text is False
