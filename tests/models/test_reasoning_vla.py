@@ -232,22 +232,31 @@ def test_fixed_fields_are_set_and_the_plan_is_drawn_among_plans_that_contain_the
 
 
 def test_an_action_head_that_reads_no_text_depends_on_the_instruction_only_through_the_trace(tmp_path):
+    import json
+
     from etts.models.chunk_head import for_policy
 
     s = synthetic.steps()
-    m = random_model(Vocab.from_labels(s.labels), seed=2, action_reads_text=False, **synthetic.SMALL).eval()
-    assert m.feature_dim == 2 * m.config.hidden
     img, wr, st = torch.from_numpy(s.agentview[:1]), torch.from_numpy(s.wrist[:1]), torch.from_numpy(s.state[:1])
-    with torch.no_grad():
-        ha = m.encode(img, wr, st, ["pick up the milk"], [""])
-        hb = m.encode(img, wr, st, ["put the soup in the basket"], ["The robot should pick up the soup."])
-        r = m.sample_reasoning(ha, 0.0, torch.Generator().manual_seed(0))
-        assert ha.shape == (1, m.feature_dim)
-        assert not torch.allclose(m.head("plan", ha, r), m.head("plan", hb, r))  # the reasoning reads the text
-        torch.testing.assert_close(m.action_logits(ha, r), m.action_logits(hb, r))  # the action does not
-    save_model(m, tmp_path / "m")
-    assert load_model(tmp_path / "m").config.action_reads_text is False
-    assert for_policy(m, 4, 16, 0) is not None  # a chunk head sizes its input from the features
+    for scope in ("reasoning", "plan"):
+        m = random_model(Vocab.from_labels(s.labels), seed=2, text_scope=scope, **synthetic.SMALL).eval()
+        assert m.feature_dim == 2 * m.config.hidden
+        with torch.no_grad():
+            ha = m.encode(img, wr, st, ["pick up the milk"], [""])
+            hb = m.encode(img, wr, st, ["put the soup in the basket"], ["The robot should pick up the soup."])
+            r = m.sample_reasoning(ha, 0.0, torch.Generator().manual_seed(0))
+            assert ha.shape == (1, m.feature_dim)
+            assert not torch.allclose(m.head("plan", ha, r), m.head("plan", hb, r))  # the plan reads the text
+            torch.testing.assert_close(m.action_logits(ha, r), m.action_logits(hb, r))  # the action does not
+            later = [torch.allclose(m.head(f, ha, r), m.head(f, hb, r)) for f in ("subtask", "move", "points", "boxes")]
+        assert all(later) if scope == "plan" else not any(later)  # `plan`: nothing after the plan reads it
+        save_model(m, tmp_path / scope)
+        assert load_model(tmp_path / scope).config.text_scope == scope
+        assert for_policy(m, 4, 16, 0) is not None  # a chunk head sizes its input from the features
+    meta = json.loads((tmp_path / "reasoning" / "config.json").read_text())
+    meta["config"]["action_reads_text"] = meta["config"].pop("text_scope") == "all"  # the knob's first form
+    (tmp_path / "reasoning" / "config.json").write_text(json.dumps(meta))
+    assert load_model(tmp_path / "reasoning").config.text_scope == "reasoning"
 
 
 def test_the_trainer_builds_a_text_free_action_head_when_asked(tmp_path, monkeypatch):
@@ -258,7 +267,7 @@ def test_the_trainer_builds_a_text_free_action_head_when_asked(tmp_path, monkeyp
     args = train_policy.PolicyTrainConfig(
         demos=["unused"], out=str(tmp_path / "run"), epochs=1, max_minutes=1e9, batch=16, lr=1e-3,
         image_size=16, channels=8, hidden=32, p_feedback=0.25, shift=1, held_out=0.25, eval_every=1,
-        threads=1, seed=0, obs_bottleneck=16, export="", init="", action_reads_text=False,
+        threads=1, seed=0, obs_bottleneck=16, export="", init="", text_scope="plan",
     )
     train_policy.train(args)
-    assert load_model(tmp_path / "run" / "model").config.action_reads_text is False
+    assert load_model(tmp_path / "run" / "model").config.text_scope == "plan"

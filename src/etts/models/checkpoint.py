@@ -41,6 +41,8 @@ def load_model(path: str | Path) -> ReasoningVLA:
     meta = json.loads((folder / "config.json").read_text())
     meta["config"].setdefault("film", False)  # checkpoints from before instruction FiLM
     meta["config"].setdefault("plan_mask", False)  # ... and before plan-constrained subtasks
+    if "action_reads_text" in meta["config"]:  # the text scope's first, two-valued form
+        meta["config"]["text_scope"] = "all" if meta["config"].pop("action_reads_text") else "reasoning"
     model = ReasoningVLA(ReasoningVLAConfig(**meta["config"]), Vocab.from_dict(meta["vocab"]))
     model.load_state_dict(load_file(str(folder / "model.safetensors")))
     return model.eval()

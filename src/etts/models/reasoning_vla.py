@@ -16,7 +16,7 @@ import re
 import zlib
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import torch
 from torch import nn
@@ -45,7 +45,7 @@ class ReasoningVLAConfig:
     obs_bottleneck: int = 32
     film: bool = True
     plan_mask: bool = True
-    action_reads_text: bool = True
+    text_scope: Literal["all", "reasoning", "plan"] = "all"
     state_mean: list[float] = field(default_factory=lambda: [0.0] * 8)
     state_std: list[float] = field(default_factory=lambda: [1.0] * 8)
 
@@ -145,16 +145,19 @@ class ReasoningVLA(nn.Module):
 
     @property
     def feature_dim(self) -> int:
-        """Width of `encode`'s features: `hidden`, twice that when the action head's part is separate."""
-        return self.config.hidden * (1 if self.config.action_reads_text else 2)
+        """Width of `encode`'s features: `hidden`, twice that when some heads read text-free features."""
+        return self.config.hidden * (1 if self.config.text_scope == "all" else 2)
 
     def encode(self, agentview: torch.Tensor, wrist: torch.Tensor, state: torch.Tensor,
                instructions: list[str], feedback: list[str]) -> torch.Tensor:
         """uint8 (B, S, S, 3) images, (B, 8) state, texts -> features h (B, feature_dim).
 
-        With `action_reads_text: false` the features are [h_reasoning, h_action]: the second is the
-        same trunk over the scene and state with no text (no instruction FiLM, zero text
-        embeddings), so the action head sees the task only through the trace.
+        `text_scope` says which heads read the instruction and feedback: `all` (one feature vector
+        for every head); `reasoning` (the features are [h_text, h_plain], h_plain the same trunk
+        over the scene and state with no text: no instruction FiLM, zero text embeddings; the
+        action head reads h_plain, so the task reaches the action through the trace alone);
+        `plan` (only the plan head reads h_text: every other head and the action read h_plain
+        and the fields before them, so the plan carries the whole task).
         """
         ii, io = hash_words(instructions, self.config.text_buckets)
         fi, fo = hash_words([directive(f) for f in feedback], self.config.text_buckets)
@@ -165,24 +168,26 @@ class ReasoningVLA(nn.Module):
         s = self.state((state - self.state_mean) / self.state_std)
         fb = self.feedback(fi, fo)
         h = F.relu(self.trunk(torch.cat([*feats, s, instr, fb], dim=1)))
-        if self.config.action_reads_text:
+        if self.config.text_scope == "all":
             return h
         plain = feats if self.film is None else [cam(img, None) for cam, img in zip(self.cams, imgs, strict=True)]
         none = torch.zeros_like(instr)
         return torch.cat([h, F.relu(self.trunk(torch.cat([*plain, s, none, none], dim=1)))], dim=1)
 
-    def _reasoning_features(self, h: torch.Tensor) -> torch.Tensor:
-        return h if self.config.action_reads_text else h[:, : self.config.hidden]
-
-    def _action_features(self, h: torch.Tensor) -> torch.Tensor:
-        return h if self.config.action_reads_text else h[:, self.config.hidden :]
+    def _text_features(self, h: torch.Tensor, head: str) -> torch.Tensor:
+        """The part of `h` that head `head` (a reasoning field or `action`) reads."""
+        scope = self.config.text_scope
+        if scope == "all":
+            return h
+        reads_text = head == "plan" or (scope == "reasoning" and head != "action")
+        return h[:, : self.config.hidden] if reads_text else h[:, self.config.hidden :]
 
     # ---------------------------------------------------------------- reasoning
 
     def head(self, f: str, h: torch.Tensor, r: dict[str, torch.Tensor]) -> torch.Tensor:
         """Logits of reasoning head `f` given features and the fields it is conditioned on."""
         E, c = self.emb, self.config
-        h = self._reasoning_features(h)
+        h = self._text_features(h, f)
         if f == "plan":
             return self.heads["plan"](h)
         if f == "subtask":
@@ -246,7 +251,7 @@ class ReasoningVLA(nn.Module):
         deltas = (pts.view(len(h), -1, 2)[:, 1:] - pts.view(len(h), -1, 2)[:, :1]).flatten(1) * 4.0
         return torch.cat(
             [
-                self.obs_proj(self._action_features(h)),
+                self.obs_proj(self._text_features(h, "action")),
                 E["subtask"](r["subtask"]),
                 E["subtask_reasoning"](r["subtask_reasoning"]),
                 E["move"](r["move"]),

@@ -16,7 +16,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -149,8 +149,9 @@ class PolicyTrainConfig:
     channels: int = knob(32, ge=1)
     hidden: int = knob(256, ge=1)
     obs_bottleneck: int = knob(128, ge=1, doc="width of the observation features the action head sees next to the reasoning")
-    action_reads_text: bool = knob(True, doc="the action head's observation features see the instruction and feedback "
-                                             "(false: the scene and state only; the task reaches the action through the trace)")
+    text_scope: Literal["all", "reasoning", "plan"] = knob(
+        "all", doc="which heads read the instruction and feedback: all; reasoning (not the action head: the task reaches "
+                   "the action through the trace); plan (only the plan head: the plan carries the task)")
     p_feedback: float = knob(0.25, ge=0, le=1, doc="share of steps with a feedback-augmented prompt")
     shift: int = knob(3, ge=0, doc="random image shift augmentation (px)")
     held_out: float = knob(0.2, ge=0, lt=1, doc="fraction of episodes per task held out")
@@ -184,7 +185,7 @@ def train(args: PolicyTrainConfig) -> dict[str, Any]:
     else:
         st = train_steps.state
         cfg = ReasoningVLAConfig(image_size=args.image_size, channels=args.channels, hidden=args.hidden,
-                                 obs_bottleneck=args.obs_bottleneck, action_reads_text=args.action_reads_text,
+                                 obs_bottleneck=args.obs_bottleneck, text_scope=args.text_scope,
                                  state_mean=st.mean(0).tolist(), state_std=(st.std(0) + 1e-3).tolist())
         torch.manual_seed(args.seed)
         model = ReasoningVLA(cfg, Vocab.from_labels(train_steps.labels)).train()
