@@ -45,7 +45,8 @@ def main() -> int:
         test = rewrite_steps(test, rewrite_table(args.test_rewrites), args.rewrite_share, cfg.seed + 1)
     verifier = None if args.model == "none" else R.build_verifier(cfg, Path(resolve(args.model)))
     if args.plan_grounding:
-        from etts.verifiers.plan_grounded import PlanGroundedVerifier, PlanGroundedVerifierConfig, load_grounding
+        from etts.models.plan_grounding import load_grounding
+        from etts.verifiers.plan_grounded import PlanGroundedVerifier, PlanGroundedVerifierConfig
 
         verifier = PlanGroundedVerifier(PlanGroundedVerifierConfig(model=args.plan_grounding), verifier,
                                         load_grounding(args.plan_grounding, "--plan-grounding"))

@@ -152,3 +152,13 @@ def fit(texts: Sequence[str], plans: Sequence[str], l2: float = 1e-4, steps: int
         model.weights -= lr * (x.T @ p / len(y) + l2 * model.weights)
         model.bias -= lr * p.mean(axis=0)
     return model
+
+
+def load_grounding(model: str, key: str) -> PlanGrounding:
+    """The plan-grounding model a config names (a folder, the JSON file or an `etts:` path);
+    ValueError naming the config `key` when it is empty."""
+    from etts.weights import resolve
+
+    if not model:
+        raise ValueError(f"{key} is required: a folder written by `etts train plan-grounding`")
+    return PlanGrounding.load(resolve(model))

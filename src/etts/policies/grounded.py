@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from etts.config import knob
-from etts.models.plan_grounding import PlanGrounding
+from etts.models.plan_grounding import PlanGrounding, load_grounding
 from etts.policies.base import PolicyConfig
 from etts.policies.embedded import EmbeddedECoTConfig
 from etts.protocols import ReasoningPolicy
@@ -74,8 +74,6 @@ class InstructionGroundedConfig(PolicyConfig):
     min_confidence: float = knob(0.0, ge=0, le=1, doc="keep the instruction below this plan probability")
 
     def build(self, **context: Any) -> InstructionGroundedPolicy:
-        from etts.verifiers.plan_grounded import load_grounding
-
         grounding = load_grounding(self.model, "policy.model")
         if not any(grounding.instructions):
             raise ValueError(f"policy.model: {self.model} has no canonical instructions (retrain it with `etts train plan-grounding`)")

@@ -33,7 +33,7 @@ import numpy as np
 
 from etts.config import knob
 from etts.models.critique import same_plan
-from etts.models.plan_grounding import PlanGrounding
+from etts.models.plan_grounding import PlanGrounding, load_grounding
 from etts.protocols import ActionVerifier, FeedbackAdvisor, ReasoningVerifier
 from etts.registry import ACTION_VERIFIERS, ADVISORS, REASONING_VERIFIERS
 from etts.types import HistoryEntry, JointPair, Observation, Reasoning, Scores
@@ -41,15 +41,6 @@ from etts.verifiers.base import ActionVerifierConfig, AdvisorConfig, ReasoningVe
 from etts.verifiers.none import NoActionVerifier, NoAdvisor, NoReasoningVerifier
 
 _PLAN_SENTENCE = re.compile(r"The plan should be: [^.]*\.\s*")
-
-
-def load_grounding(model: str, key: str) -> PlanGrounding:
-    """The plan-grounding model at `model` (a folder or `etts:` path); ValueError naming `key`."""
-    from etts.weights import resolve
-
-    if not model:
-        raise ValueError(f"{key} is required: a folder written by `etts train plan-grounding`")
-    return PlanGrounding.load(resolve(model))
 
 
 class _Wrapper:
