@@ -96,16 +96,22 @@ def test_checkpoint_round_trip(tmp_path):
     assert m2.vocab == m.vocab and m2.config == m.config
 
 
+def _train_args(out, **over):
+    """A small `etts train policy` config (synthetic steps are monkeypatched in by the caller)."""
+    from etts.train import policy as train_policy
+
+    kw = dict(demos=["unused"], out=str(out), epochs=2, max_minutes=1e9, batch=16, lr=1e-3,
+              image_size=16, channels=8, hidden=32, p_feedback=0.25, shift=1, held_out=0.25, eval_every=1,
+              threads=1, seed=0, obs_bottleneck=128, export="", init="")
+    return train_policy.PolicyTrainConfig(**{**kw, **over})
+
+
 def test_train_resumes_from_checkpoint(tmp_path, monkeypatch):
     from etts.train import policy as train_policy
 
     s = synthetic.steps(n=40)
     monkeypatch.setattr(train_policy, "load_steps", lambda *a, **k: s)
-    args = train_policy.PolicyTrainConfig(
-        demos=["unused"], out=str(tmp_path / "run"), epochs=2, max_minutes=1e9, batch=16, lr=1e-3,
-        image_size=16, channels=8, hidden=32, p_feedback=0.25, shift=1, held_out=0.25, eval_every=1,
-        threads=1, seed=0, obs_bottleneck=128, export="", init="",
-    )
+    args = _train_args(tmp_path / "run")
     first = train_policy.train(args)
     assert first["epochs"] == 2 and (tmp_path / "run" / "model" / "model.safetensors").is_file()
     args.epochs = 3
@@ -264,10 +270,5 @@ def test_the_trainer_builds_a_text_free_action_head_when_asked(tmp_path, monkeyp
 
     s = synthetic.steps(n=24)
     monkeypatch.setattr(train_policy, "load_steps", lambda *a, **k: s)
-    args = train_policy.PolicyTrainConfig(
-        demos=["unused"], out=str(tmp_path / "run"), epochs=1, max_minutes=1e9, batch=16, lr=1e-3,
-        image_size=16, channels=8, hidden=32, p_feedback=0.25, shift=1, held_out=0.25, eval_every=1,
-        threads=1, seed=0, obs_bottleneck=16, export="", init="", text_scope="plan",
-    )
-    train_policy.train(args)
+    train_policy.train(_train_args(tmp_path / "run", epochs=1, obs_bottleneck=16, text_scope="plan"))
     assert load_model(tmp_path / "run" / "model").config.text_scope == "plan"

@@ -99,13 +99,18 @@ def downsample(images: np.ndarray, size: int) -> np.ndarray:
     return (q + up).astype(np.uint8)
 
 
+def demo_files(paths: Sequence[str] | str) -> list[str]:
+    """The HDF5 demo files named by `paths` (files, or directories whose `*.hdf5` are taken in order)."""
+    if isinstance(paths, str):
+        paths = [paths]
+    return [f for p in paths for f in (sorted(glob.glob(os.path.join(p, "*.hdf5"))) if os.path.isdir(p) else [p])]
+
+
 def load_steps(paths: Sequence[str] | str, image_size: int = 64, max_demos: int | None = None) -> Steps:
     """Loads every demo of the given HDF5 files (or directories of them) into `Steps`."""
     from etts.data.demos import read_demos
 
-    if isinstance(paths, str):
-        paths = [paths]
-    paths = [f for p in paths for f in (sorted(glob.glob(os.path.join(p, "*.hdf5"))) if os.path.isdir(p) else [p])]
+    paths = demo_files(paths)
     if not paths:
         raise FileNotFoundError("no demo files (*.hdf5) found")
     cols: dict[str, list[Any]] = {k: [] for k in ("agentview", "wrist", "state", "actions", "episode")}

@@ -36,7 +36,7 @@ def critique(label: Mapping[str, Any], sample: Mapping[str, Any], plan: bool = F
     parts = []
     want_plan, got_plan = _norm(label.get("plan")), _norm(sample.get("plan"))
     if plan and want_plan and got_plan and not same_plan(got_plan, want_plan):
-        parts.append(f"The plan should be: {want_plan}; not: {got_plan}.")
+        parts.append(plan_sentence(want_plan, got_plan))
     if got_sub != want_sub:
         parts.append(f"The subtask is wrong: the robot should {want_sub}, not {got_sub or 'nothing'}.")
     else:
@@ -46,6 +46,12 @@ def critique(label: Mapping[str, Any], sample: Mapping[str, Any], plan: bool = F
     else:
         parts.append(f"The gripper should {want_move}.")
     return " ".join(parts)
+
+
+def plan_sentence(want: str, got: str) -> str:
+    """The critique's first sentence when a trace plans `got` where `want` was asked for (the
+    phrasing `parse_critique` reads back and a `constrain` policy fixes)."""
+    return f"The plan should be: {want}; not: {got}."
 
 
 def parse_critique(text: str) -> dict[str, str | None]:

@@ -58,6 +58,7 @@ class PlanGrounding:
     weights: np.ndarray
     bias: np.ndarray
     instructions: list[str] = field(default_factory=list)
+    _probs: dict[str, np.ndarray] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def vector(self, text: str) -> np.ndarray:
         """The L2-normalised binary feature vector of `text` (features the model lacks are dropped)."""
@@ -70,10 +71,16 @@ class PlanGrounding:
         return v / n if n else v
 
     def probs(self, instruction: str) -> np.ndarray:
-        """(C,) P(plan | instruction), in the order of `plans`."""
-        z = self.vector(instruction) @ self.weights + self.bias
-        e = np.exp(z - z.max())
-        return e / e.sum()
+        """(C,) P(plan | instruction), in the order of `plans` (kept per instruction: an episode
+        asks about the same one at every step; the array is read-only)."""
+        p = self._probs.get(instruction)
+        if p is None:
+            z = self.vector(instruction) @ self.weights + self.bias
+            e = np.exp(z - z.max())
+            p = e / e.sum()
+            p.flags.writeable = False
+            self._probs[instruction] = p
+        return p
 
     def prob_of(self, instruction: str, plan: str) -> float | None:
         """P(`plan` | instruction) (plans compared by `same_plan`); None for a plan not among `plans`."""
@@ -94,6 +101,12 @@ class PlanGrounding:
         plan, p = self.best(instruction)
         k = self.plans.index(plan)
         return (self.instructions[k] if k < len(self.instructions) else ""), p
+
+    def grounded(self, instruction: str, min_confidence: float = 0.0) -> str:
+        """`canonical(instruction)`'s text when the plan's probability is at least
+        `min_confidence`, else `instruction` itself (also when no canonical instruction is known)."""
+        text, p = self.canonical(instruction)
+        return text if text and p >= min_confidence else instruction
 
     def save(self, folder: str | Path) -> Path:
         """Writes `folder/plan_grounding.json`; returns its path."""

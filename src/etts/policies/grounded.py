@@ -30,7 +30,6 @@ class InstructionGroundedPolicy:
 
     def __init__(self, base: ReasoningPolicy, grounding: PlanGrounding, min_confidence: float) -> None:
         self.base, self.grounding, self.min_confidence = base, grounding, min_confidence
-        self._cache: dict[str, str] = {}
 
     def __getattr__(self, name: str) -> Any:
         if name == "base":
@@ -39,10 +38,7 @@ class InstructionGroundedPolicy:
 
     def grounded(self, instruction: str) -> str:
         """The canonical instruction for `instruction` (itself when unsure or unknown)."""
-        if instruction not in self._cache:
-            text, p = self.grounding.canonical(instruction)
-            self._cache[instruction] = text if text and p >= self.min_confidence else instruction
-        return self._cache[instruction]
+        return self.grounding.grounded(instruction, self.min_confidence)
 
     def _prompt(self, prompt: Prompt) -> Prompt:
         return replace(prompt, instruction=self.grounded(prompt.instruction))

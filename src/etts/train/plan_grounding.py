@@ -12,7 +12,6 @@ plan on the `--test-rewrites` (overall and per task) and on the training texts. 
 
 from __future__ import annotations
 
-import glob
 import json
 import os
 from collections import Counter
@@ -44,12 +43,13 @@ def demo_plans(demos: str) -> dict[str, str]:
     """Canonical instruction -> the plan of its demonstrations' labels (the most frequent one),
     read from the `reasoning` datasets of the demo files alone."""
     from etts.data.demos import _h5py
+    from etts.data.steps import demo_files
 
     paths = [p.strip() for p in demos.split(",") if p.strip()]
     missing = [p for p in paths if not os.path.exists(p)]
     if missing:
         raise FileNotFoundError(f"--demos: no such file or folder: {', '.join(missing)}")
-    files = [f for p in paths for f in (sorted(glob.glob(os.path.join(p, "*.hdf5"))) if os.path.isdir(p) else [p])]
+    files = demo_files(paths)
     if not files:
         raise FileNotFoundError(f"no demo files (*.hdf5) in {demos!r}")
     counts: dict[str, Counter[str]] = {}

@@ -32,7 +32,7 @@ from typing import Any, Literal
 import numpy as np
 
 from etts.config import knob
-from etts.models.critique import same_plan
+from etts.models.critique import plan_sentence, same_plan
 from etts.models.plan_grounding import PlanGrounding, load_grounding
 from etts.protocols import ActionVerifier, FeedbackAdvisor, ReasoningVerifier
 from etts.registry import ACTION_VERIFIERS, ADVISORS, REASONING_VERIFIERS
@@ -127,7 +127,7 @@ class PlanGroundedAdvisor(_Wrapper):
         plan, p = self.grounding.best(instruction)
         if not got or p < self.config.min_confidence or same_plan(got, plan):
             return ""
-        return f"The plan should be: {plan}; not: {got}."
+        return plan_sentence(plan, str(got))
 
     def feedback(
         self,
@@ -167,15 +167,11 @@ class PlanGroundedAdvisorConfig(AdvisorConfig):
 class PlanGroundedActionVerifier(_Wrapper):
     def __init__(self, config: PlanGroundedActionVerifierConfig, base: ActionVerifier, grounding: PlanGrounding) -> None:
         self.config, self.base, self.grounding = config, base, grounding
-        self._cache: dict[str, str] = {}
 
     def grounded(self, instruction: str) -> str:
         """The canonical instruction of the most likely plan (`instruction` itself when the model is
         unsure or knows no canonical instruction)."""
-        if instruction not in self._cache:
-            text, p = self.grounding.canonical(instruction)
-            self._cache[instruction] = text if text and p >= self.config.min_confidence else instruction
-        return self._cache[instruction]
+        return self.grounding.grounded(instruction, self.config.min_confidence)
 
     def score(self, obs: Observation, instruction: str, reasoning: Reasoning | None, actions: np.ndarray) -> Any:
         """The base's scores, asked about the grounded instruction."""
