@@ -1,11 +1,13 @@
 """Were an arm's lost episodes choices among its samples? Per episode of a LIBERO run: the share of
 sampled traces (at decision steps) whose plan is the task's, and the share of decisions that
-executed such a trace; then the lost episodes split by those shares.
+executed such a trace; then the lost episodes split by those shares, and how well the reasoning
+verifier's S_c separates the sampled traces that plan the task from those that do not (AUROC in
+closed loop: the policy's own candidates, labelled by the expert's plan).
 
     python scripts/plan_share.py runs/goal_plus_gate_126 --arm oracle_all_d1
 
-The task's plan is the scripted expert's (`etts.envs.libero.labels.expert_now` at the episode's
-first state: privileged, read here for the diagnosis only). Needs the LIBERO simulator.
+The task's plan is the scripted expert's (`etts.envs.libero.plan.plan_for` at the episode's first
+state: privileged, read here for the diagnosis only). Needs the LIBERO simulator.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import argparse
 from collections import Counter
 from pathlib import Path
 
+from etts.eval.diagnostics import auroc
 from etts.eval.reader import read_run
 from etts.models.critique import same_plan
 from etts.reasoning.ecot import ECOT
@@ -27,15 +30,16 @@ def plans_task(text: str, want: str) -> bool:
 
 
 def expert_plans(run_config: dict, tasks: list[str], episodes: dict[str, int]) -> dict[str, str]:
-    """The expert's plan of each task, from the env the run was made with."""
-    from etts.envs.libero.labels import expert_now
+    """The expert's plan of each task (the label's `plan` field), from the env the run was made with."""
+    from etts.envs.libero.plan import plan_for
     from etts.registry import ENVS
 
     env_cfg = dict(run_config["env"])
     cfg = ENVS.get(env_cfg.pop("type"))(**{**env_cfg, "cameras": []})
     env = cfg.build()
     try:
-        return {t: expert_now(env.reset(t, episodes[t], 0))["plan"] for t in tasks}
+        return {t: ", ".join(sub for skill in plan_for(dict(env.reset(t, episodes[t], 0).privileged)) for sub in skill.subtasks())
+                for t in tasks}
     finally:
         env.close()
 
@@ -57,12 +61,19 @@ def main(argv: list[str] | None = None) -> None:
         print("| task | episode | success | sampled traces with the task's plan | decisions that executed it | instruction |")
         print("|---|---|---|---|---|---|")
         kinds: Counter[str] = Counter()
+        scores: list[float] = []
+        right: list[bool] = []
         for e in eps:
             want = plans[e.task]
             steps = [s for s in run.episode_steps(e.key) if s.is_decision]
             sampled = [plans_task(r.text, want) for s in steps for r in s.reasonings]
             executed = [plans_task(s.reasonings[s.candidates[s.executed].reasoning_id or 0].text, want)
                         for s in steps if s.candidates and s.reasonings]
+            for st in steps:
+                for r in st.reasonings:
+                    if r.s_c is not None:
+                        scores.append(r.s_c)
+                        right.append(plans_task(r.text, want))
             share_s = sum(sampled) / max(1, len(sampled))
             share_e = sum(executed) / max(1, len(executed))
             print(f"| {e.task} | {e.episode} | {int(e.success)} | {sum(sampled)}/{len(sampled)} | "
@@ -72,6 +83,9 @@ def main(argv: list[str] | None = None) -> None:
         print(f"\nlost episodes: {sum(kinds.values())} of {len(eps)}; plan never sampled (< {NEVER:.0%} of samples): "
               f"{kinds['plan never sampled']}; plan executed (>= {ALWAYS:.0%} of decisions) and lost: "
               f"{kinds['plan executed, lost']}; mixed: {kinds['mixed']}")
+        a = auroc(scores, right)
+        print(f"S_c against the expert's plan, over {len(scores)} scored traces ({sum(right)} plan the task): "
+              f"AUROC {'–' if a is None else f'{a:.3f}'}")
 
 
 if __name__ == "__main__":

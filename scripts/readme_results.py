@@ -5,7 +5,7 @@ Usage: python scripts/readme_results.py [--config default] [--arms A,B] [--episo
 
 Runs (or, with the store already there, resumes) the config and pastes its `summary.md` into
 the README between the `<marker>:start` / `<marker>:end` comments, with the command that
-produced it (`--config default_ablations --marker ablations` fills the ablation table).
+produced it (`--config libero_object_ablations --marker ablations` fills the ablation table).
 """
 
 from __future__ import annotations

@@ -146,8 +146,8 @@ def test_round_trip(tmp_path):
     assert to_dict(again) == to_dict(cfg)
 
 
-def test_default_is_the_embedded_libero_object_run():
-    p = load_plan("default")
+def test_libero_object_default_is_the_embedded_libero_object_run():
+    p = load_plan("libero_object_default")
     assert list(p.arms) == ["base", "base_greedy", "best_of_n", "robomonkey", "etts"]
     assert p.arms["base_greedy"].policy.reasoning_temperature == 0.0 and p.arms["base"].policy.reasoning_temperature == 1.0
     arm = p.arms["etts"]
@@ -156,6 +156,59 @@ def test_default_is_the_embedded_libero_object_run():
     s = arm.strategy
     assert (s.interval, s.reasoning_samples, s.action_samples, s.history) == (5, 4, 4, 2)
     assert p.arms["best_of_n"].strategy.samples == s.reasoning_samples * s.action_samples
+
+
+def _trained_goal_bases() -> set[str]:
+    """The LIBERO-Goal tasks the shipped policy was trained on: the canonical instructions the
+    shipped plan-grounding model knows (one per demonstrated plan)."""
+    from etts.models.plan_grounding import PlanGrounding
+    from etts.weights import resolve
+
+    return {i.replace(" ", "_") for i in PlanGrounding.load(resolve("etts:weights/libero_goal/plan_grounding")).instructions}
+
+
+def test_default_is_the_libero_goal_rewrite_run_on_eval_rewrites_only():
+    from etts.envs.libero.plus_tasks import rewrites
+
+    p = load_plan("default")
+    assert list(p.arms) == ["base", "base_greedy", "best_of_n", "robomonkey", "etts"]
+    assert p.arms["base_greedy"].policy.reasoning_temperature == 0.0 and p.arms["base"].policy.reasoning_temperature == 1.0
+    arm = p.arms["etts"]
+    assert (arm.env.type, arm.env.suite, arm.env.category, arm.env.init) == ("libero_plus", "libero_goal", "language", "bundled")
+    assert (p.base.first_episode, p.base.episodes) == (0, 1)  # init state 0, as LIBERO-Plus evaluates
+    assert arm.policy.checkpoint == "etts:weights/libero_goal/policy" and arm.policy.feedback_steering == "constrain"
+    assert (arm.verifier.type, arm.advisor.type, arm.action_verifier.type) == ("plan_grounded", "plan_grounded", "none")
+    s = arm.strategy
+    assert (s.interval, s.reasoning_samples, s.action_samples, s.epsilon_scope) == (1, 4, 1, "decision")
+    # the same sample budget: best-of-N draws M x N pairs, RoboMonkey M x N policy samples, every step
+    assert p.arms["best_of_n"].strategy.samples == s.reasoning_samples * s.action_samples
+    assert p.arms["robomonkey"].strategy.initial_samples == s.reasoning_samples * s.action_samples
+    assert {a.strategy.interval for a in p.arms.values() if a.strategy.type != "base"} == {1}
+    # held out: the first five `eval` rewrites of each trained task, never a `tune` or `train` one
+    bases = _trained_goal_bases()
+    assert len(bases) == 8
+    evals = rewrites("libero_goal", ("eval",), tuple(sorted(bases)))
+    first5 = [t.task_name for b in sorted(bases) for t in [u for u in evals if u.base == b][:5]]
+    assert sorted(p.base.tasks) == sorted(first5) and len(p.base.tasks) == 39
+
+
+def test_libero_goal_full_preset_is_every_eval_rewrite_with_the_defaults_arms_and_one_knob_per_row():
+    from etts.envs.libero.plus_tasks import rewrites
+
+    full, default = load_plan("libero_goal_plus_full"), load_plan("default")
+    assert full.base.tasks == [t.task_name for t in rewrites("libero_goal", ("eval",), tuple(sorted(_trained_goal_bases())))]
+    assert len(full.base.tasks) == 119 and set(default.base.tasks) <= set(full.base.tasks)
+    for name in default.arms:
+        assert _changed(full.arms[name], default.arms[name]) <= {"name", "out", "tasks"}, name
+    etts = to_dict(full.arms["etts"].strategy)
+    rows = {n: a for n, a in full.arms.items() if n.startswith(("wo_", "with_"))}
+    assert len(rows) == 6
+    for name, arm in rows.items():
+        diff = {k: v for k, v in to_dict(arm.strategy).items() if etts.get(k) != v}
+        if name.startswith("wo_"):
+            assert len(diff) == 1 and _changed(arm, full.arms["etts"]) == {"strategy"}, name
+        else:  # scaling actions again needs the action verifier back
+            assert diff.get("action_samples") == 4 and arm.action_verifier.type == "reward_model", name
 
 
 def test_full_preset_ablation_rows_change_exactly_one_knob_of_etts():
@@ -178,8 +231,8 @@ def test_full_preset_ablation_rows_change_exactly_one_knob_of_etts():
     assert (paper.interval, paper.reasoning_samples, paper.action_samples) == (10, 20, 20)
 
 
-def test_default_ablations_are_the_full_presets_rows_on_the_default_episodes():
-    full, small, default = load_plan("libero_object_full"), load_plan("default_ablations"), load_plan("default")
+def test_libero_object_ablations_are_the_full_presets_rows_on_the_default_episodes():
+    full, small, default = load_plan("libero_object_full"), load_plan("libero_object_ablations"), load_plan("libero_object_default")
     rows = [n for n in full.arms if n.startswith("wo_")]
     assert list(small.arms) == ["etts", *rows] and small.baseline == "etts"
     for name in small.arms:
@@ -189,7 +242,7 @@ def test_default_ablations_are_the_full_presets_rows_on_the_default_episodes():
 
 
 def test_default_tune_runs_the_default_etts_on_init_states_the_default_never_uses():
-    tune, default = load_plan("experiments/default_tune"), load_plan("default")
+    tune, default = load_plan("experiments/default_tune"), load_plan("libero_object_default")
     first, last = tune.base.first_episode, tune.base.first_episode + tune.base.episodes
     assert default.base.first_episode + default.base.episodes <= first < last
     assert _changed(tune.arms["etts"], default.arms["etts"]) <= {"name", "out", "baseline", "first_episode"}
@@ -213,7 +266,7 @@ def test_default_oracle_swaps_one_set_of_modules_per_arm_on_the_tuning_states():
 
 
 def test_default_pro_is_the_default_on_libero_pro_object_perturbations():
-    pro, default = load_plan("experiments/default_pro"), load_plan("default")
+    pro, default = load_plan("experiments/default_pro"), load_plan("libero_object_default")
     assert {r.env.suite for r in pro.arms.values()} == {"libero_object_object"}
     assert pro.base.first_episode == default.base.first_episode and pro.base.episodes == default.base.episodes
     for arm in ("base", "etts"):  # the default's arms, only the suite changed
@@ -224,7 +277,7 @@ def test_default_pro_is_the_default_on_libero_pro_object_perturbations():
 
 
 def test_default_tune_between_differs_from_the_default_etts_only_in_what_acts_between_decisions():
-    between, default = load_plan("experiments/default_tune_between"), load_plan("default")
+    between, default = load_plan("experiments/default_tune_between"), load_plan("libero_object_default")
     assert default.base.first_episode + default.base.episodes <= between.base.first_episode
     assert between.base.tasks == ["libero_object/2", "libero_object/4", "libero_object/5"]
     for arm in ("base", "etts"):
@@ -248,7 +301,7 @@ def test_default_tune_feedback_pairs_each_steering_mode_with_the_same_modules():
 
 
 def test_default_tune_temperature_heats_only_the_reasoning_and_verifies_every_step():
-    hot, default = load_plan("experiments/default_tune_temperature"), load_plan("default")
+    hot, default = load_plan("experiments/default_tune_temperature"), load_plan("libero_object_default")
     assert default.base.first_episode + default.base.episodes <= hot.base.first_episode
     for t in (2, 3):
         base, etts = hot.arms[f"base_t{t}"], hot.arms[f"etts_t{t}"]

@@ -22,7 +22,7 @@ def _obs(step: int, rng: np.random.Generator) -> Observation:
 
 
 def test_default_etts_arm_builds_from_shipped_weights_and_makes_verified_decisions():
-    arm = load_plan("default").arms["etts"]
+    arm = load_plan("libero_object_default").arms["etts"]
     arm = replace(arm, strategy=replace(arm.strategy, interval=1, reasoning_samples=2, action_samples=2, threshold=1.01))
     tts = build_policy(arm)
     tts.reset(seed=0)
@@ -62,3 +62,17 @@ def test_the_shipped_chunk_head_matches_the_shipped_policy_and_leaves_its_action
     assert trace2.text == trace.text and np.array_equal(before, after)
     chunk = policy.sample_chunk(obs, prompt, trace, after[0], 5, np.random.default_rng(0))
     assert chunk.shape == (5, 7) and np.array_equal(chunk[0], after[0]) and np.abs(chunk).max() <= 1
+
+
+def test_default_libero_goal_arm_builds_from_shipped_weights_and_steers_a_rejected_plan():
+    arm = load_plan("default").arms["etts"]
+    arm = replace(arm, strategy=replace(arm.strategy, threshold=1.01, epsilon=0.0))  # every batch rejected
+    tts = build_policy(arm)
+    tts.reset(seed=0)
+    rng = np.random.default_rng(0)
+    paraphrase = "grab the cream cheese and drop it into the bowl"
+    decision = [tts.step(replace(_obs(t, rng), instruction=paraphrase)) for t in range(2)][-1].decision  # step 0 is the base's
+    assert decision.batches == 4 and decision.pair.action.shape == (7,)
+    assert all(0.0 <= c.s_c <= 1.0 for c in decision.candidates)  # P(plan | instruction) / max P
+    # the plan-grounding advisor names the plan of the instruction it grounds to
+    assert any("cream cheese" in f.text and "black bowl" in f.text for f in decision.feedback)

@@ -36,15 +36,15 @@ def test_explain_strategies_etts_prints_every_knob_with_range_default_and_doc(ca
 
 
 def test_explain_a_full_config_shows_the_resolved_values_of_one_arm():
-    text = explain("default", "etts")
-    assert text.startswith("# default: arm etts")
+    text = explain("libero_object_default", "etts")
+    assert text.startswith("# libero_object_default: arm etts")
     for section in ("run", "env", "policy", "verifier", "action_verifier", "advisor", "strategy"):
         assert f"## {section}\n" in text
     strategy = _table(text, "strategy")
     assert strategy["strategy.reasoning_samples"][2:4] == ["20", "4"]  # class default, then the embedded budget
     assert _table(text, "run")["episodes"][3] == "2"
     assert _table(text, "verifier")["verifier.backend.model"][3] == "etts:weights/reasoning_verifier"
-    assert "base" in _table(explain("default", "base"), "strategy")["strategy.type"][3]
+    assert "base" in _table(explain("libero_object_default", "base"), "strategy")["strategy.type"][3]
 
 
 def test_explain_every_bundled_config_resolves():

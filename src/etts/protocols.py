@@ -98,8 +98,10 @@ class FeedbackAdvisor(Protocol):
         score: float,
         action_score: float | None,
         history: Sequence[HistoryEntry],
-    ) -> str:
-        """Returns the raw generated feedback text (cleaning happens in the engine)."""
+    ) -> str | None:
+        """Returns the raw generated feedback text (cleaning happens in the engine), or None when
+        the advisor has nothing to add: the next batch then gets the plain instruction, and no
+        feedback is recorded (an empty or garbled text is recorded as unusable feedback)."""
         ...
 
 

@@ -100,6 +100,23 @@ def test_garbage_feedback_is_recorded_and_ignored():
     assert policy.prompts[1].feedback is None
 
 
+def test_an_advisor_with_nothing_to_add_records_no_feedback_and_resets_the_prompt():
+    class Alternating:
+        def __init__(self) -> None:
+            self.n = 0
+
+        def feedback(self, *args):
+            self.n += 1
+            return "aim at the red block instead." if self.n == 1 else None
+
+    tts, policy, *_ = make_tts([0.5], [0.0], epsilon=0.0, threshold=1.0, action_samples=1, reasoning_samples=3)
+    tts.components.advisor = Alternating()
+    rec = tts.step(make_obs())
+    assert [f.text for f in rec.decision.feedback] == ["aim at the red block instead."]  # no unusable record for None
+    assert [p.feedback for p in policy.prompts] == [None, "aim at the red block instead.", None]
+    assert rec.calls["feedback"] == 3
+
+
 def test_reasoning_verifier_called_once_per_trace():
     tts, policy, rv, av, _ = make_tts([0.2], [0.0], epsilon=0.0, threshold=0.5, action_samples=7, reasoning_samples=5)
     rec = tts.step(make_obs())

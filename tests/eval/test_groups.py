@@ -65,3 +65,19 @@ def test_breakdown_counts_finished_episodes_per_arm_and_group():
                           ["etts", "100.0 (1/1)", "100.0 (1/1)", "100.0 (2/2)"]]
     assert table.note == "1 episodes ended in an error and are not counted."
     assert breakdown([_ep("a", None, True)], "category", (), ["a"]) is None
+
+
+def test_runs_over_several_perturbed_tasks_and_levels_get_a_table_for_each():
+    def ep(arm: str, base: str, level: int, success: bool) -> EpisodeRow:
+        info = {"benchmark": "libero_plus", "suite": "libero_goal", "category": "language", "base": base, "level": level}
+        return EpisodeRow(arm, f"libero_goal/{level}", 0, 0, success, info=info)
+
+    eps = [ep("base", "turn_on_the_stove", 1, True), ep("base", "put_the_bowl_on_the_plate", 5, False),
+           ep("etts", "turn_on_the_stove", 1, True), ep("etts", "put_the_bowl_on_the_plate", 5, True)]
+    tables = dict(group_tables(eps))
+    by_task = tables["LIBERO-Plus: success by the LIBERO task perturbed"]
+    assert by_task.headers == ["Arm", "put_the_bowl_on_the_plate", "turn_on_the_stove", "All"]
+    assert by_task.rows[0] == ["base", "0.0 (0/1)", "100.0 (1/1)", "50.0 (1/2)"]
+    assert tables["LIBERO-Plus: success by difficulty level"].headers == ["Arm", "1", "5", "All"]
+    # one task, one level: nothing to break down
+    assert list(dict(group_tables(eps[:1]))) == ["LIBERO-Plus: success by suite", "LIBERO-Plus: success by perturbation category"]

@@ -1,5 +1,5 @@
 """openpi's LIBERO loop (unmodified `WebsocketClientPolicy`, its defaults) against a real
-`etts serve default` process: chunks, image convention, episodes without resets, required cameras."""
+`etts serve libero_object_default` process: chunks, image convention, episodes without resets, required cameras."""
 
 from __future__ import annotations
 
@@ -27,10 +27,10 @@ TASK, STATES = 0, 2  # libero_object/0 (alphabet soup), init states 0 and 1: sho
 
 @pytest.fixture(scope="module")
 def served() -> Iterator[int]:
-    """`etts serve default --arm base` (the embedded policy, libero preset) on loopback."""
+    """`etts serve libero_object_default --arm base` (the embedded policy, libero preset) on loopback."""
     pytest.importorskip("libero")
     port = free_port()
-    proc = start_server(["default", "--arm", "base"], port, timeout_s=180, poll_s=0.5, stdout=subprocess.DEVNULL)
+    proc = start_server(["libero_object_default", "--arm", "base"], port, timeout_s=180, poll_s=0.5, stdout=subprocess.DEVNULL)
     try:
         yield port
     finally:
@@ -61,7 +61,7 @@ def test_openpi_libero_loop_gets_the_success_of_etts_run(served: int) -> None:
     assert all(n == 5 for r in results for n in r["chunks"])
     served_wins = summary(results)["successes"]
 
-    arm, cfg = select_arm(load_plan("default"), "base")
+    arm, cfg = select_arm(load_plan("libero_object_default"), "base")
     env, tts = cfg.env.build(), build_policy(cfg)
     spec = env.tasks()[TASK]
     run_wins = sum(

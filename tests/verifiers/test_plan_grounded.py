@@ -64,9 +64,10 @@ def test_advisor_contract_states_the_likely_plan_only_when_the_trace_plans_anoth
     assert isinstance(a, FeedbackAdvisor) and a.uses_history is False
     wrong = a.feedback(OBS, INSTRUCTION, JointPair(trace(PLATE), np.zeros(7), 0, 0), 0.1, None, ())
     assert wrong == f"The plan should be: {STOVE}; not: {PLATE}."
-    assert a.feedback(OBS, INSTRUCTION, JointPair(trace(STOVE), np.zeros(7), 0, 0), 0.1, None, ()) == ""
+    # nothing to add (the trace plans the likely plan, or the model is unsure): None, not an empty answer
+    assert a.feedback(OBS, INSTRUCTION, JointPair(trace(STOVE), np.zeros(7), 0, 0), 0.1, None, ()) is None
     unsure = ADVISORS.get("plan_grounded")(model=model, min_confidence=1.0).build()
-    assert unsure.feedback(OBS, INSTRUCTION, JointPair(trace(PLATE), np.zeros(7), 0, 0), 0.1, None, ()) == ""
+    assert unsure.feedback(OBS, INSTRUCTION, JointPair(trace(PLATE), np.zeros(7), 0, 0), 0.1, None, ()) is None
 
 
 def test_advisor_replaces_the_base_critiques_plan_sentence(model):

@@ -1,15 +1,57 @@
-# The main job (`etts run`): the embedded default on LIBERO-Object — the in-house reasoning VLA
-# alone (base), naive best-of-N, RoboMonkey and E-TTS, on bundled evaluation init states that no
-# model was trained on. Sized to finish in under 30 minutes on a 2-core CPU (docs/embedded-default.md);
-# `etts run libero_object_full` is the larger preset (50 init states, every ablation row).
-include: libero_object.yaml
+# The main job (`etts run`): the LIBERO-Goal setting (libero_goal_plus.yaml), where the policy cannot
+# read a rewritten instruction and a verifier trained on paraphrases can: the in-house reasoning VLA
+# alone (sampled and greedy), naive best-of-N, RoboMonkey and E-TTS at the same sample budget, on the
+# first five `eval` rewrites of each of the eight trained tasks (39 episodes, init state 0), which no
+# model was trained or tuned on. Under 30 minutes on 2 cores with `--runner ray --workers 2`
+# (docs/embedded-default.md); `etts run libero_goal_plus_full` is the larger preset (119 rewrites,
+# every ablation row). `etts run libero_object_default` is the negative control on LIBERO-Object.
+include: libero_goal_plus.yaml
 name: default
-episodes: 2
 baseline: base
+tasks:
+  - libero_goal/1109
+  - libero_goal/1111
+  - libero_goal/1113
+  - libero_goal/1115
+  - libero_goal/1117
+  - libero_goal/1155
+  - libero_goal/1157
+  - libero_goal/1159
+  - libero_goal/1161
+  - libero_goal/1174
+  - libero_goal/1176
+  - libero_goal/1178
+  - libero_goal/1180
+  - libero_goal/1182
+  - libero_goal/1263
+  - libero_goal/1265
+  - libero_goal/1267
+  - libero_goal/1269
+  - libero_goal/1271
+  - libero_goal/1346
+  - libero_goal/1348
+  - libero_goal/1350
+  - libero_goal/1352
+  - libero_goal/1354
+  - libero_goal/1394
+  - libero_goal/1396
+  - libero_goal/1398
+  - libero_goal/1400
+  - libero_goal/1402
+  - libero_goal/1434
+  - libero_goal/1436
+  - libero_goal/1438
+  - libero_goal/1440
+  - libero_goal/1442
+  - libero_goal/1469
+  - libero_goal/1471
+  - libero_goal/1473
+  - libero_goal/1475
+  - libero_goal/1477
 arms:
   - {name: base, include: [strategies/base.yaml]}
   # the same policy decoded greedily (temperature 0), as VLAs are usually run without TTS
   - {name: base_greedy, include: [strategies/base.yaml], set: {policy.reasoning_temperature: 0.0, policy.action_temperature: 0.0}}
-  - {name: best_of_n, include: [strategies/best_of_n_embedded.yaml]}
-  - {name: robomonkey, include: [strategies/robomonkey_embedded.yaml]}
-  - {name: etts, include: [strategies/etts_embedded.yaml]}
+  - {name: best_of_n, include: [strategies/best_of_n_goal.yaml]}
+  - {name: robomonkey, include: [strategies/robomonkey_goal.yaml]}
+  - {name: etts, include: [strategies/etts_goal.yaml], set: {action_verifier: {type: none}}}

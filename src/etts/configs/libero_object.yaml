@@ -1,5 +1,5 @@
 # Components of the embedded default on LIBERO-Object: the in-house reasoning VLA and verifiers
-# shipped in etts/weights (trained here by `etts train ...`, see docs/embedded-default.md).
+# shipped in etts/weights (trained here by `etts train ...`, see docs/libero-object-control.md).
 # Evaluation uses LIBERO's bundled init states, which no model was trained on (demos use random resets).
 name: libero_object
 env:
@@ -31,6 +31,6 @@ action_verifier:
   path: etts:weights/action_verifier
   use_reasoning: false  # trained on (image, instruction, action) only
 # All 10 tasks (the policy was trained on all of them; the verifiers and the advisor on the demos of
-# tasks 0, 1, 2, 4, 5, 7 and 9: docs/embedded-default.md).
+# tasks 0, 1, 2, 4, 5, 7 and 9: docs/libero-object-control.md).
 tasks: []
 include: strategies/etts_embedded.yaml

@@ -176,7 +176,7 @@ class MeteredCalls:
         action_score: float | None,
         history: Sequence[HistoryEntry],
     ) -> str | None:
-        """Raw feedback text, or None when the advisor is off."""
+        """Raw feedback text, or None when the advisor is off or has nothing to add."""
         if self.c.advisor is None:
             return None
         with self.meter.time("feedback"):
@@ -187,4 +187,4 @@ class MeteredCalls:
             sends = getattr(self.c.advisor, "sends_history_images", None)
             if sends is not None and sends():
                 self.meter.calls["history_images"] += len(history)
-        return raw if isinstance(raw, str) else ""
+        return raw if isinstance(raw, str) or raw is None else ""

@@ -191,7 +191,9 @@ class EttsStrategy(Strategy):
             if cfg.feedback and not (last and cfg.skip_last_feedback):
                 best = candidates[offset + verdict.best]
                 raw = calls.feedback(obs, instr, best.pair, best.score, best.s_a, ctx.history)
-                if raw is not None:
+                if raw is None:  # no advisor, or nothing to add: the next batch reads the instruction alone
+                    prompt = Prompt(instr)
+                else:
                     text = clean_feedback(raw)
                     feedback.append(FeedbackRecord(batch=i, text=text, raw=raw))
                     # I_{i+1} = Concat(I, F_i): the original instruction and the latest feedback.

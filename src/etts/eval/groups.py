@@ -1,7 +1,8 @@
 """Success broken down by the task metadata stored with each episode (`EpisodeRow.info`).
 
-LIBERO-Plus episodes carry their suite and perturbation category; the report shows the paper's
-layout from them: one table of success by suite, one by category, arms as rows.
+LIBERO-Plus episodes carry their suite, perturbation category, difficulty level and the LIBERO task
+they perturb; the report shows the paper's layout from them (one table of success by suite, one by
+category, arms as rows) and, where a run spans several, success by the task perturbed and by level.
 """
 
 from __future__ import annotations
@@ -57,5 +58,10 @@ def group_tables(episodes: Sequence[EpisodeRow]) -> list[tuple[str, Table]]:
     for title, key, order, labels in (("LIBERO-Plus: success by suite", "suite", list(SUITE_LABELS), SUITE_LABELS),
                                       ("LIBERO-Plus: success by perturbation category", "category", CATEGORY_ORDER, None)):
         if (table := breakdown(plus, key, order, arms, labels)) is not None:
+            out.append((title, table))
+    for title, key, order in (("LIBERO-Plus: success by the LIBERO task perturbed", "base", []),
+                              ("LIBERO-Plus: success by difficulty level", "level", [str(k) for k in range(1, 6)])):
+        several = len({e.info.get(key) for e in plus if e.ok and e.info.get(key) is not None}) > 1
+        if several and (table := breakdown(plus, key, order, arms)) is not None:
             out.append((title, table))
     return out

@@ -48,7 +48,7 @@ class RVTrainConfig(TinyRunFiles):
     `<out>/train_config.yaml`). The verifier prompt settings are the inference config's.
 
     The defaults are the recipe of the shipped verifier's first training stage; the later stages
-    fine-tune it with `--init` (docs/embedded-default.md, "How each shipped model was made").
+    fine-tune it with `--init` (docs/libero-object-control.md, "How each shipped model was made").
     """
 
     hidden: int = 64

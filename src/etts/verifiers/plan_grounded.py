@@ -137,12 +137,14 @@ class PlanGroundedAdvisor(_Wrapper):
         score: float,
         action_score: float | None,
         history: Sequence[HistoryEntry],
-    ) -> str:
-        """The base's critique without its own plan sentence, after the grounded one."""
-        text = ""
-        if self.base is not None:
-            text = _PLAN_SENTENCE.sub("", self.base.feedback(obs, instruction, pair, score, action_score, history) or "")
-        return " ".join(s for s in (self.plan_sentence(instruction, pair.reasoning), text.strip()) if s)
+    ) -> str | None:
+        """The base's critique without its own plan sentence, after the grounded one. Without a
+        base, None when there is no plan to state ("nothing to add": not an unusable answer)."""
+        sentence = self.plan_sentence(instruction, pair.reasoning)
+        if self.base is None:
+            return sentence or None
+        text = _PLAN_SENTENCE.sub("", self.base.feedback(obs, instruction, pair, score, action_score, history) or "")
+        return " ".join(s for s in (sentence, text.strip()) if s)
 
 
 @ADVISORS.register("plan_grounded")

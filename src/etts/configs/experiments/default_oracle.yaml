@@ -1,9 +1,9 @@
-# Upper bounds: the default's E-TTS with oracle modules in place of the trained ones, on the tuning
-# init states 40-41 (the default reports 0-1). An oracle judges by what the LIBERO scripted expert
+# Upper bounds: the LIBERO-Object default's E-TTS with oracle modules in place of the trained ones, on the tuning
+# init states 40-41 (the LIBERO-Object default reports 0-1). An oracle judges by what the LIBERO scripted expert
 # would do from the current state (`type: libero_oracle`, docs/verifiers.md): privileged simulator
 # state, so this is a diagnostic of how much each module could still buy, never a deployable
 # configuration. ~45 min on 2 Ray workers. Measured: docs/experiments/oracle-ceiling.md.
-include: ../default.yaml
+include: ../libero_object_default.yaml
 name: default_oracle
 first_episode: 40
 baseline: etts

@@ -2,10 +2,10 @@
 # Does feedback steer the embedded policy? Its feedback encoder is a bag of words trained on demo
 # states; in closed loop the policy often keeps sampling the subtask a critique rejects. With
 # `policy.feedback_steering: constrain` the subtask and move a critique asks for are fixed in the
-# next batch's traces (the rest sampled conditioned on them). On the default's three hardest tasks
+# next batch's traces (the rest sampled conditioned on them). On the LIBERO-Object default's three hardest tasks
 # and init states 40-49 (as default_tune_between), with the shipped advisor and with the oracle one
 # (privileged state: an upper bound, never deployable). Measured: docs/experiments/feedback-steering.md.
-include: ../default.yaml
+include: ../libero_object_default.yaml
 name: default_tune_feedback
 first_episode: 40
 episodes: 10

@@ -4,8 +4,8 @@
 # reject. Here its reasoning heads sample hotter (reasoning_temperature 2 and 3; actions stay at 1):
 # the base policy then meets wrong objects, subtasks and moves in its own traces, and E-TTS verifies
 # every step (Δ = 1, so no unverified hot trace acts in between). All ten tasks, init states 40-41,
-# which the default never evaluates. Measured: docs/experiments/reasoning-temperature.md.
-include: ../default.yaml
+# which the LIBERO-Object default never evaluates. Measured: docs/experiments/reasoning-temperature.md.
+include: ../libero_object_default.yaml
 name: default_tune_temperature
 first_episode: 40
 baseline: base_t2

@@ -1,8 +1,8 @@
-# The paper's ablation rows on the default's episodes (the 10 LIBERO-Object tasks, init states 0-1):
-# each arm is the default's `etts` arm with one module switched off (the same rows as
-# libero_object_full, which runs them on 50 init states). ~20 min on 2 Ray workers.
-include: default.yaml
-name: default_ablations
+# The paper's ablation rows on the episodes of the LIBERO-Object negative control
+# (libero_object_default.yaml: the 10 tasks, init states 0-1): each arm is its `etts` arm with one
+# module switched off (the same rows as libero_object_full, which runs them on 50 init states). ~20 min on 2 Ray workers.
+include: libero_object_default.yaml
+name: libero_object_ablations
 baseline: etts
 arms:
   - {name: etts, include: [strategies/etts_embedded.yaml]}

@@ -1,0 +1,37 @@
+# Components of the LIBERO-Goal setting under LIBERO-Plus's rewritten instructions (`language`
+# category), shipped in etts/weights/libero_goal (how each was made: docs/embedded-default.md):
+#   policy           the in-house reasoning VLA, trained on LIBERO-Goal demonstrations with the
+#                    canonical instructions only; only its plan head reads the instruction
+#                    (`--text-scope plan`), so a paraphrase it cannot read shows as a wrong plan
+#                    in its trace, and a plan in the trace steers its actions;
+#   verifier         a plan-grounding model trained on rewrites the policy never saw (`train` and
+#                    `tune` splits): S_c = P(the trace's plan | instruction) / max P;
+#   advisor          the plan-grounding model's critique of a rejected trace: "The plan should be: X";
+#   action_verifier  a tiny VLM with a reward head (graded Bradley-Terry on the policy's demo states),
+#                    used by RoboMonkey and the rows that scale actions.
+# Episodes are the `eval` rewrites (never used for training or tuning), init state 0 of each task as
+# LIBERO-Plus evaluates.
+include: libero_object.yaml
+name: libero_goal_plus
+env: {type: libero_plus, suite: libero_goal, category: language}
+policy:
+  type: embedded_ecot
+  checkpoint: etts:weights/libero_goal/policy
+  reasoning_temperature: 1.0
+  action_temperature: 1.0
+  feedback_steering: constrain
+verifier:
+  type: plan_grounded
+  model: etts:weights/libero_goal/plan_grounding
+  base: {type: none}
+advisor:
+  type: plan_grounded
+  model: etts:weights/libero_goal/plan_grounding
+  min_confidence: 0.5
+  base: {type: none}
+action_verifier:
+  type: reward_model
+  path: etts:weights/libero_goal/action_verifier
+  use_reasoning: false
+first_episode: 0
+episodes: 1
