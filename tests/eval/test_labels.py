@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from etts.eval.labels import named_objects, reasoning_label
 from etts.reasoning.ecot import ECOT
@@ -38,3 +39,20 @@ def test_ecot_traces_are_labelled_by_the_objects_their_plan_and_subtask_name():
     # numbered duplicates ("black bowl 2") count as the object they name
     bowl = Observation(images={}, state=np.zeros(3), instruction="put the black bowl in the basket")
     assert reasoning_label(bowl, ECOT.parse(TRACE.format(o="black bowl", s="black bowl"))) is True
+
+
+@pytest.mark.sim
+def test_on_libero_a_trace_is_labelled_by_the_experts_plan_whatever_the_instruction_says():
+    pytest.importorskip("libero")
+    from etts.envs.libero import LiberoConfig
+
+    env = LiberoConfig(suite="libero_goal_lan", cameras=(), image_size=64).build()
+    try:
+        obs = env.reset("libero_goal_lan/7", 0, seed=0)  # "switch on the stove": no word of the plan's
+    finally:
+        env.close()
+    assert obs.instruction == "switch on the stove"
+    right = {"plan": "turn on the stove", "subtask": "turn on the stove"}
+    wrong = {"plan": "open the middle drawer", "subtask": "open the middle drawer"}
+    assert reasoning_label(obs, Reasoning(text="", fields=right, format="ecot")) is True
+    assert reasoning_label(obs, Reasoning(text="", fields=wrong, format="ecot")) is False

@@ -3,14 +3,17 @@
 A labeler maps (observation, reasoning) to True/False, or None when it cannot judge. Labels are
 recorded per candidate on decision steps, so the report can check the reasoning verifier's S_c
 against label correctness, not only against episode success. The scripted tabletop env labels
-from privileged state; E-CoT traces get a partial label from the instruction alone (do the plan and
-the subtask name the instruction's objects?); other formats get None.
+from privileged state; E-CoT traces get a partial label by the scripted expert's plan where the
+observation carries the LIBERO task's goal (privileged: does the trace plan what the expert would?),
+else partially from the instruction alone (do the plan and the subtask name the instruction's
+objects?); other formats get None.
 """
 
 from __future__ import annotations
 
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from typing import Any
 
 from etts.types import Observation, Reasoning
 
@@ -41,12 +44,31 @@ def named_objects(text: str) -> list[str]:
     return [m.strip() for m in _THE.findall(text.lower())]
 
 
+def expert_plan(privileged: Mapping[str, Any]) -> str | None:
+    """The LIBERO scripted expert's plan for the task whose goal `privileged` holds (the label's
+    `plan` field), or None without a goal or for goals the expert has no skill for."""
+    if "goal" not in privileged:
+        return None
+    try:
+        from etts.envs.libero.plan import plan_for
+
+        return ", ".join(sub for skill in plan_for(dict(privileged)) for sub in skill.subtasks())
+    except (ImportError, NotImplementedError, KeyError, TypeError, ValueError):
+        return None
+
+
 def _ecot(obs: Observation, reasoning: Reasoning) -> bool | None:
-    """Whether the plan and the subtask head for the instruction's objects: False when the first
+    """With the task's goal in the privileged state and a plan in the trace: whether the plan is
+    the expert's (a paraphrased instruction shares no words with it). Otherwise whether the plan
+    and the subtask head for the instruction's objects: False when the first
     object either names, or any scene object (one of the trace's own visible objects) they name,
     is not in the instruction; True when all are; None when they name none.
     A partial label: it says nothing about the subtask's phase, the move or the boxes."""
     f = reasoning.fields
+    if f.get("plan") and (want := expert_plan(obs.privileged or {})) is not None:
+        from etts.models.critique import same_plan
+
+        return bool(same_plan(str(f["plan"]), want))
     scene = {re.sub(r" \d+$", "", str(n)).lower() for n in (f.get("boxes") or {})}
     plan, subtask = named_objects(str(f.get("plan", ""))), named_objects(str(f.get("subtask", "")))
     # the first object each heads for counts even when the trace's own box list misses it

@@ -1,0 +1,36 @@
+"""The analysis scripts under scripts/ on a real (tabletop) run store."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+from etts.eval.reader import read_run
+from etts.eval.runner import run_local
+from etts.eval.spec import load_plan
+from etts.eval.store import ResultsStore
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _script(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_paired_table_counts_each_arms_lone_wins_against_the_others(tmp_path, capsys):
+    plan = load_plan("tabletop_table", ["tasks=[tabletop/0,tabletop/1]"], episodes=2, out=str(tmp_path), only=["base", "etts", "best_of_n"])
+    with ResultsStore(tmp_path / "results.sqlite") as store:
+        run_local(plan, store, progress=False)
+        eps = read_run(store).episodes()
+    ok = {(e.arm, e.task, e.episode): e.success for e in eps}
+    wins = sum(ok[("etts", t, k)] and not ok[("base", t, k)] for _, t, k in ok if _ == "etts")
+    losses = sum(ok[("base", t, k)] and not ok[("etts", t, k)] for _, t, k in ok if _ == "etts")
+    assert _script("paired_table").main([str(tmp_path), "--arm", "etts", "--against", "base,best_of_n"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    base_row = next(line for line in out if line.startswith("| base | 4 |"))
+    assert f"| +{wins} / −{losses} |" in base_row
+    assert any(line.startswith("| etts | ") and line.count("/2") == 2 for line in out)  # per task, 2 episodes each
