@@ -1,6 +1,6 @@
 """Paired outcomes of one arm against several others in a run: on the episodes both finished, how
 many the arm alone solved and how many the other alone solved, with the exact McNemar p, and the
-successes of every arm per LIBERO task perturbed (LIBERO-Plus runs).
+successes of these arms per LIBERO task perturbed (per task elsewhere).
 
     python scripts/paired_table.py runs/libero_goal_plus_full --arm etts --against base,base_greedy,best_of_n,robomonkey
 
@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print("| arm | " + " | ".join(groups) + " |")
     print("|---|" + "---|" * len(groups))
-    for arm in arms:
+    for arm in [args.arm, *others]:
         print(f"| {arm} | " + " | ".join("{}/{}".format(*by[(arm, g)]) if (arm, g) in by else "–" for g in groups) + " |")
     return 0
 
