@@ -1,4 +1,4 @@
-# Components of the embedded default on LIBERO-Object: the in-house reasoning VLA and verifiers
+# Components of the LIBERO-Object preset (the negative control): the in-house reasoning VLA and verifiers
 # shipped in etts/weights (trained here by `etts train ...`, see docs/libero-object-control.md).
 # Evaluation uses LIBERO's bundled init states, which no model was trained on (demos use random resets).
 name: libero_object
