@@ -31,12 +31,13 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"no finished episodes of {', '.join(missing)} in {args.run}; its arms: {', '.join(arms)}")
     print(f"| {args.arm} against | episodes | {args.arm} | other | {args.arm} alone / other alone | exact McNemar p |")
     print("|---|---|---|---|---|---|")
+    mine_by_key = outcomes(eps, args.arm)
     for other in others:
         pr = compare(eps, args.arm, other)
         if pr is None:
             print(f"| {other} | 0 | | | | |")
             continue
-        a, b = outcomes(eps, args.arm), outcomes(eps, other)
+        a, b = mine_by_key, outcomes(eps, other)
         shared = a.keys() & b.keys()
         mine, theirs = sum(a[k] for k in shared), sum(b[k] for k in shared)
         print(f"| {other} | {pr.pairs} | {mine} | {theirs} | +{pr.wins} / −{pr.losses} | {format_p(pr.p_value)} |")

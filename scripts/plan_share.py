@@ -6,7 +6,7 @@ closed loop: the policy's own candidates, labelled by the expert's plan).
 
     python scripts/plan_share.py runs/goal_plus_gate_126 --arm oracle_all_d1
 
-The task's plan is the scripted expert's (`etts.envs.libero.plan.plan_for` at the episode's first
+The task's plan is the scripted expert's (`etts.eval.labels.expert_plan` at the episode's first
 state: privileged, read here for the diagnosis only). Needs the LIBERO simulator.
 """
 
@@ -17,6 +17,7 @@ from collections import Counter
 from pathlib import Path
 
 from etts.eval.diagnostics import auroc
+from etts.eval.labels import expert_plan
 from etts.eval.reader import read_run
 from etts.models.critique import same_plan
 from etts.reasoning.ecot import ECOT
@@ -30,18 +31,20 @@ def plans_task(text: str, want: str) -> bool:
 
 
 def expert_plans(run_config: dict, tasks: list[str], episodes: dict[str, int]) -> dict[str, str]:
-    """The expert's plan of each task (the label's `plan` field), from the env the run was made with."""
-    from etts.envs.libero.plan import plan_for
+    """The expert's plan of each task (`etts.eval.labels.expert_plan`), from the env the run was made with."""
     from etts.registry import ENVS
 
     env_cfg = dict(run_config["env"])
     cfg = ENVS.get(env_cfg.pop("type"))(**{**env_cfg, "cameras": []})
     env = cfg.build()
     try:
-        return {t: ", ".join(sub for skill in plan_for(dict(env.reset(t, episodes[t], 0).privileged)) for sub in skill.subtasks())
-                for t in tasks}
+        plans = {t: expert_plan(env.reset(t, episodes[t], 0).privileged) for t in tasks}
     finally:
         env.close()
+    unknown = [t for t, p in plans.items() if p is None]
+    if unknown:
+        raise ValueError(f"the scripted expert has no plan for {', '.join(unknown)}")
+    return {t: str(p) for t, p in plans.items()}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -66,14 +69,15 @@ def main(argv: list[str] | None = None) -> None:
         for e in eps:
             want = plans[e.task]
             steps = [s for s in run.episode_steps(e.key) if s.is_decision]
-            sampled = [plans_task(r.text, want) for s in steps for r in s.reasonings]
-            executed = [plans_task(s.reasonings[s.candidates[s.executed].reasoning_id or 0].text, want)
-                        for s in steps if s.candidates and s.reasonings]
+            sampled = []
             for st in steps:
                 for r in st.reasonings:
-                    if r.s_c is not None:
+                    sampled.append(plans_task(r.text, want))
+                    if r.s_c is not None:  # scored: one point of the closed-loop AUROC
                         scores.append(r.s_c)
-                        right.append(plans_task(r.text, want))
+                        right.append(sampled[-1])
+            executed = [plans_task(s.reasonings[s.candidates[s.executed].reasoning_id or 0].text, want)
+                        for s in steps if s.candidates and s.reasonings]
             share_s = sum(sampled) / max(1, len(sampled))
             share_e = sum(executed) / max(1, len(executed))
             print(f"| {e.task} | {e.episode} | {int(e.success)} | {sum(sampled)}/{len(sampled)} | "
