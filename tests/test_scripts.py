@@ -5,6 +5,8 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
+import pytest
+
 from etts.eval.reader import read_run
 from etts.eval.runner import run_local
 from etts.eval.spec import load_plan
@@ -34,3 +36,14 @@ def test_paired_table_counts_each_arms_lone_wins_against_the_others(tmp_path, ca
     base_row = next(line for line in out if line.startswith("| base | 4 |"))
     assert f"| +{wins} / −{losses} |" in base_row
     assert any(line.startswith("| etts | ") and line.count("/2") == 2 for line in out)  # per task, 2 episodes each
+
+
+def test_paired_table_names_the_runs_arms_when_asked_for_one_it_lacks(tmp_path, capsys):
+    plan = load_plan("tabletop_table", ["tasks=[tabletop/0]"], episodes=1, out=str(tmp_path), only=["base", "etts"])
+    with ResultsStore(tmp_path / "results.sqlite") as store:
+        run_local(plan, store, progress=False)
+    with pytest.raises(SystemExit) as e:
+        _script("paired_table").main([str(tmp_path), "--arm", "etts", "--against", "base,etss"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "no finished episodes of etss" in err and "its arms: base, etts" in err
