@@ -1,4 +1,4 @@
-"""`etts.data.steps.downsample` (128 px renders -> the policy's 64 px) against the float block mean
+"""`etts.models.images.downsample` (128 px renders -> the policy's 64 px) against the float block mean
 it replaced: images per second, and whether the pixels are identical.
 
 Run: `python benchmarks/bench_downsample.py [--images 2000] [--size 64]` (one JSON line). The
@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from etts.data.steps import downsample
+from etts.models.images import downsample
 
 
 def float_mean(images: np.ndarray, size: int) -> np.ndarray:

@@ -110,6 +110,7 @@ BUILTIN_MODULES = (
     "etts.verifiers.scripted",
     "etts.verifiers.libero_oracle",
     "etts.verifiers.plan_grounded",
+    "etts.verifiers.consistency",
     "etts.verifiers.none",
     "etts.verifiers.vlm",
     "etts.verifiers.reward_model",

@@ -97,6 +97,12 @@ def test_concat_offsets_pair_indices_and_keeps_episodes_apart():
     b.sources = np.ones((2, 4), np.int64)
     mixed = PreferenceData.concat([a, b])  # a's unknown sources count as policy samples, as they do alone
     assert mixed.sources.tolist() == [[0] * 4] * 3 + [[1] * 4] * 2 and mixed.reasoning is None
+    # the rest of the observation is kept only when every part has it
+    b.wrist, b.states = np.ones((2, 4, 4, 3), np.uint8), np.ones((2, 8), np.float32)
+    assert PreferenceData.concat([a, b]).wrist is None
+    a.wrist, a.states = np.zeros((3, 4, 4, 3), np.uint8), np.zeros((3, 8), np.float32)
+    both = PreferenceData.concat([a, b])
+    assert both.wrist.shape == (5, 4, 4, 3) and both.states[3:].tolist() == [[1.0] * 8] * 2
     with pytest.raises(ValueError, match="no empty part"):
         PreferenceData.concat([])
     wide = _prefs(2, [0, 1], 2)

@@ -2,8 +2,9 @@ import numpy as np
 import pytest
 import torch
 
-from etts.data.steps import downsample, split_episodes
+from etts.data.steps import split_episodes
 from etts.models.checkpoint import is_model_folder, load_model, random_model, save_model
+from etts.models.images import downsample
 from etts.models.vocab import UNK, Vocab, encode_labels, render_fields
 from etts.reasoning.ecot import ECOT
 from etts.train.policy import Batches, evaluate, losses, soft_ce

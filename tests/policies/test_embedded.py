@@ -3,8 +3,9 @@ import pytest
 
 from etts.config import ConfigError, parse
 from etts.models.checkpoint import random_model, save_model
+from etts.models.images import resize
 from etts.models.vocab import Vocab
-from etts.policies.embedded import EmbeddedECoTConfig, resize
+from etts.policies.embedded import EmbeddedECoTConfig
 from etts.protocols import ReasoningPolicy
 from etts.registry import POLICIES
 from etts.types import Observation, Prompt, Reasoning

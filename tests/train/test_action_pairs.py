@@ -60,6 +60,8 @@ def test_candidates_are_policy_samples_then_near_expert(data):
     assert (data.sources[:, :SAMPLES] == POLICY).all() and (data.sources[:, SAMPLES:] == EXPERT).all()
     assert all(len(t) > 0 for t in data.reasoning[:, :SAMPLES].ravel())
     assert (data.reasoning[:, SAMPLES:] == "").all()
+    # the whole observation is kept, so a verifier that reads the wrist image and proprio can be scored offline
+    assert data.wrist.shape == data.images.shape and data.states.shape == (len(data.images), 8)
     # policy samples are not the expert (random model); near-expert ones are closer on average
     assert data.errors[:, SAMPLES:].mean() < data.errors[:, :SAMPLES].mean()
     assert len({tuple(np.round(c, 6)) for c in data.candidates[0, :SAMPLES]}) > 1
@@ -133,6 +135,8 @@ def test_rollout_pairs_grade_the_policys_own_states_against_the_expert():
     assert data.candidates.shape == (3, 6, 7) and data.images.shape == (3, 128, 128, 3)  # steps 0, 4, 8
     np.testing.assert_allclose(data.experts[0], expert_now(first)["action"])  # the label at the reset state
     np.testing.assert_array_equal(data.images[0], first.images["agentview"])
+    np.testing.assert_array_equal(data.wrist[0], first.images["wrist"])
+    np.testing.assert_allclose(data.states[0], np.asarray(first.state, np.float32)[:8])
     assert (data.sources[:, :4] == POLICY).all() and (data.sources[:, 4:] == EXPERT).all()
     w, lo = data.pairs[:, 1], data.pairs[:, 2]
     rows = data.pairs[:, 0]
@@ -141,7 +145,7 @@ def test_rollout_pairs_grade_the_policys_own_states_against_the_expert():
 
 
 @pytest.mark.parametrize(("extra", "message"), [
-    (["--suite", "libero_goal"], "one pick-and-place"),
+    (["--suite", "libero_10"], "one pick-and-place"),
     (["--suite", "libero_object", "--every", "0"], "at least 1"),
     (["--suite", "libero_object", "--tasks", "one,two"], "comma-separated task indices"),
 ])

@@ -5,7 +5,9 @@
 #                    (`--text-scope plan`), so a paraphrase it cannot read shows as a wrong plan
 #                    in its trace, and a plan in the trace steers its actions;
 #   verifier         a plan-grounding model trained on rewrites the policy never saw (`train` and
-#                    `tune` splits): S_c = P(the trace's plan | instruction) / max P;
+#                    `tune` splits) judges the plan, a separately trained plan-scoped reasoning VLA
+#                    judges the rest of the trace in the scene (`scene_consistency`):
+#                    S_c = P(the trace's plan | instruction) / max P x exp(mean log p(field) / max p);
 #   advisor          the plan-grounding model's critique of a rejected trace: "The plan should be: X";
 #   action_verifier  a tiny VLM with a reward head (graded Bradley-Terry on the policy's demo states),
 #                    used by RoboMonkey and the rows that scale actions.
@@ -23,7 +25,7 @@ policy:
 verifier:
   type: plan_grounded
   model: etts:weights/libero_goal/plan_grounding
-  base: {type: none}
+  base: {type: scene_consistency, model: etts:weights/libero_goal/consistency}
 advisor:
   type: plan_grounded
   model: etts:weights/libero_goal/plan_grounding

@@ -10,7 +10,9 @@ File format (`.npz`, written by `PreferenceData.save`): `images` (S,H,W,3) uint8
 `instructions` (S,) str, `experts` (S,D), `candidates` (S,K,D), `errors` (S,K), `pairs` (P,3)
 int rows (sample, winner, loser), `low`/`high` (D,); optionally `episodes` (S,) int (the split then
 holds out whole episodes), `sources` (S,K) int (0: policy sample, 1: around the expert) and
-`reasoning` (S,K) str (the trace a policy sample was drawn under). A demo file with only `images`,
+`reasoning` (S,K) str (the trace a policy sample was drawn under), `wrist` (S,H,W,3) uint8 and
+`states` (S,8) float (the rest of what the policy saw, so that a verifier reading the whole
+observation can be scored offline). A demo file with only `images`,
 `instructions` and `actions` is turned into preferences by `synthesize_preferences`.
 """
 
@@ -73,6 +75,8 @@ class PreferenceData:
     episodes: np.ndarray | None = None
     sources: np.ndarray | None = None
     reasoning: np.ndarray | None = None
+    wrist: np.ndarray | None = None
+    states: np.ndarray | None = None
 
     def save(self, path: str | Path) -> Path:
         p = Path(path)
@@ -117,6 +121,9 @@ class PreferenceData:
         if any(p.reasoning is not None for p in parts):
             optional["reasoning"] = np.concatenate([np.full(p.errors.shape, "") if p.reasoning is None
                                                     else np.asarray(p.reasoning, dtype=str) for p in parts])
+        for key in ("wrist", "states"):  # the rest of the observation, kept when every part has it
+            if all(getattr(p, key) is not None for p in parts):
+                optional[key] = np.concatenate([getattr(p, key) for p in parts])
         return cls(
             images=np.concatenate([p.images for p in parts]), instructions=np.concatenate([p.instructions for p in parts]),
             experts=np.concatenate([p.experts for p in parts]), candidates=np.concatenate([p.candidates for p in parts]),

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from etts.models.images import downsample  # re-exported: the demos' 128 px -> the model's size
 from etts.types import Observation
 
 
@@ -77,26 +78,6 @@ def step_observation(steps: Steps, i: int) -> Observation:
         instruction=steps.instructions[i],
         step=i - episode_start(steps, i),
     )
-
-
-def downsample(images: np.ndarray, size: int) -> np.ndarray:
-    """(T, H, W, 3) uint8 -> (T, size, size, 3) by block averaging (H must be a multiple of size)."""
-    t, h, w, c = images.shape
-    if h == size and w == size:
-        return images
-    if h % size or w % size:
-        raise ValueError(f"image size {h}x{w} is not a multiple of {size}")
-    fy, fx = h // size, w // size
-    n = fy * fx
-    # integer block sums over strided views: ~4x faster than a float mean over a reshape (the
-    # policy trainer downsamples ~10^5 images; benchmarks/bench_downsample.py), rounded half to even as np.round(mean)
-    total = np.zeros((t, size, size, c), np.uint16 if n <= 257 else np.uint32)
-    for dy in range(fy):
-        for dx in range(fx):
-            np.add(total, images[:, dy::fy, dx::fx], out=total)
-    q, r = np.divmod(total, n)
-    up = (2 * r > n) | ((2 * r == n) & (q % 2 == 1))
-    return (q + up).astype(np.uint8)
 
 
 def demo_files(paths: Sequence[str] | str) -> list[str]:

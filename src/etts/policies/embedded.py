@@ -159,41 +159,23 @@ class EmbeddedECoTPolicy:
         return out
 
     def _features(self, obs: Observation, prompt: Prompt) -> Any:
-        """Observation features (1, hidden), cached for the last (observation, prompt)."""
-        import torch
+        """Observation features (1, feature_dim), cached for the last (observation, prompt)."""
+        from etts.models.consistency import observation_features
 
         key = (id(obs), obs.step, prompt.instruction, prompt.feedback)
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1]
-        s = self.model.config.image_size
-        imgs = [torch.from_numpy(resize(np.asarray(obs.images[cam]), s))[None] for cam in ("agentview", "wrist")]
-        state = torch.as_tensor(np.asarray(obs.state, dtype=np.float32)[None, :8])
-        with torch.no_grad():
-            h = self.model.encode(imgs[0], imgs[1], state, [prompt.instruction], [prompt.feedback or ""])
+        h = observation_features(self.model, obs, prompt.instruction, prompt.feedback or "")
         self._cache = (key, h)
         return h
 
     def _trace_indices(self, reasoning: Reasoning) -> dict[str, Any]:
         """E-CoT fields of any trace -> the action head's conditioning indices (unknown -> 0)."""
-        import torch
+        from etts.models.consistency import trace_indices
+        from etts.models.vocab import REASONING_FIELDS
 
-        from etts.models.vocab import REASONING_FIELDS, encode_labels
-
-        c = self.model.config
-        lab = encode_labels([dict(reasoning.fields)], self.model.vocab, c.n_points, c.coord_size, c.coord_bins)
-        return {k: torch.from_numpy(lab[k]) for k in (*REASONING_FIELDS, "points")}
-
-
-def resize(image: np.ndarray, size: int) -> np.ndarray:
-    """HxWx3 uint8 -> size x size: block average when divisible (as training data), else PIL."""
-    h, w = image.shape[:2]
-    if h == w and h % size == 0:
-        from etts.data.steps import downsample
-
-        return downsample(image[None], size)[0]
-    from PIL import Image
-
-    return np.array(Image.fromarray(image).resize((size, size), Image.Resampling.BILINEAR))  # writable
+        r = trace_indices(self.model, [reasoning.fields])
+        return {k: r[k] for k in (*REASONING_FIELDS, "points")}
 
 
 def _generator(rng: np.random.Generator) -> Any:

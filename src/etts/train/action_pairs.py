@@ -10,7 +10,8 @@ by its normalised RMSE to the expert action (`etts.data.pairs.normalized_rmse`) 
 (winner, loser) pairs are formed. The file is a `PreferenceData` with `episodes`, `sources`
 (0: policy, 1: around the expert) and `reasoning` (the trace text of each policy sample), so
 `etts train action-verifier --data FILE` holds out whole episodes and reports best-of-N.
-Only the agentview image and the instruction are stored as verifier input.
+The observation (agentview and wrist images, proprio) and the instruction are stored as verifier
+input; the reward model reads the agentview image and the instruction.
 
 With `--suite` instead of `--demos` the states are the policy's own, in closed loop:
 
@@ -100,7 +101,8 @@ def build_action_pairs(
         experts=steps.actions[states].astype(np.float64), candidates=np.stack(cands), errors=np.stack(errs),
         pairs=np.concatenate(pairs).astype(np.int64), low=low, high=high, episodes=steps.episode[states].astype(np.int64),
         sources=_sources(samples, expert_samples, len(states)),
-        reasoning=np.asarray(texts, dtype=str),
+        reasoning=np.asarray(texts, dtype=str), wrist=steps.wrist[states],
+        states=steps.state[states, :8].astype(np.float32),
     )
 
 
@@ -138,6 +140,8 @@ def rollout_action_pairs(
     instructions: list[str] = []
     texts: list[list[str]] = []
     eps: list[int] = []
+    wrists: list[np.ndarray] = []
+    states: list[np.ndarray] = []
     stats = {"episodes": 0, "successes": 0, "steps": 0}
     bar = tqdm(total=len(tasks) * episodes, desc="rollouts", unit="episode", disable=not progress)
     for ti, task in enumerate(tasks):
@@ -155,6 +159,8 @@ def rollout_action_pairs(
                                                min_gap, max_pairs)
                     s = len(images)
                     images.append(obs.images[camera])
+                    wrists.append(obs.images["wrist"])
+                    states.append(np.asarray(obs.state, np.float32)[:8])
                     instructions.append(obs.instruction)
                     experts.append(want)
                     cands.append(c)
@@ -180,7 +186,7 @@ def rollout_action_pairs(
         candidates=np.stack(cands), errors=np.stack(errs), pairs=np.concatenate(pairs).astype(np.int64), low=low,
         high=high, episodes=np.asarray(eps, np.int64),
         sources=_sources(samples, expert_samples, len(images)),
-        reasoning=np.asarray(texts, dtype=str),
+        reasoning=np.asarray(texts, dtype=str), wrist=np.stack(wrists), states=np.stack(states),
     )
     return data, stats
 
@@ -190,7 +196,8 @@ class ActionPairsConfig:
     """`etts data action-pairs` (flags, `--config FILE.yaml` or `--set`; saved as `<out stem>.config.yaml`)."""
 
     demos: str = knob("", doc="HDF5 demo file or folder (etts data demos): the demos' states")
-    suite: str = knob("", doc="LIBERO suite (libero_object, libero_spatial): the policy's own states in closed loop")
+    suite: str = knob("", doc="LIBERO suite (libero_object, libero_spatial; libero_goal's pick-and-place tasks): the "
+                      "policy's own states in closed loop")
     tasks: str = knob("", doc="with suite: comma-separated task indices (default: all)")
     episodes: int = knob(10, doc="with suite: episodes per task (random init states)")
     every: int = knob(3, doc="with suite: grade every k-th step")
@@ -242,9 +249,9 @@ def main(argv: list[str]) -> int:
 def _rollouts(args: ActionPairsConfig, policy: Any, t0: float) -> int:
     from etts.envs.libero import LiberoConfig
 
-    if not args.suite.startswith(("libero_object", "libero_spatial")):
+    if not args.suite.startswith(("libero_object", "libero_spatial", "libero_goal")):
         raise SystemExit(f"--suite {args.suite}: closed-loop labels (expert_now) need tasks of one pick-and-place: "
-                         "libero_object or libero_spatial (and their LIBERO-PRO variants)")
+                         "libero_object, libero_spatial (and their LIBERO-PRO variants) or libero_goal's")
     if args.every < 1 or args.episodes < 1:
         raise SystemExit(f"--every and --episodes must be at least 1 (got {args.every} and {args.episodes})")
     try:
@@ -258,9 +265,12 @@ def _rollouts(args: ActionPairsConfig, policy: Any, t0: float) -> int:
         bad = [i for i in idx if not 0 <= i < len(names)]
         if bad:
             raise SystemExit(f"--tasks {bad}: {args.suite} has tasks 0-{len(names) - 1}")
-        data, stats = rollout_action_pairs(
-            env, policy, [names[i].name for i in idx], args.episodes, args.seed, np.random.default_rng(args.seed), args.every,
-            args.samples, args.expert_samples, args.per_trace, args.min_gap, args.max_pairs, progress=True)
+        try:
+            data, stats = rollout_action_pairs(
+                env, policy, [names[i].name for i in idx], args.episodes, args.seed, np.random.default_rng(args.seed),
+                args.every, args.samples, args.expert_samples, args.per_trace, args.min_gap, args.max_pairs, progress=True)
+        except ValueError as e:  # expert_now: a task that is not one pick-and-place
+            raise SystemExit(f"--tasks: {e}") from None
     finally:
         env.close()
     data.save(args.out)

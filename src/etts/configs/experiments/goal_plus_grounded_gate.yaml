@@ -61,3 +61,10 @@ arms:
     include: [strategies/etts_embedded.yaml]
     set: {verifier.base: {type: none}, advisor.base: {type: none}, action_verifier: {type: none}, strategy.action_samples: 1,
           policy.feedback_steering: constrain, strategy.epsilon: 0.0, strategy.interval: 1}
+  # the plan factor times the scene's judgement of the rest of the trace (`scene_consistency`: a
+  # plan-scoped reasoning VLA trained on the demonstrations judges subtask, move, points and boxes)
+  - name: etts_pgsc_va_d1
+    include: [strategies/etts_embedded.yaml]
+    set: {verifier.base: {type: scene_consistency, model: "etts:weights/libero_goal/consistency"}, advisor.base: {type: none},
+          action_verifier: {type: none}, strategy.action_samples: 1, policy.feedback_steering: constrain,
+          strategy.epsilon_scope: decision, strategy.interval: 1}
