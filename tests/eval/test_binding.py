@@ -119,6 +119,31 @@ def test_the_hash_covers_what_changes_an_episode_and_not_where_or_how_it_is_run(
     assert differences(cfg, {**cfg, "strategy": {"type": "etts", "threshold": 0.5}}) == ["strategy.threshold: 0.4 -> 0.5"]
 
 
+def test_modules_a_strategy_never_calls_do_not_bind_its_episodes():
+    cfg = {"env": {"type": "tabletop"}, "policy": {"type": "p"}, "seed": 42, "max_steps": None,
+           "verifier": {"type": "plan_grounded", "base": {"type": "none"}}, "action_verifier": {"type": "reward_model", "path": "a"},
+           "advisor": {"type": "plan_grounded"}}
+    verifier = {"verifier": {"type": "plan_grounded", "base": {"type": "scene_consistency", "model": "m"}}}
+    av, advisor = {"action_verifier": {"type": "reward_model", "path": "b"}}, {"advisor": {"type": "none"}}
+    for strategy, unbound, bound in (
+        ({"type": "base"}, [verifier, av, advisor], []),
+        ({"type": "best_of_n", "samples": 4}, [advisor], [verifier, av]),
+        ({"type": "robomonkey"}, [verifier, advisor], [av]),
+        ({"type": "etts"}, [], [verifier, av, advisor]),
+    ):
+        arm = {**cfg, "strategy": strategy}
+        for change in unbound:
+            assert differences(arm, {**arm, **change}) == [] and config_hash(arm) == config_hash({**arm, **change}), strategy
+        for change in bound:
+            assert differences(arm, {**arm, **change}), (strategy, change)
+    # a base arm stays resumable in a store whose verifier changed; the etts arm is refused
+    check_resume({"base": {**cfg, "strategy": {"type": "base"}}}, {"base": 3}, {"base": {**cfg, **verifier, "strategy": {"type": "base"}}},
+                 resume=True)
+    with pytest.raises(StoreMismatch, match="verifier.base.type"):
+        check_resume({"etts": {**cfg, "strategy": {"type": "etts"}}}, {"etts": 3}, {"etts": {**cfg, **verifier, "strategy": {"type": "etts"}}},
+                     resume=True)
+
+
 def test_arms_whose_episodes_have_no_recorded_config_are_adopted_with_a_warning():
     check = check_resume({}, {"etts": 3}, {"etts": {"seed": 1}}, resume=True, where="S")
     assert check.adopted == ["etts"] and "--reset-arm etts" in check.warnings[0]

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 
@@ -49,6 +49,9 @@ class StrategyConfig(ComponentConfig):
     """
 
     registry = STRATEGIES
+    #: The config sections of the modules this strategy may call (`verifier`, `action_verifier`,
+    #: `advisor`); a store compares only these when an arm is resumed (`etts.eval.binding`).
+    calls: ClassVar[tuple[str, ...]] = ("verifier", "action_verifier", "advisor")
     interval: int = knob(10, ge=1, doc="Δ: control steps between verified decisions")
     between: Literal["base", "reuse_reasoning"] = "base"
     history: int = knob(0, ge=0, doc="K: history window (executed pairs) for the verifier")
@@ -93,6 +96,8 @@ def base_sample(ctx: StepContext, reasoning_hint: JointPair | None = None) -> De
 @dataclass
 class BaseConfig(StrategyConfig):
     """The base policy alone: one reasoning and one action per step, nothing verified."""
+
+    calls = ()
 
     def build(self, **context: object) -> Strategy:
         return BaseStrategy(self)
@@ -215,6 +220,7 @@ class BestOfNConfig(StrategyConfig):
         score: `reasoning` (S_c alone, as in the paper) or `joint` (S_c · Ŝ_a).
     """
 
+    calls = ("verifier", "action_verifier")
     samples: int = knob(15, ge=1, doc="N independent reasoning-action pairs")
     score: Literal["reasoning", "joint"] = "reasoning"
     normalizer: NormalizerName = "sigmoid"
@@ -272,6 +278,7 @@ class RoboMonkeyConfig(StrategyConfig):
         jitter: added to the covariance diagonal (N̂ = 2 gives a rank-1 covariance).
     """
 
+    calls = ("action_verifier",)
     initial_samples: int = knob(2, ge=1, doc="N̂ initial policy samples")
     resamples: int = knob(10, ge=1, doc="K̂ actions resampled from the fitted Gaussian")
     reasoning: Literal["shared", "independent"] = "shared"

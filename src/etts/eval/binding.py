@@ -1,7 +1,10 @@
 """A store bound to its config: each arm's episodes may only be resumed by the same arm config.
 
 An arm's *episode config* is the part of its resolved config that changes what an episode does:
-the env, the policy, the verifiers, the advisor, the strategy, the master seed and the step limit.
+the env, the policy, the verifiers and the advisor its strategy may call (a `base` arm calls none,
+`best_of_n` the two verifiers, `robomonkey` the action verifier: `StrategyConfig.calls`), the
+strategy, the master seed and the step limit. So a new reasoning verifier leaves the base arms of
+a store resumable.
 What only says which episodes to run or where to put them (tasks, episode count, first episode,
 videos, output directory, run name) and the transport settings of remote models (time-outs,
 retries, concurrency, the API-key variable) are left out, so a run can be extended to more
@@ -41,9 +44,24 @@ def _strip(value: Any) -> Any:
     return value
 
 
+MODULE_KEYS = ("verifier", "action_verifier", "advisor")
+
+
+def _calls(strategy: Any) -> tuple[str, ...]:
+    """The module sections a strategy config (a mapping with `type`) may call; all when unknown."""
+    from etts.registry import STRATEGIES, load_builtins
+
+    load_builtins()
+    name = strategy.get("type") if isinstance(strategy, Mapping) else None
+    cls = STRATEGIES.get(name) if isinstance(name, str) and name in STRATEGIES.names() else None
+    return tuple(getattr(cls, "calls", MODULE_KEYS))
+
+
 def episode_config(config: Mapping[str, Any]) -> dict[str, Any]:
-    """The episode-deciding part of a resolved arm config (as `to_dict` gives it)."""
-    return {k: _strip(config.get(k)) for k in EPISODE_KEYS}
+    """The episode-deciding part of a resolved arm config (as `to_dict` gives it): the modules the
+    arm's strategy never calls are left out."""
+    calls = _calls(config.get("strategy"))
+    return {k: _strip(config.get(k)) for k in EPISODE_KEYS if k not in MODULE_KEYS or k in calls}
 
 
 def config_hash(config: Mapping[str, Any]) -> str:
