@@ -112,3 +112,18 @@ def test_scene_action_config_names_the_key_and_the_allowed_values(folder):
         parse(cls, {"model": folder, "mode": "nearest"}, "action_verifier")
     with pytest.raises(ValueError, match="action_verifier.model"):
         cls().build()
+
+
+def test_features_are_computed_once_per_observation_and_scores_do_not_change(folder, monkeypatch):
+    import etts.models.consistency as C
+
+    v = REASONING_VERIFIERS.get("scene_consistency")(model=folder).build()
+    obs, traces = _obs(), [_trace(t) for t in range(3)]
+    first = v.score(obs, synthetic.INSTRUCTION, traces, ()).values
+    calls = []
+    real = C.observation_features
+    monkeypatch.setattr(C, "observation_features", lambda *a, **k: calls.append(1) or real(*a, **k))
+    np.testing.assert_array_equal(v.score(obs, synthetic.INSTRUCTION, traces[:1], ()).values, first[:1])  # same observation
+    assert calls == []
+    other = Observation(images={k: 255 - x for k, x in obs.images.items()}, state=obs.state, instruction=obs.instruction)
+    assert not np.allclose(v.score(other, synthetic.INSTRUCTION, traces, ()).values, first) and calls == [1]

@@ -83,12 +83,13 @@ def log_ratios(model: ReasoningVLA, h: torch.Tensor, r: Mapping[str, torch.Tenso
 
 
 def consistency(model: ReasoningVLA, obs: Observation, instruction: str, traces: Sequence[Mapping[str, Any]],
-                fields: Sequence[str] = FIELDS) -> np.ndarray:
+                fields: Sequence[str] = FIELDS, features: torch.Tensor | None = None) -> np.ndarray:
     """exp(mean over `fields` of each trace's log ratio): 1 for the model's own most likely trace
-    (given its plan), smaller the less likely its fields; shape (len(traces),)."""
+    (given its plan), smaller the less likely its fields; shape (len(traces),). `features`: the
+    observation's `observation_features`, when already computed."""
     if not traces:
         return np.zeros(0)
-    h = observation_features(model, obs, instruction).expand(len(traces), -1)
+    h = (observation_features(model, obs, instruction) if features is None else features).expand(len(traces), -1)
     ratios = log_ratios(model, h, trace_indices(model, traces), fields)
     mean = torch.stack([ratios[f] for f in fields], 1).mean(1)
     return torch.exp(mean).double().numpy()
@@ -96,13 +97,14 @@ def consistency(model: ReasoningVLA, obs: Observation, instruction: str, traces:
 
 @torch.no_grad()
 def action_scores(model: ReasoningVLA, obs: Observation, instruction: str, trace: Mapping[str, Any] | None,
-                  actions: np.ndarray, mode: str = "likelihood") -> np.ndarray:
+                  actions: np.ndarray, mode: str = "likelihood", features: torch.Tensor | None = None) -> np.ndarray:
     """One raw score per row of `actions` (n, D) under the trace (None: the model's own most likely
     trace): `likelihood`, the mean over dimensions of the log-probability of the action's bin;
-    `distance`, minus the mean squared distance to the expected action. Higher is better."""
+    `distance`, minus the mean squared distance to the expected action. Higher is better.
+    `features`: the observation's `observation_features`, when already computed."""
     if mode not in ("likelihood", "distance"):
         raise ValueError(f"mode must be 'likelihood' or 'distance', got {mode!r}")
-    h = observation_features(model, obs, instruction)
+    h = observation_features(model, obs, instruction) if features is None else features
     if trace is None:
         r = model.sample_reasoning(h, 0.0, torch.Generator().manual_seed(0))
     else:

@@ -32,9 +32,24 @@ from etts.verifiers.base import ActionVerifierConfig, ReasoningVerifierConfig
 ALLOWED_FIELDS = ("subtask", "subtask_reasoning", "move", "points", "boxes")
 
 
-class SceneConsistencyVerifier:
-    """Implements `etts.protocols.ReasoningVerifier` over a loaded reasoning VLA."""
+class _Features:
+    """The model's features of the last observation seen (a decision scores its batches, and an
+    action verifier its traces, on one observation)."""
 
+    model: Any
+    _cache: tuple[Any, Any] | None = None
+
+    def features(self, obs: Observation, instruction: str) -> Any:
+        from etts.models.consistency import observation_features
+
+        # the observation itself is kept, so a later one cannot be taken for it
+        if self._cache is None or self._cache[0][0] is not obs or self._cache[0][1:] != (obs.step, instruction):
+            self._cache = ((obs, obs.step, instruction), observation_features(self.model, obs, instruction))
+        return self._cache[1]
+
+
+class SceneConsistencyVerifier(_Features):
+    """Implements `etts.protocols.ReasoningVerifier` over a loaded reasoning VLA."""
 
     def __init__(self, config: SceneConsistencyVerifierConfig, model: Any) -> None:
         import torch
@@ -52,7 +67,8 @@ class SceneConsistencyVerifier:
         ok = np.array([bool(r.fields) for r in reasonings], dtype=bool)
         values = np.zeros(n)
         if ok.any():
-            got = consistency(self.model, obs, instruction, [r.fields for r in reasonings if r.fields], self.config.fields)
+            got = consistency(self.model, obs, instruction, [r.fields for r in reasonings if r.fields], self.config.fields,
+                              self.features(obs, instruction))
             values[ok] = np.clip(got, 0.0, 1.0) ** self.config.power
         notes = () if ok.all() else ("a trace without parsed fields",)
         return Scores(values, ok, notes)
@@ -95,7 +111,7 @@ def _load(model: str, key: str) -> Any:
     return load_model(resolve(model))
 
 
-class SceneActionVerifier:
+class SceneActionVerifier(_Features):
     """Implements `etts.protocols.ActionVerifier` over a loaded reasoning VLA."""
 
     def __init__(self, config: SceneActionVerifierConfig, model: Any) -> None:
@@ -109,7 +125,8 @@ class SceneActionVerifier:
         from etts.models.consistency import action_scores
 
         trace = dict(reasoning.fields) if reasoning is not None and reasoning.fields else None
-        return action_scores(self.model, obs, instruction, trace, np.asarray(actions), self.config.mode)
+        return action_scores(self.model, obs, instruction, trace, np.asarray(actions), self.config.mode,
+                             self.features(obs, instruction))
 
 
 @ACTION_VERIFIERS.register("scene_action")
