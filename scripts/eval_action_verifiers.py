@@ -1,7 +1,7 @@
 """Pair accuracy and best-of-N pick of several action verifiers on every state of a pairs file.
 
 Usage: python scripts/eval_action_verifiers.py --data pairs.npz [--reward-model DIR ...] [--scene MODEL ...]
-           [--best-of 4] [--json out.json]
+           [--modes likelihood,distance] [--traces candidate,own] [--best-of 4] [--json out.json]
 
 Each verifier scores every candidate of every state (a policy sample under its own trace; a
 candidate drawn around the expert under none). Reported per verifier: the share of graded pairs it
@@ -10,9 +10,10 @@ orders right (`pair_accuracy`; ties count half), the same over pairs of two poli
 its pick among N random policy samples against a random pick and the best one. Rows:
 
 * `reward_model:DIR`: a `reward_model` checkpoint (agentview image and instruction);
-* `scene_action:MODEL:MODE`: the `scene_action` verifier over a reasoning-VLA folder (`likelihood`
-  and `distance`); needs a file with the whole observation (`wrist`, `states`: written by
-  `etts data action-pairs`);
+* `scene_action:MODEL:MODE:TRACE`: the `scene_action` verifier over a reasoning-VLA folder (modes
+  `likelihood` and `distance`; conditioned on each candidate's trace, `candidate`, or on the
+  model's own, `own`: what a model from `etts train scene-action` is scored with); needs a file
+  with the whole observation (`wrist`, `states`: written by `etts data action-pairs`);
 * `consensus`: minus the distance to the median of the state's policy samples, a reference that
   needs no model (the centre RoboMonkey's Gaussian resamples around).
 
@@ -53,10 +54,10 @@ def reward_model(data: PreferenceData, folder: str) -> Scorer:
     return lambda s: np.asarray(net.score(data.images[s], str(data.instructions[s]), data.candidates[s]), np.float64)
 
 
-def scene_action(data: PreferenceData, model: str, mode: str) -> Scorer:
+def scene_action(data: PreferenceData, model: str, mode: str, trace: str) -> Scorer:
     from etts.verifiers.consistency import SceneActionVerifierConfig
 
-    verifier = SceneActionVerifierConfig(model=model, mode=mode).build()  # type: ignore[arg-type]
+    verifier = SceneActionVerifierConfig(model=model, mode=mode, trace=trace).build()  # type: ignore[arg-type]
 
     def score(s: int) -> np.ndarray:
         obs, out = observation(data, s), np.zeros(data.candidates.shape[1])
@@ -82,9 +83,9 @@ def consensus(data: PreferenceData) -> Scorer:
 
 def evaluate(data: PreferenceData, scorer: Scorer, best_of: int, seed: int) -> dict[str, float]:
     scores = np.stack([scorer(s) for s in range(len(data.images))])
+    acc, acc_policy = data.pair_accuracy(scores)
     s, w, lo = data.pairs.T
-    hits = (np.sign(scores[s, w] - scores[s, lo]) + 1) / 2
-    policy = data.sources[s, w] + data.sources[s, lo] == 0 if data.sources is not None else np.ones(len(hits), bool)
+    policy = data.sources[s, w] + data.sources[s, lo] == 0 if data.sources is not None else np.ones(len(s), bool)
     rng = np.random.default_rng(seed)
     picked, rand, best = [], [], []
     for k in range(len(data.images)):
@@ -96,8 +97,8 @@ def evaluate(data: PreferenceData, scorer: Scorer, best_of: int, seed: int) -> d
         picked.append(e[int(np.argmax(scores[k][pick]))])
         rand.append(e.mean())
         best.append(e.min())
-    return {"pair_accuracy": round(float(hits.mean()), 4), "pairs": len(hits),
-            "pair_accuracy_policy": round(float(hits[policy].mean()), 4), "policy_pairs": int(policy.sum()),
+    return {"pair_accuracy": round(acc, 4), "pairs": len(s),
+            "pair_accuracy_policy": round(acc_policy, 4), "policy_pairs": int(policy.sum()),
             f"best_of_{best_of}_error": round(float(np.mean(picked)), 4), "random_error": round(float(np.mean(rand)), 4),
             "best_error": round(float(np.mean(best)), 4)}
 
@@ -108,6 +109,7 @@ def main() -> int:
     p.add_argument("--reward-model", nargs="*", default=[], help="reward_model checkpoint folders")
     p.add_argument("--scene", nargs="*", default=[], help="reasoning-VLA folders for the scene_action verifier")
     p.add_argument("--modes", default="likelihood,distance", help="scene_action modes, comma-separated")
+    p.add_argument("--traces", default="candidate", help="scene_action traces (candidate, own), comma-separated")
     p.add_argument("--best-of", type=int, default=4)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", default="", help="also write the rows to this file")
@@ -116,7 +118,8 @@ def main() -> int:
     data = PreferenceData.load(args.data)
     rows: dict[str, Scorer] = {"consensus": consensus(data)}
     rows |= {f"reward_model:{f}": reward_model(data, f) for f in args.reward_model}
-    rows |= {f"scene_action:{m}:{mode}": scene_action(data, m, mode) for m in args.scene for mode in args.modes.split(",")}
+    rows |= {f"scene_action:{m}:{mode}:{trace}": scene_action(data, m, mode, trace) for m in args.scene
+             for mode in args.modes.split(",") for trace in args.traces.split(",")}
     out = {}
     for name, scorer in rows.items():
         out[name] = evaluate(data, scorer, args.best_of, args.seed)

@@ -208,7 +208,7 @@ def test_libero_goal_full_preset_is_every_eval_rewrite_with_the_defaults_arms_an
         if name.startswith("wo_"):
             assert len(diff) == 1 and _changed(arm, full.arms["etts"]) == {"strategy"}, name
         else:  # scaling actions again needs the action verifier back
-            assert diff.get("action_samples") == 4 and arm.action_verifier.type == "reward_model", name
+            assert diff.get("action_samples") == 4 and arm.action_verifier.type == "scene_action", name
 
 
 def test_full_preset_ablation_rows_change_exactly_one_knob_of_etts():

@@ -52,38 +52,25 @@ def test_paired_table_names_the_runs_arms_when_asked_for_one_it_lacks(tmp_path, 
 def test_eval_action_verifiers_scores_every_row_on_the_whole_observation(tmp_path, capsys, monkeypatch):
     import json
 
-    import numpy as np
-
-    from etts.data.pairs import PreferenceData, make_pairs, normalized_rmse
     from etts.models.checkpoint import random_model, save_model
     from etts.models.vocab import Vocab
-    from etts.reasoning.ecot import ECOT
     from tests.models import synthetic
+    from tests.train.util import closed_loop_pairs
 
-    rng = np.random.default_rng(0)
-    s, k = 3, 6
-    experts = rng.uniform(-1, 1, (s, 7))
-    cands = np.clip(experts[:, None] + rng.normal(0, 0.3, (s, k, 7)), -1, 1)
-    low, high = -np.ones(7), np.ones(7)
-    errors = np.stack([normalized_rmse(cands[i], experts[i], low, high) for i in range(s)])
-    pairs = np.concatenate([np.c_[np.full(len(p), i), p] for i in range(s) if len(p := make_pairs(errors[i], rng, 0.0, 8))])
-    trace = ECOT.format(synthetic.label(0))
-    data = PreferenceData(
-        images=rng.integers(0, 255, (s, 32, 32, 3), dtype=np.uint8), instructions=np.array([synthetic.INSTRUCTION] * s),
-        experts=experts, candidates=cands, errors=errors, pairs=pairs.astype(np.int64), low=low, high=high,
-        episodes=np.arange(s), sources=np.tile(np.r_[np.zeros(4, int), np.ones(2, int)], (s, 1)),
-        reasoning=np.tile(np.array([trace] * 4 + [""] * 2), (s, 1)),
-        wrist=rng.integers(0, 255, (s, 32, 32, 3), dtype=np.uint8), states=rng.normal(size=(s, 8)).astype(np.float32))
+    data = closed_loop_pairs()
+    pairs = data.pairs
     path = data.save(tmp_path / "pairs.npz")
     model = save_model(random_model(Vocab.from_labels(synthetic.steps().labels), seed=0, **synthetic.SMALL), tmp_path / "m")
     out = tmp_path / "rows.json"
-    monkeypatch.setattr("sys.argv", ["x", "--data", str(path), "--scene", str(model), "--json", str(out)])
+    monkeypatch.setattr("sys.argv", ["x", "--data", str(path), "--scene", str(model), "--traces", "candidate,own",
+                                     "--json", str(out)])
     assert _script("eval_action_verifiers").main() == 0
     rows = json.loads(out.read_text())
-    assert set(rows) == {"consensus", f"scene_action:{model}:likelihood", f"scene_action:{model}:distance"}
+    assert set(rows) == {"consensus"} | {f"scene_action:{model}:{m}:{t}" for m in ("likelihood", "distance")
+                                         for t in ("candidate", "own")}
     for r in rows.values():
         assert 0 <= r["pair_accuracy"] <= 1 and r["pairs"] == len(pairs) and r["best_error"] <= r["random_error"]
-    assert len(capsys.readouterr().out.strip().splitlines()) == 3
+    assert len(capsys.readouterr().out.strip().splitlines()) == 5
     # a file that keeps the agentview image alone cannot feed a verifier that reads the whole observation
     data.wrist = data.states = None
     monkeypatch.setattr("sys.argv", ["x", "--data", str(data.save(tmp_path / "bare.npz")), "--scene", str(model)])

@@ -109,3 +109,24 @@ def test_concat_offsets_pair_indices_and_keeps_episodes_apart():
     wide.high = 2 * np.ones(3)
     with pytest.raises(ValueError, match="part 1: action bounds"):
         PreferenceData.concat([a, wide])
+
+
+def test_subset_renumbers_pairs_and_keeps_every_per_sample_array():
+    d = _prefs(5, [0, 0, 1, 2, 2], 3)
+    d.sources = np.tile(np.array([0, 0, 1, 1]), (5, 1))
+    d.wrist = np.arange(5 * 48, dtype=np.uint8).reshape(5, 4, 4, 3)
+    d.pairs = np.array([[0, 0, 1], [2, 1, 3], [4, 0, 2], [4, 3, 1]])
+    sub = d.subset(np.array([4, 2]))
+    assert sub.pairs.tolist() == [[0, 1, 3], [1, 0, 2], [1, 3, 1]]  # samples 2 and 4 are now 0 and 1
+    np.testing.assert_array_equal(sub.candidates, d.candidates[[2, 4]])
+    np.testing.assert_array_equal(sub.wrist, d.wrist[[2, 4]])
+    assert sub.episodes.tolist() == [1, 2] and sub.states is None and sub.reasoning is None
+
+
+def test_pair_accuracy_counts_ties_half_and_reports_policy_pairs_apart():
+    d = _prefs(2, [0, 1], 4)
+    d.pairs = np.array([[0, 0, 1], [0, 2, 3], [1, 0, 2], [1, 1, 0]])
+    scores = np.array([[2.0, 1.0, 0.0, 0.0], [0.0, 1.0, 0.5, 0.0]])  # right, tie, wrong, right
+    assert d.pair_accuracy(scores) == (0.625, 0.625)  # no sources: every pair counts as a policy pair
+    d.sources = np.tile(np.array([0, 0, 1, 1]), (2, 1))  # pairs 0 and 3 are between two policy samples
+    assert d.pair_accuracy(scores) == (0.625, 1.0)

@@ -110,6 +110,8 @@ def test_scene_action_config_names_the_key_and_the_allowed_values(folder):
     cls = ACTION_VERIFIERS.get("scene_action")
     with pytest.raises(ConfigError, match=r"mode must be one of 'likelihood', 'distance', got 'nearest'"):
         parse(cls, {"model": folder, "mode": "nearest"}, "action_verifier")
+    with pytest.raises(ConfigError, match=r"trace must be one of 'candidate', 'own', got 'mine'"):
+        parse(cls, {"model": folder, "trace": "mine"}, "action_verifier")
     with pytest.raises(ValueError, match="action_verifier.model"):
         cls().build()
 

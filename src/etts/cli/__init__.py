@@ -36,6 +36,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train policy": ("etts.train.policy:main", "BC-train the embedded reasoning VLA on LIBERO demos (resumable)"),
     "train chunk-head": ("etts.train.chunk_head:main", "train the embedded policy's action-chunk head (policy frozen)"),
     "train reasoning-verifier": ("etts.train.reasoning_verifier:main", "train the tiny VLM reasoning verifier (yes/no CE)"),
+    "train scene-action": ("etts.train.scene_action:main", "teach a reasoning VLA's action head the expert's actions at closed-loop states"),
     "train plan-grounding": ("etts.train.plan_grounding:main", "learn which plan an instruction asks for (paraphrase classifier)"),
     "train feedback": ("etts.train.feedback:main", "train the tiny VLM feedback advisor (critique LM)"),
     "bench verifier": ("etts.bench.verifier:main", "VLM verifier candidates/s: single, batched, prefix (JSON)"),

@@ -9,8 +9,11 @@
 #                    judges the rest of the trace in the scene (`scene_consistency`):
 #                    S_c = P(the trace's plan | instruction) / max P x exp(mean log p(field) / max p);
 #   advisor          the plan-grounding model's critique of a rejected trace: "The plan should be: X";
-#   action_verifier  a tiny VLM with a reward head (graded Bradley-Terry on the policy's demo states),
-#                    used by RoboMonkey and the rows that scale actions.
+#   action_verifier  a model of the expert where the policy actually is: the scene-consistency
+#                    model with its action head taught the scripted expert's actions at the policy's
+#                    own closed-loop states (`etts train scene-action`); an action scores minus its
+#                    distance to that head's expected action under the model's own trace. Used by
+#                    RoboMonkey and the rows that scale actions.
 # Episodes are the `eval` rewrites (never used for training or tuning), init state 0 of each task as
 # LIBERO-Plus evaluates.
 include: libero_object.yaml
@@ -32,8 +35,9 @@ advisor:
   min_confidence: 0.5
   base: {type: none}
 action_verifier:
-  type: reward_model
-  path: etts:weights/libero_goal/action_verifier
-  use_reasoning: false
+  type: scene_action
+  model: etts:weights/libero_goal/action_expert
+  mode: distance
+  trace: own
 first_episode: 0
 episodes: 1

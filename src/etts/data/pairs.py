@@ -131,6 +131,27 @@ class PreferenceData:
             high=first.high, episodes=np.concatenate(episodes), **optional,
         )
 
+    def subset(self, samples: np.ndarray) -> PreferenceData:
+        """The data of the given sample indices (sorted), their pairs renumbered."""
+        idx = np.sort(np.asarray(samples, np.int64))
+        keep = np.isin(self.pairs[:, 0], idx)
+        pairs = self.pairs[keep].copy()
+        pairs[:, 0] = np.searchsorted(idx, pairs[:, 0])
+        per_sample = {k: getattr(self, k)[idx] for k in ("images", "instructions", "experts", "candidates", "errors",
+                                                           "episodes", "sources", "reasoning", "wrist", "states")
+                      if getattr(self, k) is not None}
+        return PreferenceData(pairs=pairs, low=self.low, high=self.high, **per_sample)
+
+    def pair_accuracy(self, scores: np.ndarray) -> tuple[float, float]:
+        """(share of all graded pairs, share of pairs of two policy samples) that `scores` (S, K)
+        order right, ties counting half; the second is over all pairs when `sources` is unknown."""
+        s, w, lo = self.pairs.T
+        hits = (np.sign(scores[s, w] - scores[s, lo]) + 1) / 2
+        if self.sources is None:
+            return float(hits.mean()), float(hits.mean())
+        policy = (self.sources[s, w] == 0) & (self.sources[s, lo] == 0)
+        return float(hits.mean()), float(hits[policy].mean()) if policy.any() else float("nan")
+
     def held_out_samples(self, val_fraction: float, rng: np.random.Generator) -> np.ndarray:
         """Sample indices held out: whole episodes when `episodes` is set, else single samples."""
         groups = np.arange(len(self.images)) if self.episodes is None else np.asarray(self.episodes)

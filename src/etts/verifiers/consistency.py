@@ -13,7 +13,9 @@ trace. Reads images, proprio and the trace; no privileged state, no history.
 
 `action_verifier: {type: scene_action, model: ...}` asks the same kind of model about actions: each
 candidate's log-likelihood under its action head given the candidate's trace (or minus its distance
-to the head's expected action), a learned model of the demonstrator's action.
+to the head's expected action), a learned model of the demonstrator's action. With a model whose
+action head `etts train scene-action` taught the expert's actions at the policy's own closed-loop
+states, and `trace: own`, it is a learned model of the expert where the policy actually is.
 """
 
 from __future__ import annotations
@@ -124,7 +126,8 @@ class SceneActionVerifier(_Features):
         """One raw score per action (higher is better), in one batched call."""
         from etts.models.consistency import action_scores
 
-        trace = dict(reasoning.fields) if reasoning is not None and reasoning.fields else None
+        own = self.config.trace == "own" or reasoning is None or not reasoning.fields
+        trace = None if own else dict(reasoning.fields)  # type: ignore[union-attr]
         return action_scores(self.model, obs, instruction, trace, np.asarray(actions), self.config.mode,
                              self.features(obs, instruction))
 
@@ -138,11 +141,16 @@ class SceneActionVerifierConfig(ActionVerifierConfig):
         model: a reasoning-VLA folder written by `etts train policy` (`<out>/model`, or `etts:` weights).
         mode: `likelihood`, the mean log-probability of each action dimension's bin given the trace;
             `distance`, minus the mean squared distance to the head's expected action.
+        trace: the trace the head is conditioned on: `candidate`, the one the action was sampled
+            under (the model as the demonstrator would act on that trace); `own`, the model's own
+            most likely trace in this scene (the model as the expert: what `etts train
+            scene-action` trains, so a model from it is scored with `own`).
         threads: torch intra-op threads.
     """
 
     model: str = ""
     mode: Literal["likelihood", "distance"] = knob("likelihood", doc="log-likelihood of the action's bins, or minus the distance to the expected action")
+    trace: Literal["candidate", "own"] = knob("candidate", doc="condition on the candidate's trace or on the model's own")
     threads: int = knob(1, ge=1, doc="torch threads")
 
     def build(self, **context: Any) -> SceneActionVerifier:
