@@ -14,6 +14,7 @@ from etts.train.scene_action import (
     SceneActionTrainConfig,
     distance_scores,
     evaluate,
+    expected_actions,
     main,
     state_inputs,
     train,
@@ -70,7 +71,7 @@ def test_training_learns_the_expert_and_keeps_the_best_held_out_epoch(start, pai
                       instruction=str(data.instructions[0]))
     h0, r0 = state_inputs(model, data.subset(np.array([0])))
     np.testing.assert_allclose(shipped.score(obs, obs.instruction, None, data.candidates[0]),
-                               distance_scores(model, h0, r0, data.candidates[:1])[0], atol=1e-3)
+                               distance_scores(expected_actions(model, h0, r0), data.candidates[:1])[0], atol=1e-3)
 
 
 def test_the_trained_verifier_ranks_unseen_states_by_the_expert_under_its_own_trace(start, pairs, tmp_path):

@@ -99,25 +99,24 @@ def state_inputs(model: Any, data: PreferenceData, batch: int = 64) -> tuple[Any
     return torch.cat(hs), {k: torch.cat([r[k] for r in rs]) for k in rs[0]}
 
 
-def distance_scores(model: Any, h: Any, r: dict[str, Any], candidates: np.ndarray) -> np.ndarray:
-    """`scene_action`'s distance score of every candidate (S, K): minus the mean squared distance
-    to the expected action under the trace of its state's row in `r`."""
+def expected_actions(model: Any, h: Any, r: dict[str, Any]) -> np.ndarray:
+    """The action head's expected action (S, D) at each state under the trace of its row in `r`."""
     import torch
 
     with torch.no_grad():
-        mu = model.expected_action(model.action_logits(h, r)).double().numpy()
-    d = mu.shape[1]
-    return -(((np.asarray(candidates)[:, :, :d] - mu[:, None]) ** 2).mean(-1))
+        return model.expected_action(model.action_logits(h, r)).double().numpy()
+
+
+def distance_scores(mu: np.ndarray, candidates: np.ndarray) -> np.ndarray:
+    """`scene_action`'s distance score of every candidate (S, K): minus the mean squared distance
+    to its state's expected action `mu` (S, D)."""
+    return -(((np.asarray(candidates)[:, :, : mu.shape[1]] - mu[:, None]) ** 2).mean(-1))
 
 
 def evaluate(model: Any, data: PreferenceData, h: Any, r: dict[str, Any]) -> dict[str, float]:
     """Pair accuracy (all graded pairs, two policy samples) and the expected action's MSE to the expert's."""
-    import torch
-
-    scores = distance_scores(model, h, r, data.candidates)
-    with torch.no_grad():
-        mu = model.expected_action(model.action_logits(h, r)).double().numpy()
-    acc, acc_policy = data.pair_accuracy(scores)
+    mu = expected_actions(model, h, r)
+    acc, acc_policy = data.pair_accuracy(distance_scores(mu, data.candidates))
     mse = float(((mu - data.experts[:, : mu.shape[1]]) ** 2).mean())
     return {"pair_accuracy": round(acc, 4), "pair_accuracy_policy": round(acc_policy, 4), "expert_mse": round(mse, 5)}
 
