@@ -84,8 +84,6 @@ def consensus(data: PreferenceData) -> Scorer:
 def evaluate(data: PreferenceData, scorer: Scorer, best_of: int, seed: int) -> dict[str, float]:
     scores = np.stack([scorer(s) for s in range(len(data.images))])
     acc, acc_policy = data.pair_accuracy(scores)
-    s, w, lo = data.pairs.T
-    policy = data.sources[s, w] + data.sources[s, lo] == 0 if data.sources is not None else np.ones(len(s), bool)
     rng = np.random.default_rng(seed)
     picked, rand, best = [], [], []
     for k in range(len(data.images)):
@@ -97,8 +95,8 @@ def evaluate(data: PreferenceData, scorer: Scorer, best_of: int, seed: int) -> d
         picked.append(e[int(np.argmax(scores[k][pick]))])
         rand.append(e.mean())
         best.append(e.min())
-    return {"pair_accuracy": round(acc, 4), "pairs": len(s),
-            "pair_accuracy_policy": round(acc_policy, 4), "policy_pairs": int(policy.sum()),
+    return {"pair_accuracy": round(acc, 4), "pairs": len(data.pairs),
+            "pair_accuracy_policy": round(acc_policy, 4), "policy_pairs": int(data.policy_pairs().sum()),
             f"best_of_{best_of}_error": round(float(np.mean(picked)), 4), "random_error": round(float(np.mean(rand)), 4),
             "best_error": round(float(np.mean(best)), 4)}
 

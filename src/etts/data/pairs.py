@@ -137,9 +137,8 @@ class PreferenceData:
         keep = np.isin(self.pairs[:, 0], idx)
         pairs = self.pairs[keep].copy()
         pairs[:, 0] = np.searchsorted(idx, pairs[:, 0])
-        per_sample = {k: getattr(self, k)[idx] for k in ("images", "instructions", "experts", "candidates", "errors",
-                                                           "episodes", "sources", "reasoning", "wrist", "states")
-                      if getattr(self, k) is not None}
+        per_sample = {k: getattr(self, k)[idx] for k in self.__dataclass_fields__
+                      if k not in ("pairs", "low", "high") and getattr(self, k) is not None}
         return PreferenceData(pairs=pairs, low=self.low, high=self.high, **per_sample)
 
     def pair_accuracy(self, scores: np.ndarray) -> tuple[float, float]:
@@ -147,10 +146,15 @@ class PreferenceData:
         order right, ties counting half; the second is over all pairs when `sources` is unknown."""
         s, w, lo = self.pairs.T
         hits = (np.sign(scores[s, w] - scores[s, lo]) + 1) / 2
-        if self.sources is None:
-            return float(hits.mean()), float(hits.mean())
-        policy = (self.sources[s, w] == 0) & (self.sources[s, lo] == 0)
+        policy = self.policy_pairs()
         return float(hits.mean()), float(hits[policy].mean()) if policy.any() else float("nan")
+
+    def policy_pairs(self) -> np.ndarray:
+        """(P,) bool: the pairs between two policy samples (all of them when `sources` is unknown)."""
+        if self.sources is None:
+            return np.ones(len(self.pairs), bool)
+        s, w, lo = self.pairs.T
+        return (self.sources[s, w] == 0) & (self.sources[s, lo] == 0)
 
     def held_out_samples(self, val_fraction: float, rng: np.random.Generator) -> np.ndarray:
         """Sample indices held out: whole episodes when `episodes` is set, else single samples."""

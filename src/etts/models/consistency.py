@@ -33,14 +33,26 @@ FIELDS = ("subtask", "subtask_reasoning", "move", "points", "boxes")
 FLOOR = -30.0  # a value the model rules out (a subtask outside the plan) counts as this log ratio
 
 
-def observation_features(model: ReasoningVLA, obs: Observation, instruction: str, feedback: str = "") -> torch.Tensor:
-    """The model's features (1, feature_dim) of an observation: agentview and wrist images resized
-    as in training, the first 8 proprio values, the instruction and feedback."""
+Images = np.ndarray | Sequence[np.ndarray]
+"""B uint8 (H, W, 3) images: an array (B, H, W, 3) or a sequence of arrays."""
+
+
+def batch_features(model: ReasoningVLA, agentview: Images, wrist: Images, states: np.ndarray,
+                   instructions: Sequence[str] | np.ndarray, feedback: Sequence[str] | None = None) -> torch.Tensor:
+    """The model's features (B, feature_dim) of B observations: agentview and wrist images resized
+    as in training, the first 8 proprio values, the instructions and feedback (none: empty)."""
     s = model.config.image_size
-    imgs = [torch.from_numpy(resize(np.asarray(obs.images[cam]), s))[None] for cam in ("agentview", "wrist")]
-    state = torch.as_tensor(np.asarray(obs.state, dtype=np.float32)[None, :8])
+    imgs = [torch.from_numpy(np.stack([resize(np.asarray(im), s) for im in cam])) for cam in (agentview, wrist)]
+    state = torch.as_tensor(np.asarray(states, dtype=np.float32)[:, :8])
+    texts = [str(t) for t in instructions]
     with torch.no_grad():
-        return model.encode(imgs[0], imgs[1], state, [instruction], [feedback])
+        return model.encode(imgs[0], imgs[1], state, texts, list(feedback) if feedback is not None else [""] * len(texts))
+
+
+def observation_features(model: ReasoningVLA, obs: Observation, instruction: str, feedback: str = "") -> torch.Tensor:
+    """The model's features (1, feature_dim) of one observation (`batch_features` of one)."""
+    return batch_features(model, [obs.images["agentview"]], [obs.images["wrist"]], np.asarray(obs.state)[None],
+                          [instruction], [feedback])
 
 
 def trace_indices(model: ReasoningVLA, traces: Sequence[Mapping[str, Any]]) -> dict[str, torch.Tensor]:

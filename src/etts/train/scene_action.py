@@ -79,21 +79,17 @@ def load_pairs(paths: list[str]) -> PreferenceData:
 
 def state_inputs(model: Any, data: PreferenceData, batch: int = 64) -> tuple[Any, dict[str, Any]]:
     """Every state's features (S, feature_dim) and the model's own most likely trace (label
-    indices, one row per state), computed once: the encoder and reasoning heads stay fixed."""
+    indices, one row per state), computed once: the encoder and reasoning heads stay fixed. The
+    features are `batch_features`, the preprocessing the `scene_action` verifier scores with."""
     import torch
 
-    from etts.models.images import resize
+    from etts.models.consistency import batch_features
 
-    s = model.config.image_size
     hs, rs = [], []
     with torch.no_grad():
         for b in range(0, len(data.images), batch):
             sl = slice(b, b + batch)
-            agent = torch.from_numpy(np.stack([resize(im, s) for im in data.images[sl]]))
-            wrist = torch.from_numpy(np.stack([resize(im, s) for im in data.wrist[sl]]))  # type: ignore[index]
-            state = torch.as_tensor(np.asarray(data.states[sl], np.float32)[:, :8])  # type: ignore[index]
-            texts = [str(t) for t in data.instructions[sl]]
-            h = model.encode(agent, wrist, state, texts, [""] * len(texts))
+            h = batch_features(model, data.images[sl], data.wrist[sl], data.states[sl], data.instructions[sl])  # type: ignore[index]
             hs.append(h)
             rs.append(model.sample_reasoning(h, 0.0, torch.Generator().manual_seed(0)))
     return torch.cat(hs), {k: torch.cat([r[k] for r in rs]) for k in rs[0]}
