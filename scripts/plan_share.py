@@ -1,6 +1,7 @@
 """Were an arm's lost episodes choices among its samples? Per episode of a LIBERO run: the share of
 sampled traces (at decision steps) whose plan is the task's, and the share of decisions that
-executed such a trace; then the lost episodes split by those shares, and how well the reasoning
+executed such a trace; then the lost episodes split by those shares, the executed traces by the
+selection mode that chose them (accepted, explored, fallback), and how well the reasoning
 verifier's S_c separates the sampled traces that plan the task from those that do not (AUROC in
 closed loop: the policy's own candidates, labelled by the expert's plan).
 
@@ -28,6 +29,15 @@ NEVER, ALWAYS = 0.15, 0.95  # sampled-right share below which the plan was not a
 def plans_task(text: str, want: str) -> bool:
     """The trace (E-CoT text) plans `want`, as the oracle reasoning verifier compares plans."""
     return same_plan(ECOT.parse(text).fields.get("plan", ""), want)
+
+
+def executed_by_mode(steps: list, want: str) -> Counter[tuple[str, bool]]:
+    """(selection mode, whether the executed trace plans `want`) of each decision in `steps`."""
+    out: Counter[tuple[str, bool]] = Counter()
+    for s in steps:
+        if s.is_decision and s.candidates and s.reasonings:
+            out[s.mode, plans_task(s.reasonings[s.candidates[s.executed].reasoning_id or 0].text, want)] += 1
+    return out
 
 
 def expert_plans(run_config: dict, tasks: list[str], episodes: dict[str, int]) -> dict[str, str]:
@@ -64,6 +74,7 @@ def main(argv: list[str] | None = None) -> None:
         print("| task | episode | success | sampled traces with the task's plan | decisions that executed it | instruction |")
         print("|---|---|---|---|---|---|")
         kinds: Counter[str] = Counter()
+        by_mode: dict[bool, Counter[tuple[str, bool]]] = {True: Counter(), False: Counter()}
         scores: list[float] = []
         right: list[bool] = []
         for e in eps:
@@ -76,8 +87,9 @@ def main(argv: list[str] | None = None) -> None:
                     if r.s_c is not None:  # scored: one point of the closed-loop AUROC
                         scores.append(r.s_c)
                         right.append(sampled[-1])
-            executed = [plans_task(s.reasonings[s.candidates[s.executed].reasoning_id or 0].text, want)
-                        for s in steps if s.candidates and s.reasonings]
+            modes = executed_by_mode(steps, want)
+            by_mode[bool(e.success)].update(modes)
+            executed = [right for (_, right), n in modes.items() for _ in range(n)]
             share_s = sum(sampled) / max(1, len(sampled))
             share_e = sum(executed) / max(1, len(executed))
             print(f"| {e.task} | {e.episode} | {int(e.success)} | {sum(sampled)}/{len(sampled)} | "
@@ -87,6 +99,14 @@ def main(argv: list[str] | None = None) -> None:
         print(f"\nlost episodes: {sum(kinds.values())} of {len(eps)}; plan never sampled (< {NEVER:.0%} of samples): "
               f"{kinds['plan never sampled']}; plan executed (>= {ALWAYS:.0%} of decisions) and lost: "
               f"{kinds['plan executed, lost']}; mixed: {kinds['mixed']}")
+        print("\n| selection mode | decisions (won episodes) | executed the task's plan | decisions (lost episodes) | executed the task's plan |")
+        print("|---|---|---|---|---|")
+        for mode in sorted({m for c in by_mode.values() for m, _ in c}):
+            cells = []
+            for won in (True, False):
+                n_right, n = by_mode[won][mode, True], by_mode[won][mode, True] + by_mode[won][mode, False]
+                cells += [str(n), f"{n_right / n:.1%}" if n else "–"]
+            print(f"| {mode} | " + " | ".join(cells) + " |")
         a = auroc(scores, right)
         print(f"S_c against the expert's plan, over {len(scores)} scored traces ({sum(right)} plan the task): "
               f"AUROC {'–' if a is None else f'{a:.3f}'}")

@@ -76,3 +76,18 @@ def test_eval_action_verifiers_scores_every_row_on_the_whole_observation(tmp_pat
     monkeypatch.setattr("sys.argv", ["x", "--data", str(data.save(tmp_path / "bare.npz")), "--scene", str(model)])
     with pytest.raises(SystemExit, match="no `wrist`, `states`"):
         _script("eval_action_verifiers").main()
+
+
+def test_plan_share_splits_executed_traces_by_the_mode_that_chose_them():
+    from etts.eval.rows import CandidateRow, ReasoningRow, StepRow
+
+    right = ReasoningRow("TASK: t PLAN: pick up the black bowl, place the black bowl on the plate SUBTASK: move to the black bowl")
+    wrong = ReasoningRow("TASK: t PLAN: pick up the cream cheese, place the cream cheese in the bowl SUBTASK: move to the cream cheese")
+    cands = (CandidateRow(1, 0, reasoning_id=0), CandidateRow(1, 1, reasoning_id=1))
+
+    def step(mode: str, executed: int, is_decision: bool = True) -> StepRow:
+        return StepRow("a", "t", 0, 0, 0, is_decision, mode, executed=executed, reasonings=(right, wrong), candidates=cands)
+
+    steps = [step("greedy", 0), step("explore", 1), step("explore", 0), step("fallback", 1), step("base", 1, False)]
+    got = _script("plan_share").executed_by_mode(steps, "pick up the black bowl, place the black bowl on the plate")
+    assert got == {("greedy", True): 1, ("explore", False): 1, ("explore", True): 1, ("fallback", False): 1}
