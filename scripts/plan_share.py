@@ -89,11 +89,11 @@ def main(argv: list[str] | None = None) -> None:
                         right.append(sampled[-1])
             modes = executed_by_mode(steps, want)
             by_mode[bool(e.success)].update(modes)
-            executed = [right for (_, right), n in modes.items() for _ in range(n)]
+            n_executed, n_right = sum(modes.values()), sum(n for (_, ok), n in modes.items() if ok)
             share_s = sum(sampled) / max(1, len(sampled))
-            share_e = sum(executed) / max(1, len(executed))
+            share_e = n_right / max(1, n_executed)
             print(f"| {e.task} | {e.episode} | {int(e.success)} | {sum(sampled)}/{len(sampled)} | "
-                  f"{sum(executed)}/{len(executed)} | {e.instruction[:60]} |")
+                  f"{n_right}/{n_executed} | {e.instruction[:60]} |")
             if not e.success:
                 kinds["plan never sampled" if share_s < NEVER else "plan executed, lost" if share_e >= ALWAYS else "mixed"] += 1
         print(f"\nlost episodes: {sum(kinds.values())} of {len(eps)}; plan never sampled (< {NEVER:.0%} of samples): "
