@@ -91,3 +91,14 @@ def test_plan_share_splits_executed_traces_by_the_mode_that_chose_them():
     steps = [step("greedy", 0), step("explore", 1), step("explore", 0), step("fallback", 1), step("base", 1, False)]
     got = _script("plan_share").executed_by_mode(steps, "pick up the black bowl, place the black bowl on the plate")
     assert got == {("greedy", True): 1, ("explore", False): 1, ("explore", True): 1, ("fallback", False): 1}
+
+
+def test_plan_share_names_the_runs_arms_when_asked_for_one_it_lacks(tmp_path, capsys):
+    plan = load_plan("tabletop_table", ["tasks=[tabletop/0]"], episodes=1, out=str(tmp_path), only=["base", "etts"])
+    with ResultsStore(tmp_path / "results.sqlite") as store:
+        run_local(plan, store, progress=False)
+    with pytest.raises(SystemExit) as e:
+        _script("plan_share").main([str(tmp_path), "--arm", "etss"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "no finished episodes of arm 'etss'" in err and "its arms: base, etts" in err
