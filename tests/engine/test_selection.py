@@ -267,3 +267,16 @@ def test_a_step_spanning_a_chunk_decides_when_any_of_its_steps_is_a_decision_ste
     flags = [tts.step(make_obs(step=5 * k), span=5).is_decision_step for k in range(6)]
     assert flags == [False, False, True, False, True, False]  # chunks [10, 15) and [20, 25)
     assert tts.t == 30 and [r for r in (tts.last_record.step,)] == [25]
+
+
+def test_minmax_batch_with_one_failed_action_score_still_accepts_its_best():
+    """A non-finite action score is a failure of that candidate alone: the batch's other
+    candidates keep finite scores under `minmax` and its best is accepted."""
+    tts, *_ = make_tts([0.9], [float("nan"), 1.0, 3.0], epsilon=0.0, threshold=0.5, action_samples=3,
+                       reasoning_samples=2, normalizer="minmax")
+    rec = tts.step(make_obs())
+    cands = rec.decision.candidates
+    assert rec.decision.mode == "greedy" and rec.decision.batches == 1
+    assert rec.decision.executed == 2 and cands[2].score == 0.9
+    assert [c.s_a_hat for c in cands] == [0.0, 0.0, 1.0]
+    assert "action_verifier" in cands[0].failures and not cands[2].failures

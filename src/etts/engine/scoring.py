@@ -6,6 +6,8 @@ and `rank` are relative to the batch (its best action gets 1, so η then thresho
 `softmax` sums to 1 over the batch, and `calibrated` is σ(a·S_a + b) with (a, b) fitted on
 held-out preference data (`etts train calibrate-action-verifier`), saved as `calibration.json`
 next to the action verifier's weights: an absolute probability that the action is good.
+A failed score (-inf) normalises to 0 under every normaliser; the batch-relative ones are
+computed over the batch's other scores.
 """
 
 from __future__ import annotations
@@ -19,15 +21,35 @@ from etts.calibration import Calibration, sigmoid
 Normalizer = Callable[[np.ndarray], np.ndarray]
 
 
+def _over_finite(fn: Normalizer) -> Normalizer:
+    """Applies a batch-relative normaliser to the finite scores alone; a non-finite score (a failed
+    action score is -inf, `engine.meter`) maps to 0, so one failure never spoils the batch."""
+
+    def wrapped(x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=np.float64)
+        ok = np.isfinite(x)
+        if ok.all():
+            return fn(x)
+        out = np.zeros_like(x)
+        if ok.any():
+            out[ok] = fn(x[ok])
+        return out
+
+    wrapped.__name__, wrapped.__doc__ = fn.__name__, fn.__doc__
+    return wrapped
+
+
+@_over_finite
 def softmax(x: np.ndarray) -> np.ndarray:
-    """Softmax over the batch (sums to 1: adapt η when using it)."""
+    """Softmax over the batch (sums to 1 over its finite scores: adapt η when using it)."""
     x = np.asarray(x, dtype=np.float64)
     z = np.exp(x - x.max()) if x.size else x
     return z / z.sum() if x.size else z
 
 
+@_over_finite
 def minmax(x: np.ndarray) -> np.ndarray:
-    """Affine map of the batch onto [0, 1]; a constant batch maps to 1."""
+    """Affine map of the batch's finite scores onto [0, 1]; a constant batch maps to 1."""
     x = np.asarray(x, dtype=np.float64)
     if x.size == 0:
         return x
@@ -37,8 +59,9 @@ def minmax(x: np.ndarray) -> np.ndarray:
     return (x - lo) / (hi - lo)
 
 
+@_over_finite
 def rank(x: np.ndarray) -> np.ndarray:
-    """Rank within the batch mapped to [0, 1] (best = 1, ties share their mean rank)."""
+    """Rank within the batch's finite scores mapped to [0, 1] (best = 1, ties share their mean rank)."""
     x = np.asarray(x, dtype=np.float64)
     n = x.size
     if n <= 1:
