@@ -101,8 +101,27 @@ def test_statistics_selection():
 
 
 def test_gripper_range_comes_from_the_action_statistics():
-    """The gripper vote's two values: q01/q99 where the stats un-normalise the gripper, else (-1, 1)."""
+    """The gripper vote's two values: the gripper dim's q01/q99, whether the stats un-normalise it
+    or leave its raw values to the bins (mask false); (-1, 1) without usable statistics."""
     stats = {"q01": [-0.1, -0.2, 0.0], "q99": [0.1, 0.2, 1.0], "mask": [True, True, True]}
     assert _hf.gripper_range(stats) == (0.0, 1.0)
-    assert _hf.gripper_range({**stats, "mask": [True, True, False]}) == (-1.0, 1.0)  # left normalised
+    assert _hf.gripper_range({**stats, "mask": [True, True, False]}) == (0.0, 1.0)  # raw values, binned
+    assert _hf.gripper_range({"q01": [0.0, 0.0], "q99": [0.0, 0.0], "min": [0.0, -1.0], "max": [1.0, 1.0]}) == (-1.0, 1.0)
+    assert _hf.gripper_range({"q01": [0.0, 0.5], "q99": [1.0, 0.5]}) == (-1.0, 1.0)
     assert _hf.gripper_range(None) == (-1.0, 1.0)
+
+
+def test_bridge_checkpoint_gripper_votes_at_the_unit_interval_midpoint(checkpoint, tmp_path):
+    """With the Bridge statistics file E-CoT's checkpoint ships, the policy's gripper range is
+    [0, 1], so RoboMonkey's vote reads decoded grippers 0.196 and 0.298 as closed (0), not open."""
+    import json
+
+    from etts.engine.strategies import gripper_range_of, majority_vote
+    from tests.policies.common import BRIDGE_DATASET_STATISTICS
+
+    path = tmp_path / "dataset_statistics.json"
+    path.write_text(json.dumps(BRIDGE_DATASET_STATISTICS))
+    policy = build(checkpoint, norm_stats_path=str(path), unnorm_key="bridge_orig")
+    assert policy.gripper_range == (0.0, 1.0)
+    assert majority_vote(np.array([0.196, 0.298]), gripper_range_of(policy)) == 0.0
+    assert majority_vote(np.array([0.7, 0.298, 0.9]), gripper_range_of(policy)) == 1.0

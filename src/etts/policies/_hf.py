@@ -67,14 +67,22 @@ def decode_action_tokens(
 
 
 def gripper_range(stats: Mapping[str, Any] | None, dim: int = -1) -> tuple[float, float]:
-    """The two values the gripper dimension decodes to: (q01, q99) where `stats` un-normalises it,
-    else the normalised range (-1, 1) (`decode_action_tokens` leaves masked-out dims normalised)."""
+    """The two values the gripper dimension decodes to, in the action space the policy returns.
+
+    Un-normalised dims decode onto [q01, q99]. A dim the statistics leave un-normalised (`mask`
+    false: OpenVLA's, E-CoT's and MolmoAct's gripper) was binned from the dataset's raw values, so
+    it decodes to those raw values, whose range the same statistics give: Bridge's gripper lives in
+    [0, 1] (q01 0, q99 1), not in the bins' [-1, 1]. Falls back to (min, max), then to (-1, 1)
+    where the statistics give no usable range.
+    """
     if not stats:
         return (-1.0, 1.0)
-    q01, q99 = np.asarray(stats["q01"], dtype=np.float64), np.asarray(stats["q99"], dtype=np.float64)
-    mask = np.asarray(stats.get("mask", np.ones_like(q01, dtype=bool)), dtype=bool)
-    if mask[dim] and q99[dim] > q01[dim]:
-        return (float(q01[dim]), float(q99[dim]))
+    for lo_key, hi_key in (("q01", "q99"), ("min", "max")):
+        if lo_key in stats and hi_key in stats:
+            lo = float(np.asarray(stats[lo_key], dtype=np.float64)[dim])
+            hi = float(np.asarray(stats[hi_key], dtype=np.float64)[dim])
+            if np.isfinite(lo) and np.isfinite(hi) and hi > lo:
+                return (lo, hi)
     return (-1.0, 1.0)
 
 
