@@ -223,3 +223,70 @@ def test_head_fill_without_a_chunk_head_is_a_config_error() -> None:
 
     with pytest.raises(ConfigError, match="has no chunk head; use --chunk-fill rollout or hold"):
         load_head(PerStepPolicy(), 5)
+
+
+class CountingEnv:
+    """An env that only counts control steps (what the runner's step loop is checked against)."""
+
+    def __init__(self, limit: int) -> None:
+        self.limit, self.t = limit, 0
+
+    def tasks(self):  # type: ignore[no-untyped-def]
+        from etts.types import TaskSpec
+
+        return [TaskSpec(name="count", instruction="pick up the soup", max_steps=self.limit)]
+
+    def _obs(self):  # type: ignore[no-untyped-def]
+        from etts.types import Observation
+
+        img = np.zeros((16, 16, 3), dtype=np.uint8)
+        return Observation(images={"agentview": img, "wrist": img}, state=np.zeros(8), instruction="pick up the soup",
+                           step=self.t)
+
+    def reset(self, task, episode, seed):  # type: ignore[no-untyped-def]
+        self.t = 0
+        return self._obs()
+
+    def step(self, action):  # type: ignore[no-untyped-def]
+        from etts.types import StepResult
+
+        self.t += 1
+        return StepResult(self._obs(), 0.0, self.t >= self.limit, False)
+
+    def close(self) -> None:
+        pass
+
+
+def _chunked_tts(horizon: int, declared: bool) -> TTSPolicy:
+    policy = ChunkPolicy(action_dim=7)
+    policy.horizon = horizon
+    if declared:
+        policy.action_horizon = horizon  # type: ignore[attr-defined]
+    cfg = EttsConfig(interval=10, reasoning_samples=2, action_samples=2, epsilon=0.0)
+    return TTSPolicy(policy, cfg.build(), FixedReasoningVerifier([0.9]), FixedActionVerifier([1.0]), seed=0)
+
+
+@pytest.mark.parametrize("declared", [True, False])
+def test_run_and_serve_verify_a_chunked_policy_at_the_same_control_steps(declared: bool) -> None:
+    """Δ counts control steps in both: with chunks of 4 and Δ = 10, the calls covering steps 10,
+    20, 30, ... are decisions (at steps 8, 20, 28, 40), in `etts run`'s loop and in `etts serve`."""
+    from etts.eval.runner import run_episode
+    from etts.eval.store import EpisodeKey
+
+    env = CountingEnv(limit=48)
+    spec = env.tasks()[0]
+    result = run_episode(env, _chunked_tts(4, declared), EpisodeKey("etts", spec.name, 0, 42), spec, 0, None)
+    assert result.status == "ok" and result.steps == 48
+    run_steps = [d["step"] for d in result.decisions if d["is_decision_step"]]
+    assert run_steps == [8, 20, 28, 40]
+
+    tts = _chunked_tts(4, declared)
+    s = Session(tts, replace(LIBERO, action_chunk=4))
+    s.reset(None, by_client=False)
+    served = []
+    for k in range(12):
+        reply = s.infer(s.observe(_frame()))
+        assert reply["actions"].shape == (4, 7)
+        if reply["etts"]["is_decision_step"]:
+            served.append(4 * k)
+    assert served == run_steps

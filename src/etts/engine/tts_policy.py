@@ -60,6 +60,7 @@ class TTSPolicy:
         self.t = 0
         self.last_record: StepRecord | None = None
         self._last_executed: Decision | None = None
+        self._rows: int | None = None  # control steps the latest returned action covered
 
     @property
     def policy(self) -> ReasoningPolicy:
@@ -72,6 +73,7 @@ class TTSPolicy:
         self.t = 0
         self.last_record = None
         self._last_executed = None
+        self._rows = None
         self.policy.reset()
 
     def is_decision_step(self, t: int) -> bool:
@@ -85,19 +87,33 @@ class TTSPolicy:
         """Returns the action (or chunk) to execute for `obs`."""
         return self.step(obs).decision.action
 
-    def step(self, obs: Observation, span: int = 1) -> StepRecord:
+    def expected_span(self) -> int:
+        """Control steps the next returned action will cover: the policy's declared
+        `action_horizon`, else the rows of the latest action it returned, else 1."""
+        horizon = getattr(self.policy, "action_horizon", None)
+        if isinstance(horizon, int) and horizon >= 1:
+            return horizon
+        return self._rows or 1
+
+    def step(self, obs: Observation, span: int | None = None) -> StepRecord:
         """Decides one control step and returns its full record.
+
+        Δ counts control steps, not policy calls: a call is a decision step when any of the
+        control steps its action covers is one (t = Δ, 2Δ, ...), and the step count advances by
+        the steps covered. So a policy returning chunks of H actions is verified at the call
+        covering each multiple of Δ, as `etts serve` verifies the reply covering it.
 
         Args:
             obs: the observation.
-            span: control steps the returned action covers (a served action chunk: the action
-                held, or the policy's chunk). The call is a decision step when any of the `span`
-                steps is one, and the step count advances by `span`.
+            span: control steps the returned action covers (a served reply's chunk: the action
+                held, or the policy's chunk). None: the action's own rows (an (H, D) chunk covers
+                H steps, one action covers 1), anticipated by `expected_span` for the decision.
         """
         t0 = time.perf_counter()
         meter = Meter()
         ctx = StepContext(obs, obs.instruction, self.history.entries(), self.rng, MeteredCalls(self.components, meter))
-        decide = any(self.is_decision_step(self.t + k) for k in range(max(span, 1)))
+        window = self.expected_span() if span is None else max(span, 1)
+        decide = any(self.is_decision_step(self.t + k) for k in range(window))
         if decide:
             decision = self.strategy.decide(ctx)
             self.history.push(decision.pair, obs, self.t)
@@ -120,6 +136,14 @@ class TTSPolicy:
             timings=timings,
             instruction=obs.instruction,
         )
-        self.t += max(span, 1)
+        rows = _rows(decision.action)
+        self._rows = rows
+        self.t += rows if span is None else max(span, 1)
         self.last_record = record
         return record
+
+
+def _rows(action: np.ndarray) -> int:
+    """Control steps an action covers: the rows of an (H, D) chunk, else 1."""
+    a = np.asarray(action)
+    return int(a.shape[0]) if a.ndim > 1 and a.shape[0] > 0 else 1

@@ -37,7 +37,7 @@ class SteppablePolicy(Protocol):
 
     def reset(self, seed: int | None = None) -> None: ...
 
-    def step(self, obs: Observation, span: int = 1) -> StepRecord: ...
+    def step(self, obs: Observation, span: int | None = None) -> StepRecord: ...
 
 
 def session_policy(template: TTSPolicy) -> TTSPolicy:
@@ -182,7 +182,7 @@ class Session:
         for k in range(need):
             if k:
                 obs = replace(obs, state=self.mapping.rollout.advance(obs.state, rows[-1]), step=obs.step + 1)
-            recs.append(self.policy.step(obs))
+            recs.append(self.policy.step(obs, span=1))
             rows.append(_chunk(recs[-1])[0])
         return recs, np.stack(rows)
 
