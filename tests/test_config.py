@@ -338,3 +338,127 @@ def test_a_missing_include_names_the_file_that_includes_it(tmp_path):
     arm.write_text("include: tabletop\narms:\n  - {name: a, include: [strategies/etts_typo]}\n")
     with pytest.raises(ConfigError, match=rf"arm 'a': include 'strategies/etts_typo' \(in {arm}\): config .* not found"):
         load_plan(arm)
+
+
+# ----------------------------------------------------------------------------- bounded inputs
+
+
+@pytest.mark.faults
+@pytest.mark.parametrize("value", [".nan", ".inf", "-.inf"])
+def test_a_float_knob_must_be_finite(tmp_path, value):
+    with pytest.raises(ConfigError, match=r"arm 'etts': strategy\.threshold must be a finite number, got (nan|inf|-inf)"):
+        plan(tmp_path, BASE, [f"all_arms.strategy.threshold={value}"])
+    with pytest.raises(ConfigError, match=r"strategy\.epsilon must be a finite number"):
+        plan(tmp_path, BASE + f"strategy: {{type: etts, epsilon: {value}}}\n")
+    with pytest.raises(ConfigError, match=r"strategy\.gripper_range\[1\] must be a finite number"):
+        plan(tmp_path, BASE + f"strategy: {{type: robomonkey, gripper_range: [0, {value}]}}\n")
+
+
+@pytest.mark.faults
+@pytest.mark.parametrize("seed, message", [
+    ("-1", r"seed must be in \[0, 2\^63\), got -1"),
+    (str(2**63), r"seed must be an integer in \[-2\^63, 2\^63\), got 9223372036854775808"),
+    (str(2**64 + 5), r"seed must be an integer in \[-2\^63, 2\^63\), got 18446744073709551621"),
+])
+def test_a_seed_must_be_non_negative_and_fit_in_63_bits(tmp_path, seed, message):
+    with pytest.raises(ConfigError, match=message):
+        plan(tmp_path, BASE, [f"seed={seed}"])
+    assert plan(tmp_path, BASE, [f"seed={2**63 - 1}"]).base.seed == 2**63 - 1
+
+
+@pytest.mark.faults
+def test_an_integer_must_fit_in_64_bits(tmp_path):
+    with pytest.raises(ConfigError, match=r"episodes must be an integer in \[-2\^63, 2\^63\)"):
+        plan(tmp_path, BASE, [f"episodes={10**30}"])
+
+
+@pytest.mark.faults
+@pytest.mark.parametrize("strategy, message", [
+    ("{type: etts, reasoning_samples: 1000000}", r"strategy\.reasoning_samples × strategy\.action_samples = "
+     r"1000000 × 20 = 20000000 samples per decision, over the cap of 10000"),
+    ("{type: best_of_n, samples: 10001}", r"strategy\.samples = 10001 = 10001 samples per decision"),
+    ("{type: robomonkey, initial_samples: 2, resamples: 9999}", r"strategy\.initial_samples \+ strategy\.resamples "
+     r"= 2 \+ 9999 = 10001 samples per decision"),
+])
+def test_samples_per_decision_are_capped(tmp_path, strategy, message):
+    with pytest.raises(ConfigError, match=message):
+        plan(tmp_path, BASE + f"strategy: {strategy}\n")
+
+
+def test_the_sample_cap_admits_the_largest_bundled_sweep():
+    from etts.config import MAX_SAMPLES_PER_DECISION
+
+    arms = load_plan("sweeps/samples").arms.values()
+    most = max(a.strategy.reasoning_samples * a.strategy.action_samples for a in arms if a.strategy.type == "etts")
+    assert most == MAX_SAMPLES_PER_DECISION
+
+
+def _alias_bomb(levels: int) -> str:
+    lines = ['&a0 ["x", "x", "x", "x", "x", "x", "x", "x", "x"]']
+    lines += [f"&a{i} [{', '.join([f'*a{i - 1}'] * 9)}]" for i in range(1, levels + 1)]
+    return f"[{', '.join(lines)}]"
+
+
+@pytest.mark.faults
+def test_an_alias_bomb_is_refused_before_it_expands(tmp_path):
+    import time
+
+    t0 = time.monotonic()
+    with pytest.raises(ConfigError, match=r"c\.yaml: not valid YAML: its aliases expand it past \d+ nodes") as e:
+        plan(tmp_path, BASE + f"name: {_alias_bomb(9)}\n")  # 9^10 strings once expanded
+    with pytest.raises(ConfigError, match=r"override .*: its aliases expand it past"):
+        plan(tmp_path, BASE, [f"name={_alias_bomb(9)}"])
+    assert time.monotonic() - t0 < 2 and len(str(e.value)) < 300
+
+
+@pytest.mark.faults
+def test_a_wrong_value_is_quoted_short_in_the_error(tmp_path):
+    with pytest.raises(ConfigError, match=r"name must be a string, got \[\[") as e:
+        plan(tmp_path, BASE + f"name: {_alias_bomb(4)}\n")  # small enough to load: 9^5 strings expanded
+    assert len(str(e.value)) < 300
+    with pytest.raises(ConfigError, match=r"episodes must be an integer, got 'x{20,}\.\.\.") as e:
+        plan(tmp_path, BASE + f"episodes: {'x' * 100_000}\n")
+    assert len(str(e.value)) < 300
+
+
+@pytest.mark.faults
+def test_a_recursive_alias_is_refused(tmp_path):
+    with pytest.raises(ConfigError, match=r"an alias refers to a collection that contains it \(line 3, column 7\)"):
+        plan(tmp_path, BASE + "name: &a [*a]\n")
+
+
+@pytest.mark.faults
+def test_deep_nesting_is_refused_not_a_recursion_error(tmp_path):
+    with pytest.raises(ConfigError, match=r"c\.yaml: not valid YAML: nested more than 64 levels deep \(line 3"):
+        plan(tmp_path, BASE + "all_arms: " + "[" * 5000 + "]" * 5000 + "\n")
+    with pytest.raises(ConfigError, match="override .*: nested more than 64 levels deep"):
+        plan(tmp_path, BASE, ["all_arms.x=" + "{a: " * 100 + "1" + "}" * 100])
+    anchors = "".join(f"a{i}: &a{i} [*a{i - 1}]\n" for i in range(1, 80))
+    with pytest.raises(ConfigError, match="aliases nest it more than 64 levels deep"):
+        plan(tmp_path, BASE + "all_arms:\n  a0: &a0 [1]\n" + "".join("  " + ln for ln in anchors.splitlines(True)))
+
+
+@pytest.mark.faults
+def test_an_unreadable_config_is_a_message_naming_the_file(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_bytes(BASE.encode() + b'name: "\xff\xfe"\n')
+    with pytest.raises(ConfigError, match=r"c\.yaml: not UTF-8 text \(invalid start byte, byte \d+\); save it as UTF-8"):
+        load_plan(p)
+    p.write_text(BASE + "# " + "x" * 2**20 + "\n")
+    with pytest.raises(ConfigError, match=r"c\.yaml: a config file may be at most 1048576 bytes"):
+        load_plan(p)
+
+
+@pytest.mark.faults
+@pytest.mark.parametrize("include", ["5", "[tabletop, 5]", "{a: 1}", "['']"])
+def test_include_must_name_configs(tmp_path, include):
+    with pytest.raises(ConfigError, match=r"c\.yaml: include must be a config name or a list of config names, got"):
+        plan(tmp_path, f"include: {include}\n" + BASE)
+
+
+@pytest.mark.faults
+def test_an_include_chain_is_bounded(tmp_path):
+    for i in range(40):
+        (tmp_path / f"i{i}.yaml").write_text(f"include: i{i + 1}.yaml\n" if i < 39 else BASE)
+    with pytest.raises(ConfigError, match="includes nest more than 32 files deep"):
+        load_plan(tmp_path / "i0.yaml")

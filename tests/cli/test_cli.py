@@ -153,3 +153,30 @@ def test_empty_arms_list_is_refused_with_an_example(capsys):
     with pytest.raises(SystemExit) as e:
         main(["config", "tabletop_table", "--arms", " , "])
     assert e.value.code == 2 and "give at least one arm name, e.g. --arms base,etts" in capsys.readouterr().err
+
+
+@pytest.mark.faults
+@pytest.mark.parametrize(("setting", "message"), [
+    ("seed=-1", "etts: error: seed must be in [0, 2^63), got -1"),
+    (f"seed={2**64}", "etts: error: seed must be an integer in [-2^63, 2^63), got 18446744073709551616"),
+    ("all_arms.strategy.threshold=.nan", "etts: error: arm 'etts': strategy.threshold must be a finite number, got nan"),
+    ("all_arms.strategy.reasoning_samples=1000000", "samples per decision, over the cap of 10000"),
+])
+def test_a_run_with_an_out_of_bounds_value_is_refused_before_it_starts(tmp_path, capsys, setting, message):
+    out = tmp_path / "run"
+    assert main(["run", "tabletop", "--out", str(out), "--no-report", "--no-progress", "--set", setting]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1 and not out.exists()
+
+
+@pytest.mark.faults
+@pytest.mark.parametrize(("text", "message"), [
+    (b'include: tabletop\nname: "\xff"\n', "c.yaml: not UTF-8 text"),
+    (b"include: 5\n", "c.yaml: include must be a config name or a list of config names, got 5"),
+    (b"include: tabletop\nall_arms: " + b"[" * 3000 + b"]" * 3000 + b"\n", "c.yaml: not valid YAML: nested more than 64"),
+])
+def test_a_malformed_config_file_is_one_line_and_exit_2(tmp_path, capsys, text, message):
+    (tmp_path / "c.yaml").write_bytes(text)
+    assert main(["config", str(tmp_path / "c.yaml")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.startswith("etts: error: ") and err.count("\n") == 1

@@ -135,6 +135,7 @@ class EttsConfig(StrategyConfig):
             paper's algorithm generates it, so this is off by default).
     """
 
+    sample_terms = (("reasoning_samples", "action_samples"),)
     history: int = knob(3, ge=0, doc="K: history window (executed pairs) for the verifier")
     reasoning_samples: int = knob(20, ge=1, doc="M: maximum reasoning batches per decision")
     action_samples: int = knob(20, ge=1, doc="N: actions sampled per reasoning trace")
@@ -221,6 +222,7 @@ class BestOfNConfig(StrategyConfig):
     """
 
     calls = ("verifier", "action_verifier")
+    sample_terms = (("samples",),)
     samples: int = knob(15, ge=1, doc="N independent reasoning-action pairs")
     score: Literal["reasoning", "joint"] = "reasoning"
     normalizer: NormalizerName = "sigmoid"
@@ -279,6 +281,7 @@ class RoboMonkeyConfig(StrategyConfig):
     """
 
     calls = ("action_verifier",)
+    sample_terms = (("initial_samples",), ("resamples",))
     initial_samples: int = knob(2, ge=1, doc="N̂ initial policy samples")
     resamples: int = knob(10, ge=1, doc="K̂ actions resampled from the fitted Gaussian")
     reasoning: Literal["shared", "independent"] = "shared"
