@@ -72,3 +72,92 @@ def test_recover_refuses_a_file_with_nothing_readable(good, tmp_path, capsys):
     out = _damage(good, tmp_path, "garbage")
     assert main(["recover", str(out), str(tmp_path / "new")]) == 2
     assert "nothing in" in capsys.readouterr().err and not (tmp_path / "new" / "results.sqlite").exists()
+
+
+def _copy(good, out) -> None:
+    shutil.copytree(good, out, ignore=shutil.ignore_patterns("*-wal", "*-shm"))  # of a reader left open
+
+
+def _snapshot(out) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(out.iterdir())}
+
+
+def _overwrite_pages(db, first: int, count: int) -> None:
+    import random
+
+    rng = random.Random(0)
+    with db.open("r+b") as f:
+        f.seek(4096 * first)
+        f.write(rng.randbytes(4096 * count))
+
+
+def _corrupt(out, how: str) -> None:
+    db = out / "results.sqlite"
+    if how == "pages":
+        _overwrite_pages(db, 100, 50)
+        return
+    sql = {
+        "record": "UPDATE decisions SET record='{not json' WHERE rowid<4",
+        "null record": "UPDATE decisions SET record='null' WHERE rowid=5",
+        "arm config": "UPDATE arms SET config=''",
+        "schema version": "UPDATE meta SET value='{bad' WHERE key='schema_version'",
+    }[how]
+    con = sqlite3.connect(db)
+    with con:
+        con.execute(sql)
+    con.close()
+
+
+@pytest.mark.faults
+@pytest.mark.parametrize(("how", "what"), [
+    ("pages", "integrity_check: "),
+    ("record", "decisions.record is not a JSON object in rows 1, 2, 3"),
+    ("null record", "decisions.record is not a JSON object in row 5"),
+    ("arm config", "arms.config is not a JSON object in row 1"),
+    ("schema version", "meta.value is not JSON in key 'schema_version'"),
+])
+def test_damage_the_header_does_not_show_is_refused_before_anything_is_written(good, tmp_path, capsys, how, what):
+    out = tmp_path / "d"
+    _copy(good, out)
+    _corrupt(out, how)
+    before = _snapshot(out)
+    assert main([*ARGS, "--out", str(out), "--resume", "--episodes", "3"]) == 2
+    err = capsys.readouterr().err
+    assert f"{out / 'results.sqlite'} is damaged (" in err and what in err and "etts recover" in err
+    assert "to run" not in err and "Traceback" not in err
+    assert _snapshot(out) == before  # store pages, config.yaml: nothing touched
+
+
+@pytest.mark.faults
+@pytest.mark.parametrize("how", ["record", "null record"])
+def test_a_damaged_store_is_refused_by_report_naming_the_row(good, tmp_path, capsys, how):
+    out = tmp_path / "d"
+    _copy(good, out)
+    _corrupt(out, how)
+    assert main(["report", str(out)]) == 2
+    assert "decisions.record is not a JSON object in row" in capsys.readouterr().err
+    assert not (out / "report.html").exists()
+
+
+@pytest.mark.faults
+def test_recover_drops_malformed_rows_and_their_episodes_so_the_new_store_reads(good, tmp_path, capsys):
+    out, new = tmp_path / "d", tmp_path / "new"
+    _copy(good, out)
+    _corrupt(out, "record")  # rows 1-3: the first episode's first steps
+    assert main(["recover", str(out), str(new)]) == 0
+    assert "7 episodes recovered, 1 unreadable, malformed or incomplete dropped;" in capsys.readouterr().out
+    assert main(["report", str(new)]) == 0
+    assert main([*ARGS, "--out", str(new), "--resume"]) == 0
+    assert "7 already in the store, 1 to run" in capsys.readouterr().err
+
+
+@pytest.mark.faults
+def test_recover_refuses_a_store_truncated_to_its_first_page(good, tmp_path, capsys):
+    out, new = tmp_path / "d", tmp_path / "new"
+    _copy(good, out)
+    db = out / "results.sqlite"
+    db.write_bytes(db.read_bytes()[:4096])
+    assert main(["recover", str(out), str(new)]) == 2
+    err = capsys.readouterr().err
+    assert "no episode could be read" in err and "0 episodes recovered" not in err
+    assert not (new / "results.sqlite").exists()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sqlite3
 from pathlib import Path
 
@@ -33,6 +34,94 @@ def _header_problem(path: Path) -> str | None:
     return None
 
 
+#: The JSON columns readers parse: (table, column, NULL allowed). Every value is a JSON object
+#: except in `meta`. `decisions.record` is read by SQLite's JSON functions as well, so it must be
+#: strict JSON (no NaN); the others are read by Python's `json`.
+JSON_COLUMNS = (
+    ("decisions", "record", False), ("episodes", "calls", True), ("episodes", "info", True),
+    ("arms", "config", False), ("arms", "meta", True), ("meta", "value", False),
+)
+
+
+def _strict(constant: str) -> None:
+    raise ValueError(f"{constant} is not JSON")
+
+
+def json_ok(table: str, column: str, value: object) -> bool:
+    """Whether `value` of `table.column` reads as the JSON its readers expect (see `JSON_COLUMNS`)."""
+    spec = next((c for c in JSON_COLUMNS if c[:2] == (table, column)), None)
+    if spec is None:
+        return True
+    if value is None:
+        return spec[2]
+    if not isinstance(value, str | bytes):
+        return False
+    try:
+        data = json.loads(value, parse_constant=_strict) if table == "decisions" else json.loads(value)
+    except ValueError:  # JSONDecodeError, bad UTF-8, NaN where strict JSON is needed
+        return False
+    return table == "meta" or isinstance(data, dict)
+
+
+def _columns(con: sqlite3.Connection, table: str) -> set[str]:
+    return {r[1] for r in con.execute(f"PRAGMA table_info({table})")}
+
+
+def _bad_rows(con: sqlite3.Connection, table: str, column: str) -> list[object]:
+    """Keys (rowids; `meta`'s keys) of up to six rows of `table` whose `column` does not read as JSON."""
+    key = "key" if table == "meta" else "rowid"
+    if table == "decisions":  # the big table: checked in SQL (CASE, because json_type raises on malformed text)
+        q = (f"SELECT rowid FROM decisions WHERE {column} IS NULL OR CASE WHEN json_valid({column}) "
+             f"THEN json_type({column}) <> 'object' ELSE 1 END ORDER BY rowid LIMIT 6")
+        return [r[0] for r in con.execute(q)]
+    bad = []
+    for k, value in con.execute(f"SELECT {key}, {column} FROM {table} ORDER BY {key}"):
+        if not json_ok(table, column, value):
+            bad.append(k)
+            if len(bad) == 6:
+                break
+    return bad
+
+
+def _describe_bad(table: str, column: str, rows: list[object]) -> str:
+    shown = ", ".join(map(repr if table == "meta" else str, rows[:5])) + (", ..." if len(rows) > 5 else "")
+    what = "JSON" if table == "meta" else "a JSON object"
+    return f"{table}.{column} is not {what} in {'key' if table == 'meta' else 'row'}{'s' * (len(rows) > 1)} {shown}"
+
+
+def integrity_problems(con: sqlite3.Connection) -> list[str]:
+    """What SQLite's full integrity check and a parse of every JSON column find wrong (empty: none).
+
+    The header check and a walk of the tables miss damaged pages in the middle of the file and
+    rows whose JSON was overwritten; a writer must not touch such a store, so `etts run` checks
+    this before it writes anything.
+
+    Raises:
+        sqlite3.DatabaseError: the file is too damaged for the check itself to run.
+    """
+    rows = [r[0] for r in con.execute("PRAGMA integrity_check(5)")]
+    if rows != ["ok"]:
+        lines = [line.strip() for r in rows for line in r.splitlines()]
+        return ["integrity_check: " + "; ".join(x for x in lines if x and x != "*** in database main ***")]
+    problems = []
+    for table, column, _ in JSON_COLUMNS:
+        if column in _columns(con, table) and (bad := _bad_rows(con, table, column)):
+            problems.append(_describe_bad(table, column, bad))
+    return problems
+
+
+def _way_on(path: Path, header: str | None) -> str:
+    salvage = ("" if header and "SQLite header" in header else
+               f"The readable episodes can be copied to a new run directory with `etts recover {path.parent} NEW_DIR` "
+               "(then resume into NEW_DIR). ")
+    return f"{salvage}To go on without it, run again with another --out (or move this directory away)"
+
+
+def integrity_message(path: Path, problems: list[str]) -> str:
+    """The damaged-store message for what `integrity_problems` found in the store at `path`."""
+    return f"{path} is damaged ({'; '.join(problems)}). {_way_on(path, None)}"
+
+
 def damage_message(path: Path, error: BaseException) -> str:
     """What is wrong with the store at `path` (its header, SQLite's integrity check) and how to go on."""
     header = _header_problem(path)
@@ -49,11 +138,7 @@ def damage_message(path: Path, error: BaseException) -> str:
     except sqlite3.DatabaseError as e:
         if str(e) != str(error):
             detail += f"; integrity_check: {e}"
-    salvage = ("" if header and "SQLite header" in header else
-               f"The readable episodes can be copied to a new run directory with `etts recover {path.parent} NEW_DIR` "
-               "(then resume into NEW_DIR). ")
-    return (f"{path} is damaged ({detail}). {salvage}To go on without it, run again with another --out "
-            "(or move this directory away)")
+    return f"{path} is damaged ({detail}). {_way_on(path, header)}"
 
 
 def is_damage(e: sqlite3.DatabaseError) -> bool:
@@ -81,36 +166,80 @@ def _rows(con: sqlite3.Connection, table: str) -> tuple[list[str], list[tuple], 
     return cols, [got[k] for k in sorted(got)], complete
 
 
-def salvage(src: Path, dst: Path) -> dict[str, int]:
-    """Copies the readable rows of a damaged store into a new store at `dst`; returns episodes kept
-    and dropped. An episode is kept only with every one of its step rows, so `--resume` into the
-    new store runs the others again."""
-    from etts.eval.store import ResultsStore
+def _well_formed(table: str, cols: list[str], row: tuple) -> bool:
+    return all(json_ok(table, col, value) for col, value in zip(cols, row, strict=True))
 
+
+def _read_tables(src: Path) -> dict[str, tuple[list[str], list[tuple], bool]]:
+    """table -> (columns, readable rows, complete?) of the four tables of the store at `src`."""
     con = sqlite3.connect(f"file:{src}?mode=ro", uri=True)
     try:
         con.execute("PRAGMA writable_schema=ON")  # read a schema whose tables point past a truncated end
-        tables = {t: _rows(con, t) for t in ("arms", "meta", "episodes", "decisions")}
+        return {t: _rows(con, t) for t in ("arms", "meta", "episodes", "decisions")}
     finally:
         con.close()
+
+
+def _refuse_newer(src: Path, meta: tuple[list[str], list[tuple], bool]) -> None:
+    """Raises `StoreError` for a store of a newer schema than this etts writes (its rows would lose fields)."""
+    from etts.eval.store import SCHEMA_VERSION, VERSION_KEY
+
+    cols, rows, _ = meta
+    for row in rows if "key" in cols and "value" in cols else []:
+        if row[cols.index("key")] == VERSION_KEY and json_ok("meta", "value", raw := row[cols.index("value")]):
+            version = json.loads(raw)
+            if isinstance(version, int) and version > SCHEMA_VERSION:
+                raise StoreError(f"{src} has results-store schema version {version}, newer than this etts reads "
+                                 f"(versions 1 to {SCHEMA_VERSION}): recover it with a newer etts")
+
+
+def salvage(src: Path, dst: Path) -> dict[str, int]:
+    """Copies the readable, well-formed rows of a damaged store into a new store at `dst`.
+
+    An episode is kept only with every one of its step rows, and only when each of them (and the
+    episode's own row) holds the JSON its readers expect, so `--resume` into the new store runs the
+    others again and the new store passes `integrity_problems`. Arm and meta rows whose JSON does
+    not parse are left out; the new store carries this etts's schema version.
+
+    Returns:
+        `episodes_kept`; `episodes_dropped`, the episodes seen (as a row or in step rows) but not
+        kept; `complete`, 1 when the episodes and step tables were read to the end, else 0 (more
+        episodes may have been lost on pages that could not be read).
+
+    Raises:
+        sqlite3.DatabaseError: no table could be read, or no episode could while some were lost.
+    """
+    from etts.eval.store import VERSION_KEY, ResultsStore
+
+    tables = _read_tables(src)
     if not any(cols for cols, _, _ in tables.values()):
         raise sqlite3.DatabaseError("no table of a results store could be read")
+    step_cols, step_rows, steps_complete = tables["decisions"]
+    ep_cols, ep_rows, eps_complete = tables["episodes"]
     steps: dict[tuple, int] = {}
-    for row in tables["decisions"][1]:
+    broken: set[tuple] = set()
+    for row in step_rows:
         steps[row[:4]] = steps.get(row[:4], 0) + 1
-    ep_cols, ep_rows, _ = tables["episodes"]
-    keep = [r for r in ep_rows if steps.get(r[:4], 0) == (r[ep_cols.index("steps")] or 0)] if ep_cols else []
+        if not _well_formed("decisions", step_cols, row):
+            broken.add(row[:4])
+    keep = [r for r in ep_rows if r[:4] not in broken and _well_formed("episodes", ep_cols, r)
+            and steps.get(r[:4], 0) == (r[ep_cols.index("steps")] or 0)] if ep_cols else []
     kept = {r[:4] for r in keep}
+    seen = {r[:4] for r in ep_rows} | set(steps)
+    complete = eps_complete and steps_complete
+    if not keep and not complete:
+        raise sqlite3.DatabaseError("no episode could be read: the pages of its tables are damaged or missing")
+    _refuse_newer(src, tables["meta"])
+    rows_of = {"episodes": keep, "decisions": [r for r in step_rows if r[:4] in kept]}
     with ResultsStore(dst) as out, out.conn:
         for table, (cols, rows, _) in tables.items():
-            if table == "episodes":
-                rows = keep
-            elif table == "decisions":
-                rows = [r for r in rows if r[:4] in kept]
+            rows = rows_of[table] if table in rows_of else [r for r in rows if _well_formed(table, cols, r)]
+            if table == "meta":  # the new store's own version stands: its layout is this etts's
+                rows = [r for r in rows if r[cols.index("key")] != VERSION_KEY]
             if cols and rows:
                 out.conn.executemany(f"INSERT OR REPLACE INTO {table} ({', '.join(cols)}) VALUES "
                                      f"({', '.join('?' * len(cols))})", rows)
-    return {"episodes_kept": len(keep), "episodes_dropped": len(ep_rows) - len(keep)}
+    return {"episodes_kept": len(keep), "episodes_dropped": len(seen - kept), "complete": int(complete)}
 
 
 def recover_main(argv: list[str]) -> int:
@@ -133,6 +262,7 @@ def recover_main(argv: list[str]) -> int:
         dst.unlink(missing_ok=True)
         print(f"etts: error: nothing in {src} is readable ({e})", file=sys.stderr)
         return 2
-    print(f"{dst}: {n['episodes_kept']} episodes recovered, {n['episodes_dropped']} unreadable or incomplete dropped; "
-          f"continue with `etts run ... --out {args.new_dir} --resume`")
+    more = "" if n["complete"] else " (and any on the pages that could not be read)"
+    print(f"{dst}: {n['episodes_kept']} episodes recovered, {n['episodes_dropped']} unreadable, malformed or incomplete "
+          f"dropped{more}; continue with `etts run ... --out {args.new_dir} --resume`")
     return 0

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from etts.eval.damage import StoreError, damage_message, is_damage
+from etts.eval.damage import StoreError, damage_message, integrity_message, integrity_problems, is_damage
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS episodes (
@@ -101,10 +101,11 @@ class ResultsStore:
     Args:
         path: the database file.
         readonly: open an existing store without writing to it (no schema, no migration, and
-            SQLite's `query_only`), to check it before a run touches it.
+            SQLite's `query_only`) after SQLite's full integrity check and a parse of every JSON
+            column (`etts.eval.damage.integrity_problems`), to check it before a run touches it.
 
     Raises:
-        StoreError: the file is not a readable SQLite database.
+        StoreError: the file is not a readable SQLite database, or (read-only) it is damaged.
     """
 
     def __init__(self, path: str | Path, readonly: bool = False) -> None:
@@ -122,6 +123,8 @@ class ResultsStore:
                 self.conn.executescript(SCHEMA)
                 self._migrate()
             self._probe()
+            if readonly:
+                self.verify()
             self.schema_version = self._check_schema()
         except StoreError:
             self.conn.close()
@@ -138,6 +141,11 @@ class ResultsStore:
         for table in ("episodes", "arms", "meta"):
             if table in tables:
                 self.conn.execute(f"SELECT count(*) FROM {table}").fetchone()
+
+    def verify(self) -> None:
+        """Raises `StoreError` if SQLite's full integrity check or a parse of a JSON column finds damage."""
+        if problems := integrity_problems(self.conn):
+            raise StoreError(integrity_message(self.path, problems))
 
     def _check_schema(self) -> int:
         """The store's schema version (1 when unversioned); a writer stamps the current one."""
