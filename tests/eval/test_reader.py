@@ -124,3 +124,39 @@ def test_etts_report_refuses_a_newer_store_with_a_message(tmp_path, capsys):
         store.set_meta(VERSION_KEY, SCHEMA_VERSION + 5)
     assert main(["report", str(tmp_path)]) == 2
     assert f"schema version {SCHEMA_VERSION + 5}, newer than this etts reads" in capsys.readouterr().err
+
+
+def _downgrade_to_v1(db) -> None:
+    """Rewrites a current store into the version-1 layout: no added columns, no version, no ok flags."""
+    con = sqlite3.connect(db)
+    with con:
+        for table, col in (("episodes", "video"), ("episodes", "info"), ("arms", "meta"), ("arms", "position"),
+                           ("arms", "config_hash")):
+            con.execute(f"ALTER TABLE {table} DROP COLUMN {col}")
+        con.execute("DELETE FROM meta WHERE key=?", (VERSION_KEY,))
+        for rowid, rec in con.execute("SELECT rowid, record FROM decisions").fetchall():
+            d = json.loads(rec)
+            for c in d.get("candidates", []):
+                for k in [k for k in c if k.endswith("_ok") or k.endswith("_note")]:
+                    del c[k]
+            con.execute("UPDATE decisions SET record=? WHERE rowid=?", (json.dumps(d), rowid))
+    con.close()
+
+
+@pytest.mark.faults
+def test_etts_report_reads_a_version_1_store_without_changing_it(tmp_path, capsys):
+    from etts.cli import main
+
+    out = tmp_path / "run"
+    assert main(["run", "tabletop", "--episodes", "1", "--out", str(out), "--no-report", "--no-progress"]) == 0
+    db = out / "results.sqlite"
+    _downgrade_to_v1(db)
+    before = db.read_bytes()
+    assert main(["report", str(out)]) == 0, capsys.readouterr().err
+    assert "etts" in (out / "report.md").read_text() and db.read_bytes() == before
+    capsys.readouterr()
+    assert main(["run", "tabletop", "--episodes", "1", "--out", str(out), "--no-report", "--no-progress",
+                 "--resume"]) == 0  # a writer migrates it
+    assert "0 to run" in capsys.readouterr().err
+    with read_run(out) as run:
+        assert run.version == SCHEMA_VERSION

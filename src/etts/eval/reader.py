@@ -44,6 +44,9 @@ class Run:
     def _has(self, table: str) -> bool:
         return table in self._tables
 
+    def _columns(self, table: str) -> set[str]:
+        return {r[1] for r in self.conn.execute(f"PRAGMA table_info({table})")}
+
     def meta(self, key: str, default: Any = None) -> Any:
         return self.store.get_meta(key, default)
 
@@ -55,7 +58,7 @@ class Run:
         """Every recorded arm, in plan order."""
         if not self._has("arms"):
             return []
-        cols = {r[1] for r in self.conn.execute("PRAGMA table_info(arms)")}
+        cols = self._columns("arms")
         order = "ORDER BY position IS NULL, position, rowid" if "position" in cols else "ORDER BY rowid"
         q = f"SELECT name, config, {'meta' if 'meta' in cols else 'NULL'}, " \
             f"{'config_hash' if 'config_hash' in cols else 'NULL'} FROM arms {order}"
@@ -140,10 +143,11 @@ class Run:
     def first_step(self, arm: str, mode: str, min_batches: int = 1) -> tuple[StepRow, str | None] | None:
         """The first decision of `arm` taken in `mode` with at least `min_batches` batches,
         preferring episodes with a video; with that episode's video path."""
-        q = ("SELECT d.task, d.episode, d.seed, d.record, e.video FROM decisions d JOIN episodes e "
+        video = "e.video" if "video" in self._columns("episodes") else "NULL"  # schema 1 has no videos
+        q = (f"SELECT d.task, d.episode, d.seed, d.record, {video} FROM decisions d JOIN episodes e "
              "ON d.arm = e.arm AND d.task = e.task AND d.episode = e.episode AND d.seed = e.seed "
              "WHERE d.arm = ? AND d.is_decision = 1 AND d.mode = ? AND d.batches >= ? "
-             "ORDER BY e.video IS NULL, d.episode, d.task, d.seed, d.step LIMIT 1")
+             f"ORDER BY {video} IS NULL, d.episode, d.task, d.seed, d.step LIMIT 1")
         row = self.conn.execute(q, (arm, mode, min_batches)).fetchone()
         if row is None:
             return None
