@@ -197,3 +197,78 @@ def test_a_request_that_waits_says_so_and_each_retry_says_why(caplog):
         assert any("server answered HTTP 503: warming up; retrying in 0.0 s (attempt 2 of 3)" in ln for ln in lines)
     finally:
         srv.close()
+
+
+class _Dripping:
+    """A loopback server that reads a request, then answers one byte every `every` seconds (at
+    most `limit` bytes): each read finds data, so only a whole-request deadline ends the wait."""
+
+    def __init__(self, headers_first: bool, every: float = 0.1, limit: int = 80) -> None:
+        import socket
+
+        self.headers_first, self.every, self.limit = headers_first, every, limit
+        self.stop, self.connections = threading.Event(), 0
+        self.sock = socket.create_server(("127.0.0.1", 0))
+        self.sock.settimeout(0.1)
+        self.url = f"http://127.0.0.1:{self.sock.getsockname()[1]}/v1"
+        threading.Thread(target=self._accept, daemon=True).start()
+
+    def _accept(self) -> None:
+        while not self.stop.is_set():
+            try:
+                conn, _ = self.sock.accept()
+            except OSError:
+                continue
+            self.connections += 1
+            threading.Thread(target=self._answer, args=(conn,), daemon=True).start()
+
+    def _answer(self, conn) -> None:
+        head = b"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: 1000\r\n\r\n"
+        with conn:
+            conn.settimeout(2)
+            data = b""
+            while b"\r\n\r\n" not in data:
+                data += conn.recv(65536)
+            if self.headers_first:
+                conn.sendall(head)
+                head = b""
+            for byte in (head + b" " * 1000)[: self.limit]:
+                if self.stop.wait(self.every):
+                    return
+                try:
+                    conn.sendall(bytes([byte]))
+                except OSError:
+                    return
+
+    def close(self) -> None:
+        self.stop.set()
+        self.sock.close()
+
+
+@pytest.mark.faults
+@pytest.mark.parametrize("headers_first", [True, False], ids=["slow-body", "slow-headers"])
+def test_timeout_is_a_deadline_for_the_whole_request(headers_first):
+    srv = _Dripping(headers_first)
+    try:
+        backend = OpenAIBackend(srv.url, "m", timeout_s=0.5, retries=1, backoff_s=0.01)
+        t0 = time.monotonic()
+        with pytest.raises(BackendError, match=r"timed out after 0\.5 s .*\(after 2 attempts\)"):
+            backend.score_yes_no([[user("hi")]])
+        assert time.monotonic() - t0 < 2.0 and srv.connections == 2
+        backend.close()
+    finally:
+        srv.close()
+
+
+def test_requests_after_a_deadline_are_not_cut_short():
+    top = [{"token": "yes", "logprob": -0.1}]
+    srv = _Scripted([(200, _body(top))])
+    try:
+        backend = OpenAIBackend(srv.url, "m", timeout_s=0.3, retries=0)
+        for _ in range(3):  # the connection is reused; each request gets its own deadline
+            [r] = backend.score_yes_no([[user("hi")]])
+            assert r.ok
+            time.sleep(0.35)
+        backend.close()
+    finally:
+        srv.close()

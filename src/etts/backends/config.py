@@ -114,8 +114,8 @@ class OpenAIBackendConfig(VLMBackendConfig):
         base_url: the API root, e.g. `http://127.0.0.1:8000/v1`.
         model: the model name the server expects.
         api_key_env: environment variable holding the API key (empty: none sent).
-        timeout_s: per-request timeout.
-        retries: extra attempts on connection errors, 429 and 5xx.
+        timeout_s: deadline of each attempt, from connecting to the last byte of the response.
+        retries: extra attempts on connection errors, time-outs, 429 and 5xx.
         backoff_s: first retry delay; doubles each attempt.
         top_logprobs: log-probabilities requested for the answer token.
         concurrency: requests in flight at once.

@@ -3,7 +3,9 @@
 P(yes) is read from `top_logprobs` of the first generated token (`max_tokens=1`,
 `temperature=0`). The server does the prefix caching (vLLM and SGLang do it by default).
 Connection errors, 429 and 5xx are retried with exponential backoff; other failures raise
-`BackendError` with a message that says what to check. A request that has waited
+`BackendError` with a message that says what to check. `timeout_s` is a deadline for each whole
+attempt (connect, send, and the full response), so a server that answers one byte at a time
+cannot hold a request past it (`etts.backends.http_deadline`). A request that has waited
 `wait_notice_s` logs a warning (and every retry logs why), so a server that hangs or is down
 is visible on the console long before the last attempt gives up.
 """
@@ -72,7 +74,7 @@ class OpenAIBackend(VLMBackend):
         base_url: API root (`http://host:port/v1`).
         model: model name sent with each request.
         api_key: bearer token, if the server wants one.
-        timeout_s: per-request timeout.
+        timeout_s: deadline of each attempt, from connecting to the last byte of the response.
         retries: extra attempts for transient failures.
         backoff_s: first retry delay (doubles).
         top_logprobs: k for the answer token.
@@ -96,6 +98,8 @@ class OpenAIBackend(VLMBackend):
     ) -> None:
         try:
             import httpx
+
+            from etts.backends.http_deadline import DeadlineTransport
         except ImportError as e:  # pragma: no cover - CI installs the extra
             raise BackendUnavailable("the openai engine needs `pip install 'etts[openai]'`") from e
         self._httpx = httpx
@@ -108,7 +112,8 @@ class OpenAIBackend(VLMBackend):
         self.timeout_s = timeout_s
         self.wait_notice_s = wait_notice_s
         headers = {"Authorization": f"Bearer {api_key}"} if api_key else {}
-        self._client = httpx.Client(timeout=timeout_s, headers=headers)
+        self._transport = DeadlineTransport(max_connections=max(concurrency, 1))
+        self._client = httpx.Client(timeout=timeout_s, headers=headers, transport=self._transport)
 
     def _post(self, payload: dict[str, Any]) -> Any:
         url = f"{self.base_url}/chat/completions"
@@ -126,12 +131,13 @@ class OpenAIBackend(VLMBackend):
             notice.daemon = True
             notice.start()
             try:
-                resp = self._client.post(url, json=payload)
+                with self._transport.deadline(self.timeout_s):
+                    resp = self._client.post(url, json=payload)
             except (httpx.ConnectError, httpx.ConnectTimeout) as e:
                 last = f"cannot reach the server at {self.base_url} ({type(e).__name__}); is it running?"
                 continue
             except httpx.TimeoutException as e:
-                last = f"request to {url} timed out ({type(e).__name__})"
+                last = f"request to {url} timed out after {self.timeout_s:g} s ({type(e).__name__})"
                 continue
             except httpx.HTTPError as e:
                 raise BackendError(f"request to {url} failed: {e}") from None
