@@ -311,3 +311,47 @@ def test_etts_serve_process_answers_and_stops_on_sigterm() -> None:
     finally:
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=15) == 0
+
+
+@pytest.mark.faults
+def test_an_idle_client_is_closed_so_it_cannot_hold_the_last_slot() -> None:
+    policy = GatedPolicy()
+    with _gated_server(policy, max_clients=1, idle_timeout=0.3) as th:
+        busy = WebsocketClientPolicy(th.url)
+        for _ in range(4):  # requests closer together than the timeout keep a connection open
+            assert busy.infer(_frame())["actions"].shape == (5, 7)
+            time.sleep(0.15)
+        with pytest.raises(websockets.InvalidStatus):
+            WebsocketClientPolicy(th.url)  # the slot is held...
+        _wait_until(lambda: th.server.active == 0)  # ...until the client has been idle for 0.3 s
+        with pytest.raises(websockets.ConnectionClosed) as e:
+            busy._ws.recv(timeout=1)
+        assert e.value.rcvd is not None and "idle for 0.3 s" in e.value.rcvd.reason
+        _answers(th.url)
+
+
+@pytest.mark.faults
+def test_a_client_sending_a_frame_slowly_is_closed_at_the_idle_timeout() -> None:
+    policy = GatedPolicy()
+    with _gated_server(policy, max_clients=1, idle_timeout=0.3, close_timeout=0.2) as th, connect(th.url) as ws:
+        ws.recv(timeout=5)  # metadata
+        ws.socket.sendall(bytes([0x82, 0xFE, 0x10, 0x00, 1, 2, 3, 4, 5]))  # 1 of 4096 masked bytes, then nothing
+        _wait_until(lambda: th.server.active == 0)
+        _answers(th.url)
+
+
+@pytest.mark.faults
+def test_serve_refuses_a_port_in_use_or_out_of_range_with_one_line(capsys) -> None:
+    from etts.cli.serve import main as serve_main
+
+    with socket.create_server(("127.0.0.1", 0)) as taken:
+        port = taken.getsockname()[1]
+        assert serve_main(["tabletop", "--port", str(port)]) == 2
+    err = capsys.readouterr().err
+    assert f"etts serve: error: 127.0.0.1:{port} is in use by another process; pick another --port" in err
+    assert err.count("\n") == 1
+    with pytest.raises(SystemExit) as e:
+        serve_main(["tabletop", "--port", "99999"])
+    assert e.value.code == 2 and "argument --port: must be in 0-65535, got 99999" in capsys.readouterr().err
+    assert serve_main(["tabletop", "--idle-timeout", "nan"]) == 2
+    assert "idle_timeout must be a finite number" in capsys.readouterr().err

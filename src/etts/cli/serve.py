@@ -1,13 +1,18 @@
 """`etts serve CONFIG [--host H] [--port P] [--api-key KEY] [--arm NAME] [--embodiment E] [--chunk H]
-[--chunk-fill hold|rollout|head|auto] [--no-auto-episodes] [--set K=V]...`."""
+[--chunk-fill hold|rollout|head|auto] [--no-auto-episodes] [--idle-timeout S] [--set K=V]...`.
+
+Bad flags, a bad config, and an address that cannot be bound (a port in use, a host not of this
+machine) are one line and exit 2, before the config's models load."""
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import errno
 import logging
 import os
 import signal
+import socket
 import sys
 
 from etts.config import ConfigError
@@ -21,7 +26,7 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="etts serve", description="Serve a config's TTSPolicy over openpi's websocket protocol.")
     p.add_argument("config", help="YAML file or bundled config name")
     p.add_argument("--host", default="127.0.0.1", help="bind address (default loopback; others need an API key)")
-    p.add_argument("--port", type=int, default=8000)
+    p.add_argument("--port", type=_port, default=8000, help="TCP port, 0-65535 (0: any free port)")
     p.add_argument("--api-key", default=os.environ.get("ETTS_API_KEY"), help="required client key (default $ETTS_API_KEY)")
     p.add_argument("--arm", help="arm of the config to serve (default: the last one)")
     p.add_argument("--embodiment", help=f"observation keys: {', '.join(PRESETS)} or a YAML file (default: from env type)")
@@ -32,9 +37,48 @@ def _parser() -> argparse.ArgumentParser:
                    help="no episode boundaries from prompt changes or state jumps (only reset frames)")
     p.add_argument("--max-message-mb", type=float, default=16.0, help="largest accepted frame, MiB")
     p.add_argument("--max-clients", type=int, default=8)
+    p.add_argument("--idle-timeout", type=float, default=ServerOptions.idle_timeout, metavar="S",
+                   help="close a connection that sends no request for S seconds, so idle clients cannot hold "
+                        "every slot (default %(default)g; 0: never)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key (repeatable)")
     return p
+
+
+def _port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"must be in 0-65535, got {port}")
+    return port
+
+
+def bind_error(host: str, port: int) -> str | None:
+    """Why (host, port) cannot be listened on, as a message with the fix, or None when it can."""
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+    except OSError as e:
+        return f"cannot resolve --host {host!r} ({e.strerror or e}); give an address of this machine"
+    for family, kind, proto, _, addr in infos:
+        with socket.socket(family, kind, proto) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server binds
+            try:
+                s.bind(addr)
+            except OSError as e:
+                return _bind_message(host, port, e)
+    return None
+
+
+def _bind_message(host: str, port: int, e: OSError) -> str:
+    if e.errno == errno.EADDRINUSE:
+        return f"{host}:{port} is in use by another process; pick another --port (0: any free port) or stop that process"
+    if e.errno in (errno.EACCES, errno.EPERM):
+        return f"not allowed to listen on {host}:{port} ({e.strerror}); ports below 1024 need privileges: pick another --port"
+    if e.errno == errno.EADDRNOTAVAIL:
+        return f"cannot listen on {host}:{port}: {host} is not an address of this machine; check --host"
+    return f"cannot listen on {host}:{port} ({e.strerror or e}); check --host and --port"
 
 
 def main(argv: list[str]) -> int:
@@ -47,9 +91,12 @@ def main(argv: list[str]) -> int:
     options = ServerOptions(
         host=args.host, port=args.port, api_key=args.api_key or None,
         max_message_bytes=int(args.max_message_mb * 2**20), max_clients=args.max_clients,
+        idle_timeout=args.idle_timeout,
     )
     try:
         options.check()
+        if msg := bind_error(args.host, args.port):
+            raise ValueError(msg)
         plan = load_plan(args.config, args.overrides)
         arm, cfg = select_arm(plan, args.arm)
         mapping = adjust_mapping(default_mapping(cfg, args.embodiment), args.chunk, args.auto_episodes, args.chunk_fill)
@@ -60,6 +107,9 @@ def main(argv: list[str]) -> int:
     print(f"etts serve: arm {arm!r} ({cfg.strategy.type}) on ws://{args.host}:{args.port}", file=sys.stderr)
     try:
         asyncio.run(_serve_until_signal(server))
+    except OSError as e:  # taken between the check and the bind
+        print(f"etts serve: error: {_bind_message(args.host, args.port, e)}", file=sys.stderr)
+        return 2
     finally:
         server.close()
     return 0

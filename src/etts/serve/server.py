@@ -13,7 +13,9 @@ answers 200 `OK`. Additions, all optional for clients:
 - replies hold at least the embodiment's `action_chunk` actions (`Session.infer`);
 - `Authorization: Api-Key <key>` checked when an API key is set (the header openpi's client sends);
 - bounded frame size, a client limit, and inference in one worker thread, so a slow or stuck
-  client never blocks other connections' handshakes, health checks or error replies.
+  client never blocks other connections' handshakes, health checks or error replies;
+- an idle timeout: a connection that sends no complete request for `idle_timeout` seconds (300
+  by default) is closed (1000, "idle ..."), so idle or slow clients cannot hold every client slot.
 
 A bad request (undecodable frame, missing or mis-shaped keys) gets an error frame and the
 connection stays usable; an exception inside the policy gets the traceback and the connection is
@@ -28,6 +30,7 @@ import hmac
 import http
 import ipaddress
 import logging
+import math
 import threading
 import time
 import traceback
@@ -73,6 +76,10 @@ class ServerOptions:
         max_message_bytes: largest accepted frame; bigger ones close that connection (1009).
         max_clients: connections served at once; more get HTTP 503.
         open_timeout: seconds a client may take to complete the handshake.
+        idle_timeout: seconds a connection may wait between requests (or take to send one) before
+            it is closed; 0 never closes one.
+        close_timeout: seconds a closed connection waits for the client's close frame before its
+            socket is dropped (a client stuck mid-frame never sends one).
     """
 
     host: str = "127.0.0.1"
@@ -81,6 +88,8 @@ class ServerOptions:
     max_message_bytes: int = 16 * 2**20
     max_clients: int = 8
     open_timeout: float = 10.0
+    idle_timeout: float = 300.0
+    close_timeout: float = 10.0
 
     def check(self) -> None:
         if not is_loopback(self.host) and not self.api_key:
@@ -90,6 +99,10 @@ class ServerOptions:
             )
         if self.max_message_bytes < 1024 or self.max_clients < 1:
             raise ValueError("max_message_bytes must be >= 1024 and max_clients >= 1")
+        if not 0 <= self.port <= 65535:
+            raise ValueError(f"port must be in [0, 65535], got {self.port}")
+        if not (math.isfinite(self.idle_timeout) and self.idle_timeout >= 0):
+            raise ValueError(f"idle_timeout must be a finite number of seconds >= 0, got {self.idle_timeout}")
 
 
 class PolicyServer:
@@ -193,8 +206,14 @@ class PolicyServer:
 
     async def _serve_session(self, ws: ServerConnection, session: Session) -> None:
         prev_total: float | None = None
+        idle = self.options.idle_timeout or None
         while True:
-            message = await ws.recv()
+            try:
+                message = await asyncio.wait_for(ws.recv(), idle)
+            except asyncio.TimeoutError:  # the builtin TimeoutError from Python 3.11
+                log.info("client %s idle for %g s: closing", ws.remote_address, idle)
+                await ws.close(CloseCode.NORMAL_CLOSURE, f"idle for {idle:g} s (etts serve --idle-timeout); reconnect")
+                return
             start = time.monotonic()
             try:
                 reply = await self._answer(session, message)
@@ -217,7 +236,7 @@ class PolicyServer:
         o = self.options
         async with serve(
             self._handler, o.host, o.port, compression=None, max_size=o.max_message_bytes, max_queue=4,
-            process_request=self._process_request, open_timeout=o.open_timeout,
+            process_request=self._process_request, open_timeout=o.open_timeout, close_timeout=o.close_timeout,
         ) as server:
             port = int(next(iter(server.sockets)).getsockname()[1])
             log.info("serving on ws://%s:%d (health: /healthz)", o.host, port)
