@@ -8,15 +8,14 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import errno
 import logging
 import os
 import signal
-import socket
 import sys
 
 from etts.config import ConfigError
 from etts.registry import RegistryError
+from etts.serve.access import bind_error, bind_message, port_number
 from etts.serve.build import adjust_mapping, build_server, default_mapping, select_arm
 from etts.serve.mapping import PRESETS
 from etts.serve.server import PolicyServer, ServerOptions
@@ -26,7 +25,7 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="etts serve", description="Serve a config's TTSPolicy over openpi's websocket protocol.")
     p.add_argument("config", help="YAML file or bundled config name")
     p.add_argument("--host", default="127.0.0.1", help="bind address (default loopback; others need an API key)")
-    p.add_argument("--port", type=_port, default=8000, help="TCP port, 0-65535 (0: any free port)")
+    p.add_argument("--port", type=port_number, default=8000, help="TCP port, 0-65535 (0: any free port)")
     p.add_argument("--api-key", default=os.environ.get("ETTS_API_KEY"), help="required client key (default $ETTS_API_KEY)")
     p.add_argument("--arm", help="arm of the config to serve (default: the last one)")
     p.add_argument("--embodiment", help=f"observation keys: {', '.join(PRESETS)} or a YAML file (default: from env type)")
@@ -43,42 +42,6 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key (repeatable)")
     return p
-
-
-def _port(text: str) -> int:
-    try:
-        port = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
-    if not 0 <= port <= 65535:
-        raise argparse.ArgumentTypeError(f"must be in 0-65535, got {port}")
-    return port
-
-
-def bind_error(host: str, port: int) -> str | None:
-    """Why (host, port) cannot be listened on, as a message with the fix, or None when it can."""
-    try:
-        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
-    except OSError as e:
-        return f"cannot resolve --host {host!r} ({e.strerror or e}); give an address of this machine"
-    for family, kind, proto, _, addr in infos:
-        with socket.socket(family, kind, proto) as s:
-            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server binds
-            try:
-                s.bind(addr)
-            except OSError as e:
-                return _bind_message(host, port, e)
-    return None
-
-
-def _bind_message(host: str, port: int, e: OSError) -> str:
-    if e.errno == errno.EADDRINUSE:
-        return f"{host}:{port} is in use by another process; pick another --port (0: any free port) or stop that process"
-    if e.errno in (errno.EACCES, errno.EPERM):
-        return f"not allowed to listen on {host}:{port} ({e.strerror}); ports below 1024 need privileges: pick another --port"
-    if e.errno == errno.EADDRNOTAVAIL:
-        return f"cannot listen on {host}:{port}: {host} is not an address of this machine; check --host"
-    return f"cannot listen on {host}:{port} ({e.strerror or e}); check --host and --port"
 
 
 def main(argv: list[str]) -> int:
@@ -108,7 +71,7 @@ def main(argv: list[str]) -> int:
     try:
         asyncio.run(_serve_until_signal(server))
     except OSError as e:  # taken between the check and the bind
-        print(f"etts serve: error: {_bind_message(args.host, args.port, e)}", file=sys.stderr)
+        print(f"etts serve: error: {bind_message(args.host, args.port, e)}", file=sys.stderr)
         return 2
     finally:
         server.close()

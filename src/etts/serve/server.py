@@ -26,9 +26,7 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
-import hmac
 import http
-import ipaddress
 import logging
 import math
 import threading
@@ -43,6 +41,7 @@ import websockets
 from websockets.asyncio.server import Request, Response, ServerConnection, serve
 from websockets.frames import CloseCode
 
+from etts.serve.access import check_exposure, key_matches
 from etts.serve.codec import FrameError, pack, unpack
 from etts.serve.mapping import ObservationError, ObsMapping
 from etts.serve.session import Session, SteppablePolicy
@@ -53,16 +52,6 @@ CONTROL_KEY = "__ctrl__"
 
 class BadRequest(ValueError):
     """A request the server answers with an error frame, keeping the connection open."""
-
-
-def is_loopback(host: str) -> bool:
-    """True for `localhost` and loopback addresses (127.0.0.0/8, ::1)."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 @dataclass
@@ -92,11 +81,7 @@ class ServerOptions:
     close_timeout: float = 10.0
 
     def check(self) -> None:
-        if not is_loopback(self.host) and not self.api_key:
-            raise ValueError(
-                f"binding to {self.host!r} exposes the robot policy beyond this machine: "
-                "set an API key (--api-key or ETTS_API_KEY)"
-            )
+        check_exposure(self.host, self.api_key, "the robot policy")
         if self.max_message_bytes < 1024 or self.max_clients < 1:
             raise ValueError("max_message_bytes must be >= 1024 and max_clients >= 1")
         if not 0 <= self.port <= 65535:
@@ -140,7 +125,7 @@ class PolicyServer:
         key = self.options.api_key
         if key:
             got = request.headers.get("Authorization", "")
-            if not hmac.compare_digest(got.encode(), f"Api-Key {key}".encode()):
+            if not key_matches(got, "Api-Key", key):
                 return connection.respond(http.HTTPStatus.UNAUTHORIZED, "missing or wrong 'Authorization: Api-Key <key>'\n")
         if self.active >= self.options.max_clients:
             return connection.respond(http.HTTPStatus.SERVICE_UNAVAILABLE, "too many clients\n")

@@ -5,6 +5,11 @@ For CPU users and tests: it serves a local model folder (or `tiny:<hidden>`) on 
 `seed`, `logprobs`, `top_logprobs` <= 20), `GET /v1/models` and `GET /health`. One request runs
 at a time. Not a production server: use vLLM or SGLang on GPUs.
 
+Another `--host` than loopback needs `--api-key` (clients send `Authorization: Bearer <key>`, as
+the `openai` engine does from `api_key_env`). A request body must arrive whole within
+`--body-timeout` seconds (30) and be at most `MAX_BODY_BYTES`; numbers must be finite JSON
+numbers (no `NaN` or `Infinity`).
+
     etts serve-vlm --model tiny:64 --port 8000
     # verifier: {type: vlm, backend: {type: openai, base_url: http://127.0.0.1:8000/v1, model: tiny:64}}
 """
@@ -13,6 +18,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
 import threading
 import time
@@ -21,6 +28,12 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
 from etts.backends.base import Conversation, ImageTypeError, Message, data_url_to_image
+from etts.serve.access import bind_error, check_exposure, key_matches, port_number
+
+#: The largest request body accepted (HTTP 413 beyond it).
+MAX_BODY_BYTES = 64 * 2**20
+#: Seconds a request body may take to arrive whole (HTTP 408 beyond it).
+BODY_TIMEOUT_S = 30.0
 
 
 class RequestError(ValueError):
@@ -85,8 +98,9 @@ class VLMServer:
         top_k = self._int(body, "top_logprobs", 0, 0, 20)
         seed = self._int(body, "seed", 0, 0, 2**63 - 1)
         temperature = body.get("temperature", 1.0)
-        if isinstance(temperature, bool) or not isinstance(temperature, int | float) or temperature < 0:
-            raise RequestError("'temperature' must be a number >= 0")
+        if (isinstance(temperature, bool) or not isinstance(temperature, int | float)
+                or not math.isfinite(temperature) or temperature < 0):
+            raise RequestError("'temperature' must be a finite number >= 0")
         tok = self.backend.tokenizer
         with self._lock:
             new, logits = self.backend.generate_ids([conv], max_tokens, float(temperature), seed)
@@ -126,8 +140,27 @@ class VLMServer:
         }
 
 
-def _handler(server: VLMServer) -> type[BaseHTTPRequestHandler]:
+class BodyError(Exception):
+    """A request body that cannot be read: `status` is the HTTP answer."""
+
+    def __init__(self, status: int, message: str) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a JSON number")
+
+
+def parse_body(data: bytes) -> Any:
+    """The JSON of a request body; NaN and Infinity (which `json` accepts) are refused."""
+    return json.loads(data or b"null", parse_constant=_no_constant)
+
+
+def _handler(server: VLMServer, api_key: str | None, body_timeout: float) -> type[BaseHTTPRequestHandler]:
     class Handler(BaseHTTPRequestHandler):
+        timeout = body_timeout  # each read of a request line, header or an idle keep-alive connection
+
         def _send(self, code: int, payload: Any) -> None:
             data = json.dumps(payload).encode()
             self.send_response(code)
@@ -139,24 +172,62 @@ def _handler(server: VLMServer) -> type[BaseHTTPRequestHandler]:
         def _error(self, code: int, message: str) -> None:
             self._send(code, {"error": {"message": message, "type": "invalid_request_error", "code": code}})
 
+        def _authorized(self) -> bool:
+            if api_key is None or key_matches(self.headers.get("Authorization", ""), "Bearer", api_key):
+                return True
+            self._error(401, "missing or wrong 'Authorization: Bearer <key>'")
+            return False
+
+        def _read_body(self) -> bytes:
+            """The body, whole within `body_timeout` seconds however slowly it is sent."""
+            try:
+                length = int(self.headers.get("Content-Length", "0"))
+            except ValueError:
+                raise BodyError(400, "Content-Length must be a whole number") from None
+            if not 0 <= length <= MAX_BODY_BYTES:
+                raise BodyError(413, f"the request body must be at most {MAX_BODY_BYTES} bytes")
+            deadline, chunks, got = time.monotonic() + body_timeout, [], 0
+            while got < length:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise BodyError(408, f"the request body did not arrive within {body_timeout:g} s")
+                self.connection.settimeout(left)
+                try:
+                    chunk = self.rfile.read1(min(length - got, 2**20))
+                except TimeoutError:
+                    raise BodyError(408, f"the request body did not arrive within {body_timeout:g} s") from None
+                finally:
+                    self.connection.settimeout(body_timeout)
+                if not chunk:
+                    raise BodyError(400, "the client closed the connection mid-body")
+                chunks.append(chunk)
+                got += len(chunk)
+            return b"".join(chunks)
+
         def do_GET(self) -> None:
             if self.path.rstrip("/") in ("/health", "/v1/health"):
                 self._send(200, {"status": "ok"})
+            elif not self._authorized():
+                return
             elif self.path.rstrip("/") == "/v1/models":
                 self._send(200, {"object": "list", "data": [{"id": server.model_name, "object": "model"}]})
             else:
                 self._error(404, f"no route {self.path}")
 
         def do_POST(self) -> None:
+            if not self._authorized():
+                return
             if self.path.rstrip("/") != "/v1/chat/completions":
                 self._error(404, f"no route {self.path}")
                 return
             try:
-                length = int(self.headers.get("Content-Length", "0"))
-                body = json.loads(self.rfile.read(length) or b"null")
+                body = parse_body(self._read_body())
                 self._send(200, server.complete(body))
-            except (json.JSONDecodeError, UnicodeDecodeError):
-                self._error(400, "the request body is not valid JSON")
+            except BodyError as e:
+                self.close_connection = True  # what is left of the body is not read
+                self._error(e.status, str(e))
+            except (ValueError, UnicodeDecodeError) as e:
+                self._error(400, f"the request body is not valid JSON ({e})")
             except RequestError as e:
                 self._error(400, str(e))
             except Exception as e:  # a model failure must not kill the server
@@ -168,9 +239,18 @@ def _handler(server: VLMServer) -> type[BaseHTTPRequestHandler]:
     return Handler
 
 
-def serve(backend: Any, model_name: str, host: str = "127.0.0.1", port: int = 0) -> ThreadingHTTPServer:
-    """Starts the server in a daemon thread; returns it (`server_address` has the bound port)."""
-    httpd = ThreadingHTTPServer((host, port), _handler(VLMServer(backend, model_name)))
+def serve(backend: Any, model_name: str, host: str = "127.0.0.1", port: int = 0, api_key: str | None = None,
+          body_timeout: float = BODY_TIMEOUT_S) -> ThreadingHTTPServer:
+    """Starts the server in a daemon thread; returns it (`server_address` has the bound port).
+
+    Raises:
+        ValueError: `host` is not loopback and there is no `api_key`, or `body_timeout` is not > 0.
+    """
+    check_exposure(host, api_key, "the model server")
+    if not (math.isfinite(body_timeout) and body_timeout > 0):
+        raise ValueError(f"body_timeout must be a finite number of seconds > 0, got {body_timeout}")
+    httpd = ThreadingHTTPServer((host, port), _handler(VLMServer(backend, model_name), api_key or None, body_timeout))
+    httpd.daemon_threads = True
     threading.Thread(target=httpd.serve_forever, daemon=True).start()
     return httpd
 
@@ -180,14 +260,27 @@ def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="etts serve-vlm", description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", default="tiny:64", help="model folder, hub name or tiny:<hidden>")
     ap.add_argument("--name", default=None, help="model name reported to clients (default: --model)")
-    ap.add_argument("--host", default="127.0.0.1")
-    ap.add_argument("--port", type=int, default=8000, help="0 picks a free port")
+    ap.add_argument("--host", default="127.0.0.1", help="bind address (default loopback; others need an API key)")
+    ap.add_argument("--port", type=port_number, default=8000, help="TCP port, 0-65535 (0 picks a free port)")
+    ap.add_argument("--api-key", default=os.environ.get("ETTS_API_KEY"),
+                    help="required 'Authorization: Bearer <key>' (default $ETTS_API_KEY)")
+    ap.add_argument("--body-timeout", type=float, default=BODY_TIMEOUT_S, metavar="S",
+                    help="seconds a request body may take to arrive (default %(default)g)")
     ap.add_argument("--device", default="cpu")
     args = ap.parse_args(argv)
+    try:
+        check_exposure(args.host, args.api_key, "the model server")
+        if msg := bind_error(args.host, args.port):
+            raise ValueError(msg)
+        if not (math.isfinite(args.body_timeout) and args.body_timeout > 0):
+            raise ValueError(f"--body-timeout must be a finite number of seconds > 0, got {args.body_timeout}")
+    except ValueError as e:
+        print(f"etts serve-vlm: error: {e}", file=sys.stderr)
+        return 2
     from etts.backends.transformers import TransformersBackend
 
     backend = TransformersBackend.from_pretrained(args.model, device=args.device)
-    httpd = serve(backend, args.name or args.model, args.host, args.port)
+    httpd = serve(backend, args.name or args.model, args.host, args.port, args.api_key or None, args.body_timeout)
     host, port = str(httpd.server_address[0]), int(httpd.server_address[1])
     print(f"etts serve-vlm: listening on http://{host}:{port}/v1 (model {args.name or args.model})", flush=True)
     try:
