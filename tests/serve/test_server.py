@@ -355,3 +355,5 @@ def test_serve_refuses_a_port_in_use_or_out_of_range_with_one_line(capsys) -> No
     assert e.value.code == 2 and "argument --port: must be in 0-65535, got 99999" in capsys.readouterr().err
     assert serve_main(["tabletop", "--idle-timeout", "nan"]) == 2
     assert "idle_timeout must be a finite number" in capsys.readouterr().err
+    assert serve_main(["tabletop", "--max-message-mb", "nan"]) == 2
+    assert "--max-message-mb must be a finite number > 0, got nan" in capsys.readouterr().err

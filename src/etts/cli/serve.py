@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
+import math
 import os
 import signal
 import sys
@@ -51,12 +52,14 @@ def main(argv: list[str]) -> int:
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     logging.getLogger("websockets").setLevel(logging.WARNING)  # not one line per health check
-    options = ServerOptions(
-        host=args.host, port=args.port, api_key=args.api_key or None,
-        max_message_bytes=int(args.max_message_mb * 2**20), max_clients=args.max_clients,
-        idle_timeout=args.idle_timeout,
-    )
     try:
+        if not (math.isfinite(args.max_message_mb) and args.max_message_mb > 0):
+            raise ValueError(f"--max-message-mb must be a finite number > 0, got {args.max_message_mb}")
+        options = ServerOptions(
+            host=args.host, port=args.port, api_key=args.api_key or None,
+            max_message_bytes=int(args.max_message_mb * 2**20), max_clients=args.max_clients,
+            idle_timeout=args.idle_timeout,
+        )
         options.check()
         if msg := bind_error(args.host, args.port):
             raise ValueError(msg)
