@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 import ray
 
-from etts.eval.ray_runner import run_ray
+from etts.eval.ray_runner import InfrastructureError, run_ray
 from etts.eval.reader import read_run
-from etts.eval.runner import EpisodeWorker, run_local
+from etts.eval.runner import EpisodeWorker, Job, run_local
 from etts.eval.spec import load_plan
 from etts.eval.store import ResultsStore
 from etts.policies.tabletop import TabletopScriptedConfig, TabletopScriptedPolicy
 from etts.registry import POLICIES
-from etts.types import Observation, Prompt, Reasoning
+from etts.types import Observation, Prompt, Reasoning, TaskSpec
 
 
 @pytest.fixture(scope="module")
@@ -106,3 +106,118 @@ def test_a_dying_worker_is_replaced_and_only_its_episode_fails(tmp_path, ray_ses
             assert e.status == "error" and "ray worker failed" in str(e.error)
         else:
             assert e.ok, e.error
+
+
+class _FakeRay:
+    """Just enough of `ray` for `_Pool`: refs never finish, and `get` raises what it is given."""
+
+    exceptions = ray.exceptions
+
+    def __init__(self, raises: BaseException | None = None) -> None:
+        self.raises, self.waits = raises, 0
+
+    def wait(self, refs, num_returns=1, timeout=None):
+        self.waits += 1
+        return (refs[:1], []) if self.raises else ([], refs)
+
+    def get(self, ref, timeout=None):
+        raise self.raises
+
+
+class _FakeHealth:
+    def __init__(self, problem: str | None) -> None:
+        self.problem_text = problem
+
+    def check(self) -> None:
+        if self.problem_text:
+            raise InfrastructureError(self.problem_text)
+
+
+def _pool(fake, health):
+    from collections import deque
+
+    from etts.eval.ray_runner import _Pool
+
+    class Actor:
+        class run:  # an actor method handle
+            @staticmethod
+            def remote(job):
+                return object()
+
+    pool = _Pool(fake, lambda *_: None, {}, 0, health)
+    pool.actors = [Actor()]
+    jobs = deque([Job("etts", 0, TaskSpec("t/0", "do it", 10), 0)])
+    pool.fill(jobs)
+    return pool, jobs
+
+
+@pytest.mark.faults
+def test_a_wait_on_a_cluster_that_went_down_ends_with_an_infrastructure_error():
+    fake = _FakeRay()
+    pool, jobs = _pool(fake, _FakeHealth("the raylet died"))
+    with pytest.raises(InfrastructureError, match="the raylet died"):
+        pool.next(jobs)
+    assert fake.waits == 1 and len(pool.pending) == 1  # one bounded wait; the job is still unrecorded
+
+
+@pytest.mark.faults
+def test_an_actor_that_died_with_its_cluster_is_not_blamed_on_the_episode():
+    died = ray.exceptions.RayActorError()
+    pool, jobs = _pool(_FakeRay(raises=died), _FakeHealth("no node of the Ray cluster is alive"))
+    for _ in range(2):  # twice: what would make it an error episode on a healthy cluster
+        with pytest.raises(InfrastructureError):
+            pool.next(jobs)
+    assert pool.strikes == {}
+
+
+def _count(db) -> int:
+    import sqlite3
+
+    try:
+        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+        try:
+            return con.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
+        finally:
+            con.close()
+    except sqlite3.Error:
+        return 0
+
+
+@pytest.mark.faults
+@pytest.mark.slow
+def test_a_dead_raylet_stops_the_run_with_exit_3_and_a_resume_finishes_it_exactly(tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    import psutil
+
+    args = ["run", "tabletop_table", "--episodes", "20", "--set", "tasks=[tabletop/0]", "--no-report",
+            "--no-progress"]
+    out, ref = tmp_path / "ray", tmp_path / "local"
+    proc = subprocess.Popen([sys.executable, "-m", "etts.cli", *args, "--runner", "ray", "--workers", "2",
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    while _count(out / "results.sqlite") < 10 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    (raylet,) = [c for c in psutil.Process(proc.pid).children(recursive=True) if c.name() == "raylet"]
+    raylet.kill()
+    killed = time.monotonic()
+    try:
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert time.monotonic() - killed < 60
+    assert proc.returncode == 3, err
+    assert "Traceback" not in err and "the Ray cluster failed during the run" in err and "--resume" in err
+    written = _count(out / "results.sqlite")
+    assert 10 <= written < 200
+    with read_run(out) as run:
+        assert all(e.ok for e in run.episodes())  # no episode blamed for the dead raylet
+    from etts.cli import main
+
+    assert main([*args, "--runner", "ray", "--workers", "2", "--out", str(out), "--resume"]) == 0
+    assert main([*args, "--out", str(ref)]) == 0
+    with ResultsStore(out / "results.sqlite") as a, ResultsStore(ref / "results.sqlite") as b:
+        assert len(_episodes(a)) == 200 and _episodes(a) == _episodes(b)
+        assert _steps(a) == _steps(b)

@@ -3,7 +3,9 @@
 Order matters: the store's lock is taken and every check (a readable store, no episodes without
 `--resume`, each resumed arm recorded with the same config) passes before anything in the run
 directory is written, so a refused run leaves the directory as it found it. Exit codes are
-`EXIT_OK`, `EXIT_REFUSED` (nothing ran) and `EXIT_EPISODE_ERRORS` (ran, some episodes errored).
+`EXIT_OK`, `EXIT_REFUSED` (nothing ran), `EXIT_EPISODE_ERRORS` (ran, some episodes errored) and
+`EXIT_STOPPED`, the same code, for a run its infrastructure stopped (a Ray cluster that went down:
+what finished is in the store, and `--resume` runs the rest).
 """
 
 from __future__ import annotations
@@ -19,12 +21,15 @@ from etts.config import to_dict
 from etts.eval.binding import StoreMismatch, check_resume
 from etts.eval.damage import StoreError, damage_message, is_damage
 from etts.eval.lock import StoreLock, StoreLocked
+from etts.eval.ray_runner import InfrastructureError
 from etts.eval.spec import RunPlan
 from etts.eval.store import ResultsStore
 
 #: `etts run` exit codes (docs/evaluation.md): 0 every episode ran; 2 nothing ran (bad config or
-#: flags, a store that is damaged, locked or holds another config); 3 the run ended with errored episodes.
+#: flags, a store that is damaged, locked or holds another config); 3 the run ended with errored episodes,
+#: or was stopped by its infrastructure (resume it).
 EXIT_OK, EXIT_REFUSED, EXIT_EPISODE_ERRORS = 0, 2, 3
+EXIT_STOPPED = EXIT_EPISODE_ERRORS
 
 
 def damaged(e: BaseException, db: Path) -> str | None:
@@ -76,6 +81,9 @@ def execute(plan: RunPlan, args: argparse.Namespace) -> int:
         code = _run(plan, args, db)
         ran = True
         return code
+    except InfrastructureError as e:
+        print(f"etts: error: {e}", file=sys.stderr)
+        return EXIT_STOPPED
     except (StoreMismatch, RuntimeError, KeyError, ValueError) as e:
         return _fail(damaged(e, db) or (e.args[0] if isinstance(e, KeyError) and e.args else e))
     except sqlite3.DatabaseError as e:

@@ -9,12 +9,20 @@ a result), and writes every result to the store as it arrives. Seeds depend only
 An actor that dies (a simulator segfault, an out-of-memory kill) is replaced by a fresh one; the
 jobs it held run again, and an episode that kills two actors is recorded as an error with the
 Ray error.
+
+No wait on Ray is unbounded: the driver waits for results `POLL_S` at a time and, between waits
+and before it blames an episode for a dead actor, checks that the cluster is still up (the raylet
+of a Ray started here still running, and a node alive in Ray's node table, asked with a deadline
+of `CONTROL_S`). When it is not, the run stops with `InfrastructureError`: what was written
+stays, nothing in flight is recorded (an episode is never blamed for its cluster), and
+`--resume` runs the rest.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import threading
 import traceback
 from collections import deque
 from collections.abc import Callable, Collection
@@ -27,6 +35,84 @@ from etts.eval.store import EpisodeResult, ResultsStore
 from etts.types import TaskSpec
 
 IN_FLIGHT = 2
+#: Seconds the driver waits for a result before it checks again that the cluster is up.
+POLL_S = 2.0
+#: Seconds Ray's control plane (its node table) may take to answer before the cluster counts as down.
+CONTROL_S = 20.0
+
+
+class InfrastructureError(RuntimeError):
+    """The Ray cluster under a run failed (a dead raylet, no live node, a control plane that does
+    not answer): the run stopped, and no episode is to blame."""
+
+
+def _with_deadline(fn: Callable[[], Any], seconds: float) -> Any:
+    """`fn()` run in a daemon thread, so that a call that never returns cannot hold the driver.
+
+    Raises:
+        TimeoutError: `fn` did not return within `seconds`.
+    """
+    out: dict[str, Any] = {}
+
+    def call() -> None:
+        try:
+            out["value"] = fn()
+        except BaseException as e:  # handed to the caller's thread
+            out["error"] = e
+
+    t = threading.Thread(target=call, name="etts-ray-deadline", daemon=True)
+    t.start()
+    t.join(seconds)
+    if t.is_alive():
+        raise TimeoutError(f"no answer in {seconds:.0f} s")
+    if "error" in out:
+        raise out["error"]
+    return out.get("value")
+
+
+def _local_raylets() -> list[Any]:
+    """The raylet processes of a Ray session this process started (its children), if psutil is there."""
+    try:
+        import psutil
+    except ImportError:  # pragma: no cover - ray[default] brings psutil
+        return []
+    with contextlib.suppress(psutil.Error):
+        return [c for c in psutil.Process().children(recursive=True) if c.name() == "raylet"]
+    return []
+
+
+class _Health:
+    """Whether the cluster a run uses is still up; see the module docstring."""
+
+    def __init__(self, ray: Any, started: bool) -> None:
+        self.ray = ray
+        self.raylets = _local_raylets() if started else []
+
+    def problem(self) -> str | None:
+        """What is wrong with the cluster, in words, else None."""
+        import psutil
+
+        for proc in self.raylets:
+            try:
+                dead = proc.status() == psutil.STATUS_ZOMBIE
+            except psutil.NoSuchProcess:
+                dead = True
+            if dead:
+                return f"the raylet of the local Ray session (PID {proc.pid}) died"
+        try:
+            nodes = _with_deadline(self.ray.nodes, CONTROL_S)
+        except TimeoutError:
+            return f"Ray's control plane did not answer within {CONTROL_S:.0f} s"
+        except Exception as e:
+            return f"Ray's control plane failed ({type(e).__name__}: {e})"
+        if not any(n.get("Alive") for n in nodes or []):
+            return "no node of the Ray cluster is alive"
+        return None
+
+    def check(self) -> None:
+        """Raises `InfrastructureError` when the cluster is down."""
+        if (problem := self.problem()) is not None:
+            raise InfrastructureError(problem)
 
 
 def _ray() -> Any:
@@ -75,8 +161,8 @@ class _Pool:
     job it had just finished; blamed twice, it is an error episode.
     """
 
-    def __init__(self, ray: Any, actor_cls: Any, arms: Any, n: int) -> None:
-        self.ray, self.actor_cls, self.arms = ray, actor_cls, arms
+    def __init__(self, ray: Any, actor_cls: Any, arms: Any, n: int, health: _Health) -> None:
+        self.ray, self.actor_cls, self.arms, self.health = ray, actor_cls, arms, health
         self.actors = [actor_cls.remote(arms) for _ in range(n)]
         self.pending: dict[Any, tuple[int, Job, Any, int]] = {}  # ref -> (slot, job, actor, seq)
         self.culprit: dict[int, int] = {}  # id(dead actor) -> seq of the job that was running
@@ -95,14 +181,44 @@ class _Pool:
                 self.seq += 1
                 held += 1
 
-    def next(self, jobs: deque[Job]) -> EpisodeResult | None:
-        """Waits for any job and returns its result, or None when it was put back in `jobs`."""
-        ray = self.ray
-        ready, _ = ray.wait(list(self.pending), num_returns=1)
-        slot, job, actor, seq = self.pending.pop(ready[0])
+    def ready(self, refs: list[Any]) -> Any:
+        """The first of `refs` to finish; checks the cluster every `POLL_S` while none has.
+
+        Raises:
+            InfrastructureError: the cluster went down meanwhile.
+        """
+        while True:
+            done, _ = self.ray.wait(refs, num_returns=1, timeout=POLL_S)
+            if done:
+                return done[0]
+            self.health.check()
+
+    def get(self, ref: Any) -> Any:
+        """`ray.get(ref)`, waiting as `ready` does; a dead actor while the cluster is down is the cluster's fault."""
+        self.ready([ref])
         try:
-            return ray.get(ready[0])
-        except ray.exceptions.RayActorError as e:
+            return self.ray.get(ref, timeout=CONTROL_S)
+        except self.ray.exceptions.RayError:
+            self.health.check()
+            raise
+
+    def next(self, jobs: deque[Job]) -> EpisodeResult | None:
+        """Waits for any job and returns its result, or None when it was put back in `jobs`.
+
+        Raises:
+            InfrastructureError: the cluster went down (checked before an episode is blamed).
+        """
+        ray = self.ray
+        ref = self.ready(list(self.pending))
+        slot, job, actor, seq = self.pending.pop(ref)
+        try:
+            return ray.get(ref, timeout=CONTROL_S)
+        except ray.exceptions.RayTaskError as e:
+            return _error(job, e)
+        except ray.exceptions.RayError as e:  # a dead actor or a lost object: the job is not to blame yet
+            self.pending[ref] = (slot, job, actor, seq)  # still in flight as far as a resume is concerned
+            self.health.check()
+            del self.pending[ref]
             if id(actor) not in self.culprit:
                 self.culprit[id(actor)] = self._culprit(actor, seq)
             if self.actors[slot] is actor:
@@ -113,8 +229,6 @@ class _Pool:
                     return _error(job, e)
             jobs.appendleft(job)
             return None
-        except ray.exceptions.RayTaskError as e:
-            return _error(job, e)
 
     def _culprit(self, actor: Any, seq: int) -> int:
         """The earliest-submitted job of a dead actor that failed (jobs it had finished succeed)."""
@@ -143,18 +257,21 @@ def run_ray(
     """
     ray = _ray()
     started = init_ray(workers, address)
+    health = _Health(ray, started)
     n = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
     actor_cls = ray.remote(num_cpus=1, num_gpus=gpus_per_worker, max_restarts=0)(EpisodeWorker)
-    pool = _Pool(ray, actor_cls, plan.arms, n)
+    pool = _Pool(ray, actor_cls, plan.arms, n, health)
+    written, broken = 0, False
+    jobs: deque[Job] = deque()
     try:
         task_cache: dict[str, list[tuple[int, TaskSpec]]] = {}
 
         def tasks(arm: str) -> list[tuple[int, TaskSpec]]:
             if arm not in task_cache:
-                task_cache[arm] = ray.get(pool.actors[0].tasks.remote(arm))
+                task_cache[arm] = pool.get(pool.actors[0].tasks.remote(arm))
             return task_cache[arm]
 
-        jobs = deque(start_run(plan, store, tasks, resume, retry_errors, reset))
+        jobs.extend(start_run(plan, store, tasks, resume, retry_errors, reset))
         results: list[EpisodeResult] = []
         with Progress(len(jobs), list(plan.arms), enabled=progress) as bar:
             pool.fill(jobs)
@@ -164,15 +281,25 @@ def run_ray(
                 if res is None:
                     continue
                 record_result(store, res)
+                written += 1
                 res.video = None
                 results.append(res)
                 bar.update(res)
                 if on_result:
                     on_result(res)
         return results
+    except InfrastructureError as e:
+        broken = True
+        raise InfrastructureError(
+            f"the Ray cluster failed during the run: {e}. {written} episodes were written to {store.path}, "
+            f"the {len(pool.pending) + len(jobs)} in flight or queued were not; start Ray again (or check "
+            "--address) and rerun with --resume to run them") from None
     finally:
         _stop(ray, pool.actors)
-        if started:
+        if started and broken:  # a session whose raylet died: shutting it down may not return
+            with contextlib.suppress(Exception):
+                _with_deadline(ray.shutdown, CONTROL_S)
+        elif started:
             ray.shutdown()
 
 
