@@ -76,3 +76,13 @@ def test_attribute_docs_join_continuation_lines():
     docs = attribute_docs(EttsConfig)
     assert docs["joint_scoring"].endswith("then Ŝ_a.") and "  " not in docs["joint_scoring"]
     assert [r[0] for r in knob_rows(EttsConfig())][:2] == ["type", "interval"]
+
+
+def test_explain_says_which_modules_read_the_history():
+    from etts.explain import explain
+
+    reads = explain("tabletop_buttons", arm="etts")
+    assert "K = 3 (`strategy.history`): the reasoning verifier (buttons_oracle) reads it; the advisor (buttons_oracle) reads it." in reads
+    blind = explain("tabletop", arm="etts")
+    assert "(tabletop_oracle) reads no history" in blind and "K has no effect on this arm." in blind
+    assert "K has no effect" not in explain("tabletop_buttons", arm="wo_history")

@@ -145,6 +145,18 @@ def _top_rows(cls: type, values: dict[str, Any]) -> list[tuple[str, str, str, st
             for k, v in values.items()]
 
 
+def history_note(cfg: Any) -> str:
+    """Which of an arm's modules read the history window K (`strategy.history`)."""
+    k = int(getattr(cfg.strategy, "history", 0))
+    readers = {s: getattr(cfg, s) for s in ("verifier", "advisor")}
+    said = "; ".join(f"the {'reasoning verifier' if s == 'verifier' else s} ({c.type}) "
+                     f"{'reads it' if c.reads_history() else 'reads no history'}" for s, c in readers.items())
+    line = f"K = {k} (`strategy.history`): {said}."
+    if k > 0 and not any(c.reads_history() for c in readers.values()):
+        line += " K has no effect on this arm."
+    return f"## history H_t\n\n{line}"
+
+
 def explain(name: str, arm: str | None = None) -> str:
     """The knob tables of config `name` (a bundled name or a path), for one arm of a full config."""
     from etts.eval.spec import RunConfig, load_plan
@@ -160,6 +172,7 @@ def explain(name: str, arm: str | None = None) -> str:
         out = [f"# {name}: arm {chosen} (arms: {', '.join(plan.arms)}; another with --arms NAME)"]
         out.append(format_rows("run", knob_rows(cfg, skip=(*sections, "arms", "all_arms", "sweep"))))
         out += [format_rows(s, knob_rows(getattr(cfg, s), f"{s}.")) for s in sections]
+        out.append(history_note(cfg))
         return "\n\n".join(out) + "\n"
     hints = get_type_hints(RunConfig)
     out = [f"# {name}"]

@@ -89,3 +89,24 @@ def test_a_verifier_may_flag_its_own_failures_with_scores():
     cands = rec.decision.candidates
     assert [c.s_c for c in cands] == [0.5, 0.0, 0.6] and rec.decision.executed == 2  # the flagged 0.95 is not picked
     assert cands[1].failures == {"reasoning_verifier": "judge said maybe"}
+
+
+def test_history_pairs_count_only_what_a_component_read():
+    """`history_pairs` counts the pairs of H_t that the verifier and advisor read: a component
+    whose `uses_history` is false reads none, however long the window."""
+    from etts.verifiers.scripted import FixedAdvisor, TabletopAdvisorOracle, TabletopReasoningOracle
+
+    class Blind(FixedReasoningVerifier):
+        uses_history = False
+
+    cfg = EttsConfig(reasoning_samples=2, action_samples=1, threshold=1.0, epsilon=0.0, history=3,
+                     interval=1, verify_first_step=True)
+
+    def pairs(verifier, advisor):  # type: ignore[no-untyped-def]
+        tts = TTSPolicy(RecordingPolicy(), cfg.build(), verifier, FixedActionVerifier([0.0]), advisor)
+        tts.reset(0)
+        return [tts.step(make_obs(t)).calls.get("history_pairs", 0) for t in range(4)]
+
+    assert pairs(FixedReasoningVerifier([0.5]), None) == [0, 2, 4, 6]  # 2 traces × the window
+    assert pairs(Blind([0.5]), FixedAdvisor("x")) == [0, 0, 0, 0]
+    assert not TabletopReasoningOracle.uses_history and not TabletopAdvisorOracle.uses_history

@@ -56,6 +56,12 @@ def _tabletop(ctx: dict[str, Any]) -> tuple[Any, Observation]:
     return POLICIES.get("tabletop_scripted")(), TabletopEnv().reset("tabletop/0", 0, 0)
 
 
+def _buttons(ctx: dict[str, Any]) -> tuple[Any, Observation]:
+    from etts.envs.buttons import TabletopButtonsEnv
+
+    return POLICIES.get("tabletop_buttons_scripted")(), TabletopButtonsEnv().reset("tabletop_buttons/0", 0, 0)
+
+
 def _grounded(ctx: dict[str, Any]) -> tuple[Any, Observation]:
     from etts.models.plan_grounding import fit
     from etts.policies.grounded import InstructionGroundedConfig
@@ -78,6 +84,7 @@ BUILDERS: dict[str, Callable[[dict[str, Any]], tuple[Any, Observation]]] = {
                                                                  dtype="float32", device="cpu"),
                                           actor=OpenPIConfig(port=c["port"])), _hf_obs(c)),
     "tabletop_scripted": _tabletop,
+    "tabletop_buttons_scripted": _buttons,
     "embedded_ecot": _embedded,
     "instruction_grounded": _grounded,
 }
@@ -101,7 +108,7 @@ def test_contract(name, checkpoint, image, server):
     assert cfg.type == name
     policy = cfg.build()
     assert isinstance(policy, ReasoningPolicy)
-    assert policy.reasoning_format in [*format_names(), "tabletop"]
+    assert policy.reasoning_format in [*format_names(), "tabletop", "buttons"]
     policy.reset()
     for prompt in (Prompt(obs.instruction), Prompt(obs.instruction, "Align the gripper first.", "previous")):
         traces = policy.sample_reasoning(obs, prompt, 2, np.random.default_rng(0))

@@ -2,27 +2,39 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
+from etts.envs.buttons import TabletopButtonsEnv
 from etts.envs.tabletop import TabletopEnv
+from etts.policies.buttons import TabletopButtonsScriptedPolicy
 from etts.policies.tabletop import TabletopScriptedPolicy
 from etts.protocols import ActionVerifier, FeedbackAdvisor, ReasoningVerifier
 from etts.registry import ACTION_VERIFIERS, ADVISORS, REASONING_VERIFIERS
 from etts.types import JointPair, Prompt
 
-OFFLINE = {"none", "fixed", "tabletop_oracle"}  # model-backed ones have contract tests of their own
+OFFLINE = {"none", "fixed", "tabletop_oracle", "buttons_oracle"}  # model-backed ones have contract tests of their own
 
 
-@pytest.fixture(scope="module")
-def scene():
-    env = TabletopEnv()
-    obs = env.reset("tabletop/0", 0, 0)
-    pol = TabletopScriptedPolicy()
+@functools.cache
+def _scene(env_name: str):  # type: ignore[no-untyped-def]
+    if env_name == "tabletop_buttons":
+        env, pol = TabletopButtonsEnv(), TabletopButtonsScriptedPolicy()
+    else:
+        env, pol = TabletopEnv(), TabletopScriptedPolicy()
+    obs = env.reset(env.tasks()[0].name, 0, 0)
     rng = np.random.default_rng(0)
     rs = pol.sample_reasoning(obs, Prompt(obs.instruction), 4, rng)
     acts = pol.sample_actions(obs, Prompt(obs.instruction), rs[0], 6, rng)
     return obs, rs, acts
+
+
+@pytest.fixture
+def scene(name):  # type: ignore[no-untyped-def]
+    """The scene a backend judges: the button-sequence env for its judges, else the tabletop."""
+    return _scene("tabletop_buttons" if name.startswith("buttons") else "tabletop")
 
 
 @pytest.mark.parametrize("name", sorted(OFFLINE & set(REASONING_VERIFIERS.names())))
@@ -62,11 +74,19 @@ def test_advisor_contract(name, scene):
     assert isinstance(text, str) and text.strip()
 
 
-def test_oracle_prefers_correct_reasoning(scene):
-    obs, _, _ = scene
+def test_oracle_prefers_correct_reasoning():
+    obs, _, _ = _scene("tabletop")
     pol = TabletopScriptedPolicy()
     rs = pol.sample_reasoning(obs, Prompt(obs.instruction), 200, np.random.default_rng(1))
     v = REASONING_VERIFIERS.get("tabletop_oracle")(noise=0.0).build()
     s = v.score(obs, obs.instruction, rs, ())
     right = np.array([r.fields["target_object"] == obs.privileged["target_block"] for r in rs])
     assert s[right].min() > s[~right].max()
+
+
+@pytest.mark.parametrize("registry,name", [(r, n) for r in (REASONING_VERIFIERS, ADVISORS) for n in sorted(OFFLINE & set(r.names()))])
+def test_a_config_says_whether_its_component_reads_the_history(registry, name):
+    """`reads_history()` (what `etts config --explain` shows) is the built component's `uses_history`."""
+    cfg = registry.get(name)()
+    built = cfg.build()
+    assert cfg.reads_history() == (False if built is None else bool(getattr(built, "uses_history", True)))

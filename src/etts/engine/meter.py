@@ -52,9 +52,10 @@ class MeteredCalls:
     Counts: `reasoning_samples` and `action_samples` (samples drawn), `policy_calls`,
     `reasoning_verifier` (traces scored), `reasoning_verifier_calls` (invocations),
     `action_verifier` (batched invocations), `action_verifier_items`, `feedback`; and what of the
-    history buffer H_t went in: `history_pairs` (executed pairs shown, summed over the prompts of
-    the verifier and the advisor) and `history_images` (past observations sent as images, for
-    components that say so through `sends_history_images`).
+    history buffer H_t was read: `history_pairs` (executed pairs read, summed over the calls of
+    the verifier and the advisor; a component whose `uses_history` is false reads none) and
+    `history_images` (past observations sent as images, for components that say so through
+    `sends_history_images`).
     """
 
     def __init__(self, components: Components, meter: Meter) -> None:
@@ -140,7 +141,7 @@ class MeteredCalls:
         s = self._checked(out, len(reasonings), "reasoning_verifier", reasonings, True, 0.0)
         self.meter.calls["reasoning_verifier"] += len(reasonings)
         self.meter.calls["reasoning_verifier_calls"] += 1
-        if history:
+        if history and getattr(self.c.reasoning_verifier, "uses_history", True):
             sends = getattr(self.c.reasoning_verifier, "sends_history_images", None)
             self.meter.calls["history_pairs"] += len(history) * len(reasonings)
             if sends is not None:

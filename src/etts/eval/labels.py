@@ -6,7 +6,8 @@ against label correctness, not only against episode success. The scripted tablet
 from privileged state; E-CoT traces get a partial label by the scripted expert's plan where the
 observation carries the LIBERO task's goal (privileged: does the trace plan what the expert would?),
 else partially from the instruction alone (do the plan and the subtask name the instruction's
-objects?); other formats get None.
+objects?); button-sequence traces (`tabletop_buttons`) by whether they work on the next button;
+other formats get None.
 """
 
 from __future__ import annotations
@@ -32,6 +33,14 @@ def _tabletop(obs: Observation, reasoning: Reasoning) -> bool | None:
     if kind == "place":
         right = right and f.get("target_bowl") == priv["target_bowl"]
     return bool(right)
+
+
+def _buttons(obs: Observation, reasoning: Reasoning) -> bool | None:
+    priv = obs.privileged
+    if "sequence" not in priv:
+        return None
+    seq = list(priv["sequence"])
+    return reasoning.fields.get("target") == seq[min(int(priv["progress"]), len(seq) - 1)]
 
 
 # "the <object>" up to the next preposition, comma or the end: "place the milk in the basket" ->
@@ -79,7 +88,7 @@ def _ecot(obs: Observation, reasoning: Reasoning) -> bool | None:
     return all(re.search(rf"\b{re.escape(n)}\b", instruction) for n in names)
 
 
-LABELERS: dict[str, Labeler] = {"tabletop": _tabletop, "ecot": _ecot}
+LABELERS: dict[str, Labeler] = {"tabletop": _tabletop, "buttons": _buttons, "ecot": _ecot}
 
 
 def reasoning_label(obs: Observation, reasoning: Reasoning) -> bool | None:

@@ -49,7 +49,7 @@ class TabletopScriptedConfig(PolicyConfig):
         return TabletopScriptedPolicy(self)
 
 
-def _named(feedback: str | None, kind: str, names: list[str]) -> str | None:
+def named_in(feedback: str | None, kind: str, names: list[str]) -> str | None:
     if not feedback:
         return None
     for m in re.finditer(rf"\b({'|'.join(map(re.escape, names))}) {kind}\b", feedback.lower()):
@@ -80,8 +80,8 @@ class TabletopScriptedPolicy:
     def sample_reasoning(self, obs: Observation, prompt: Prompt, n: int, rng: np.random.Generator) -> list[Reasoning]:
         priv = obs.privileged
         blocks, bowls = list(priv["blocks"]), list(priv["bowls"])
-        hint_block = _named(prompt.feedback, "block", blocks)
-        hint_bowl = _named(prompt.feedback, "bowl", bowls)
+        hint_block = named_in(prompt.feedback, "block", blocks)
+        hint_bowl = named_in(prompt.feedback, "bowl", bowls)
         out = []
         for _ in range(n):
             block = self._choose(priv["target_block"], blocks, self.config.p_wrong_object, hint_block, rng)

@@ -23,6 +23,11 @@ class ReasoningVerifierConfig(ComponentConfig):
     def build(self, **context: Any) -> ReasoningVerifier | None:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def reads_history(self) -> bool:
+        """Whether the component built from this config reads the history buffer H_t (its
+        `uses_history`); `etts config --explain` says so, and only what is read is counted."""
+        return True
+
 
 @dataclass
 class ActionVerifierConfig(ComponentConfig):
@@ -42,3 +47,8 @@ class AdvisorConfig(ComponentConfig):
 
     def build(self, **context: Any) -> FeedbackAdvisor | None:  # pragma: no cover - abstract
         raise NotImplementedError
+
+    def reads_history(self) -> bool:
+        """Whether the component built from this config reads the history buffer H_t (its
+        `uses_history`); `etts config --explain` says so, and only what is read is counted."""
+        return True

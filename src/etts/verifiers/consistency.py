@@ -51,7 +51,9 @@ class _Features:
 
 
 class SceneConsistencyVerifier(_Features):
-    """Implements `etts.protocols.ReasoningVerifier` over a loaded reasoning VLA."""
+    """Implements `etts.protocols.ReasoningVerifier` over a loaded reasoning VLA (no history)."""
+
+    uses_history = False
 
     def __init__(self, config: SceneConsistencyVerifierConfig, model: Any) -> None:
         import torch
@@ -102,6 +104,9 @@ class SceneConsistencyVerifierConfig(ReasoningVerifierConfig):
     def build(self, **context: Any) -> SceneConsistencyVerifier:
         """Loads the model (imports torch)."""
         return SceneConsistencyVerifier(self, _load(self.model, "verifier.model"))
+
+    def reads_history(self) -> bool:
+        return False
 
 
 def _load(model: str, key: str) -> Any:

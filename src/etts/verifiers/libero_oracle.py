@@ -83,8 +83,13 @@ class LiberoReasoningOracleConfig(ReasoningVerifierConfig):
     def build(self, **context: Any) -> LiberoReasoningOracle:
         return LiberoReasoningOracle(self.noise, self.seed, self.plan)
 
+    def reads_history(self) -> bool:
+        return False
+
 
 class LiberoReasoningOracle:
+    uses_history = False  # judged against the expert at this state
+
     def __init__(self, noise: float, seed: int, plan: bool = True) -> None:
         self.noise, self.seed, self.plan = noise, seed, plan
 
@@ -155,8 +160,13 @@ class LiberoAdvisorOracleConfig(AdvisorConfig):
     def build(self, **context: Any) -> LiberoAdvisorOracle:
         return LiberoAdvisorOracle(self.plan)
 
+    def reads_history(self) -> bool:
+        return False
+
 
 class LiberoAdvisorOracle:
+    uses_history = False
+
     def __init__(self, plan: bool = True) -> None:
         self.plan = plan
 

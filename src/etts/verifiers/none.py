@@ -17,6 +17,9 @@ class NoReasoningVerifier(ReasoningVerifierConfig):
     def build(self, **context: Any) -> None:
         return None
 
+    def reads_history(self) -> bool:
+        return False
+
 
 @ACTION_VERIFIERS.register("none")
 @dataclass
@@ -34,3 +37,6 @@ class NoAdvisor(AdvisorConfig):
 
     def build(self, **context: Any) -> None:
         return None
+
+    def reads_history(self) -> bool:
+        return False

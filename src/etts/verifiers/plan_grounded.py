@@ -58,6 +58,11 @@ class PlanGroundedVerifier(_Wrapper):
     def __init__(self, config: PlanGroundedVerifierConfig, base: ReasoningVerifier | None, grounding: PlanGrounding) -> None:
         self.config, self.base, self.grounding = config, base, grounding
 
+    @property
+    def uses_history(self) -> bool:
+        """Whether the base verifier reads H_t (the plan factor does not; False without a base)."""
+        return bool(getattr(self.base, "uses_history", True)) if self.base is not None else False
+
     def plan_factor(self, instruction: str, reasoning: Reasoning) -> float:
         """(P(plan | instruction) / max P)^power (`normalize: none`: P^power); `unknown_plan` for a
         plan the model does not know, 1 for a trace without a plan (nothing to ground)."""
@@ -109,6 +114,9 @@ class PlanGroundedVerifierConfig(ReasoningVerifierConfig):
 
     def build(self, **context: Any) -> PlanGroundedVerifier:
         return PlanGroundedVerifier(self, self.base.build(**context), load_grounding(self.model, "verifier.model"))
+
+    def reads_history(self) -> bool:
+        return self.base.reads_history()
 
 
 class PlanGroundedAdvisor(_Wrapper):
@@ -164,6 +172,9 @@ class PlanGroundedAdvisorConfig(AdvisorConfig):
 
     def build(self, **context: Any) -> PlanGroundedAdvisor:
         return PlanGroundedAdvisor(self, self.base.build(**context), load_grounding(self.model, "advisor.model"))
+
+    def reads_history(self) -> bool:
+        return self.base.reads_history()
 
 
 class PlanGroundedActionVerifier(_Wrapper):

@@ -93,9 +93,14 @@ class FixedAdvisorConfig(AdvisorConfig):
     def build(self, **context: Any) -> FixedAdvisor:
         return FixedAdvisor(self.template)
 
+    def reads_history(self) -> bool:
+        return False
+
 
 class FixedAdvisor:
-    """Returns `template.format(n=call number)`; logs the pairs it was shown."""
+    """Returns `template.format(n=call number)`; logs the pairs it was shown (not the history)."""
+
+    uses_history = False
 
     def __init__(self, template: str) -> None:
         self.template = template
@@ -144,6 +149,9 @@ class TabletopReasoningOracleConfig(ReasoningVerifierConfig):
     def build(self, **context: Any) -> TabletopReasoningOracle:
         return TabletopReasoningOracle(self.noise, self.seed)
 
+    def reads_history(self) -> bool:
+        return False
+
 
 def _noise_rng(seed: int, step: int, payload: bytes) -> np.random.Generator:
     """Noise that depends only on what is scored, never on call order (resume- and worker-safe)."""
@@ -151,6 +159,8 @@ def _noise_rng(seed: int, step: int, payload: bytes) -> np.random.Generator:
 
 
 class TabletopReasoningOracle:
+    uses_history = False  # the scene shows everything it judges
+
     def __init__(self, noise: float, seed: int) -> None:
         self.noise = noise
         self.seed = seed
@@ -202,8 +212,13 @@ class TabletopAdvisorOracleConfig(AdvisorConfig):
     def build(self, **context: Any) -> TabletopAdvisorOracle:
         return TabletopAdvisorOracle()
 
+    def reads_history(self) -> bool:
+        return False
+
 
 class TabletopAdvisorOracle:
+    uses_history = False
+
     def feedback(
         self,
         obs: Observation,

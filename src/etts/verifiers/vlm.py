@@ -351,3 +351,6 @@ class VLMAdvisorConfig(AdvisorConfig):
 
     def build(self, **context: Any) -> VLMFeedbackAdvisor:
         return VLMFeedbackAdvisor(self, self.backend.build())
+
+    def reads_history(self) -> bool:
+        return self.history
