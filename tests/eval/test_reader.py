@@ -55,7 +55,7 @@ def _old_store(path):
 
 
 def test_a_current_store_reads_as_typed_rows(tmp_path):
-    plan = load_plan("tabletop", ["tasks=[tabletop/0]", "verifier={type: fixed, scores: [0.9, .nan]}"],
+    plan = load_plan("tabletop", ["tasks=[tabletop/0]", "verifier={type: fixed, scores: [0.9, null]}"],
                      episodes=1)
     from etts.eval.runner import run_local
 
@@ -71,7 +71,7 @@ def test_a_current_store_reads_as_typed_rows(tmp_path):
         assert all(isinstance(c, CandidateRow) for c in decision.candidates)
         assert decision.reasoning_text(decision.executed) == decision.reasonings[
             decision.candidates[decision.executed].reasoning_id].text
-        # the fixed verifier's NaN every other trace: a failure in the record, per candidate, with its note
+        # the fixed verifier's null (NaN) every other trace: a failure in the record, per candidate, with its note
         failed = [c for s in run.steps("etts") for c in s.candidates if not c.s_c_ok]
         assert failed and all(c.s_c == 0.0 and c.s_c_note.startswith("non-finite") for c in failed)
         assert run.failure_counts()["etts"]["reasoning_verifier"] == sum(s.failures()["reasoning_verifier"]

@@ -166,10 +166,10 @@ def test_report_command_rewrites(run_dir, capsys):
 def test_report_of_a_run_where_every_episode_failed(tmp_path):
     out = tmp_path / "bad"
     rc = main(["run", "tabletop", "--out", str(out), "--episodes", "1", "--no-progress", "--videos", "1",
-               "--set", "policy.action_noise=.nan"])  # non-finite actions: the env refuses them
+               "--set", "policy={type: tabletop_buttons_scripted}"])  # a policy for another env: it fails every step
     assert rc == 3  # ran, every episode errored
     md = (out / "report.md").read_text()
-    assert "## Errors (4 episodes)" in md and "ValueError" in md
+    assert "## Errors (4 episodes)" in md and "KeyError" in md
     assert "sr_vs_latency.png" not in md and "No episode finished without an error" in md  # no empty plot
     _Checker().feed((out / "report.html").read_text())
 
@@ -177,7 +177,7 @@ def test_report_of_a_run_where_every_episode_failed(tmp_path):
 def test_report_and_summary_count_verifier_failures_per_arm_and_component(tmp_path):
     out = tmp_path / "failing"
     rc = main(["run", "tabletop", "--out", str(out), "--episodes", "1", "--no-progress", "--set", "tasks=[tabletop/0]",
-               "--set", "verifier={type: fixed, scores: [0.9, .nan, 0.2]}"])  # every third S_c is no verdict
+               "--set", "verifier={type: fixed, scores: [0.9, null, 0.2]}"])  # every third S_c is no verdict
     assert rc == 0
     from etts.eval.reader import read_run
 
@@ -191,3 +191,17 @@ def test_report_and_summary_count_verifier_failures_per_arm_and_component(tmp_pa
     row = next(line for line in md.splitlines() if line.startswith("| etts | ") and "reasoning" not in line
                and line.count("|") == 6)
     assert row.split(" | ")[1] == str(counts["etts"]["reasoning_verifier"])
+
+
+def test_report_says_whether_the_history_window_had_any_effect(run_dir, tmp_path):
+    """The History buffer table: on the tabletop oracles (which read no history) K has no effect;
+    on the button-sequence judges every arm with a window reads it."""
+    md = (run_dir / "report.md").read_text()
+    section = md.split("### History buffer", 1)[1].split("\n## ", 1)[0]
+    assert "| etts | 3 | 0.0 | no: its verifier and advisor read no history |" in section
+    assert "K has no effect on" in section and "wo_history" not in section  # K = 0 arms are not listed
+    out = tmp_path / "buttons"
+    assert main(["run", "tabletop_buttons", "--out", str(out), "--episodes", "1", "--no-progress",
+                 "--arms", "base,etts", "--set", "tasks=[tabletop_buttons/0]"]) == 0
+    section = (out / "report.md").read_text().split("### History buffer", 1)[1].split("\n## ", 1)[0]
+    assert "| etts | 3 |" in section and "| yes |" in section and "K has no effect" not in section

@@ -20,6 +20,7 @@ from typing import Any
 
 from etts.eval import groups, plots, provenance, tables
 from etts.eval.diagnostics import critique_stats, verifier_diagnostics
+from etts.eval.files import write_atomic
 from etts.eval.metrics import ArmSummary, summarize_store
 from etts.eval.paired import compare, format_p
 from etts.eval.reader import Run, read_run
@@ -148,6 +149,27 @@ def _diagnostic_blocks(run: Run, summaries: list[ArmSummary]) -> list[Block]:
     return b
 
 
+def history_table(run: Run, episodes: list[EpisodeRow]) -> tables.Table | None:
+    """Per arm with a history window (K > 0): the H_t pairs its verifier and advisor read per
+    verified decision, and whether K had any effect (None when no arm has a window)."""
+    rows, blind = [], []
+    for arm in run.arms():
+        k = int((arm.config.get("strategy") or {}).get("history") or 0)
+        if k <= 0:
+            continue
+        mine = [e for e in episodes if e.arm == arm.name and e.ok]
+        decisions = sum(e.decisions for e in mine)
+        read = sum(int(e.calls.get("history_pairs", 0)) for e in mine)
+        if decisions and not read:
+            blind.append(arm.name)
+        rows.append([arm.name, str(k), f"{read / decisions:.1f}" if decisions else "–",
+                     "no: its verifier and advisor read no history" if decisions and not read else "yes"])
+    if not rows:
+        return None
+    note = (f"K has no effect on {', '.join(blind)}: the same episodes run with any K." if blind else "")
+    return tables.Table(["Arm", "K", "H_t pairs read / decision", "K matters"], rows, note=note)
+
+
 def _png(frame: Any) -> bytes:
     import io
 
@@ -220,6 +242,8 @@ def build_blocks(run: Any, run_dir: Path, max_videos: int = 12) -> list[Block]:
         b.append(Block("p", "No episode finished without an error, so there is no success rate to plot against "
                             "latency; the Errors section below lists what failed."))
     b += [Block("h3", "Time per component"), Block("table", table=tables.component_table(summaries))]
+    if (hist := history_table(run, episodes)) is not None:
+        b += [Block("h3", "History buffer"), Block("table", table=hist)]
     if sweeps := _sweep_blocks(summaries):
         b += [Block("h2", "Parameter sweeps"), *sweeps]
     b += _diagnostic_blocks(run, summaries)
@@ -307,8 +331,8 @@ def write_report(run_dir: str | Path, max_videos: int = 12) -> tuple[Path, Path]
         if bl.kind == "img":
             path = run_dir / bl.path
             path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_bytes(bl.data)
+            write_atomic(path, bl.data)
     md, page = run_dir / "report.md", run_dir / "report.html"
-    md.write_text(render_markdown(blocks))
-    page.write_text(render_html(blocks, f"etts report: {title}"))
+    write_atomic(md, render_markdown(blocks))
+    write_atomic(page, render_html(blocks, f"etts report: {title}"))
     return md, page

@@ -28,9 +28,10 @@ from etts.verifiers.base import ActionVerifierConfig, AdvisorConfig, ReasoningVe
 @REASONING_VERIFIERS.register("fixed")
 @dataclass
 class FixedReasoningVerifierConfig(ReasoningVerifierConfig):
-    """S_c taken in turn from `scores` (cycled), one per trace scored."""
+    """S_c taken in turn from `scores` (cycled), one per trace scored; a null entry answers NaN,
+    a score the engine records as a failure (no verdict)."""
 
-    scores: list[float] = field(default_factory=lambda: [0.9])
+    scores: list[float | None] = field(default_factory=lambda: [0.9])
 
     def build(self, **context: Any) -> FixedReasoningVerifier:
         return FixedReasoningVerifier(self.scores)
@@ -39,7 +40,7 @@ class FixedReasoningVerifierConfig(ReasoningVerifierConfig):
 class FixedReasoningVerifier:
     """Returns the next scores from a cycled list; logs every call as (instruction, n, history)."""
 
-    def __init__(self, scores: Sequence[float]) -> None:
+    def __init__(self, scores: Sequence[float | None]) -> None:
         if not scores:
             raise ValueError("fixed verifier needs at least one score")
         self.scores = list(scores)
@@ -52,7 +53,7 @@ class FixedReasoningVerifier:
         self.log.append((instruction, len(reasonings), tuple(history)))
         out = [self.scores[(self.i + k) % len(self.scores)] for k in range(len(reasonings))]
         self.i += len(reasonings)
-        return np.asarray(out, dtype=float)
+        return np.array([np.nan if v is None else v for v in out], dtype=float)
 
 
 @ACTION_VERIFIERS.register("fixed")
