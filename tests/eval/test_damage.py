@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
 import shutil
 import sqlite3
 import subprocess
@@ -161,3 +163,97 @@ def test_recover_refuses_a_store_truncated_to_its_first_page(good, tmp_path, cap
     err = capsys.readouterr().err
     assert "no episode could be read" in err and "0 episodes recovered" not in err
     assert not (new / "results.sqlite").exists()
+
+
+def _episodes(db):
+    con = sqlite3.connect(db)
+    try:
+        return con.execute("SELECT arm, task, episode, seed, success, steps, status FROM episodes "
+                           "ORDER BY arm, task, episode, seed").fetchall()
+    finally:
+        con.close()
+
+
+@pytest.mark.faults
+def test_a_full_disk_mid_run_says_so_keeps_the_store_and_a_resume_finishes_it(good, tmp_path, capsys, monkeypatch):
+    from etts.eval.store import ResultsStore
+
+    write, calls = ResultsStore.write, []
+
+    def fill_the_disk(self, res):  # after three episodes the store may grow no more: SQLITE_FULL
+        calls.append(res.key)
+        if len(calls) == 4:
+            pages = self.conn.execute("PRAGMA page_count").fetchone()[0]
+            self.conn.execute(f"PRAGMA max_page_count={pages}")
+        write(self, res)
+
+    monkeypatch.setattr(ResultsStore, "write", fill_the_disk)
+    out = tmp_path / "full"
+    assert main([*ARGS, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    db = out / "results.sqlite"
+    assert f"the disk holding {db} is full (database or disk is full" in err and "--resume" in err
+    assert "damaged" not in err and "recover" not in err and "Traceback" not in err
+    monkeypatch.setattr(ResultsStore, "write", write)
+    with ResultsStore(db, readonly=True) as store:  # intact: the full integrity check passes
+        assert len(store.finished()) == 3
+    assert main([*ARGS, "--out", str(out), "--resume"]) == 0
+    assert _episodes(db) == _episodes(good / "results.sqlite")
+
+
+@pytest.mark.faults
+def test_storage_problems_are_named_with_the_path_and_the_fix(tmp_path):
+    import errno
+
+    from etts.eval.damage import is_damage, storage_problem
+
+    db = tmp_path / "results.sqlite"
+    full = sqlite3.OperationalError("database or disk is full")
+    assert not is_damage(full) and "is full" in storage_problem(full, db, resume=True)
+    assert not is_damage(sqlite3.OperationalError("attempt to write a readonly database"))
+    enospc = OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "report.html"))
+    assert storage_problem(enospc, db).startswith(f"the disk holding {tmp_path / 'report.html'} is full")
+    erofs = OSError(errno.EROFS, "Read-only file system", str(tmp_path / "x"))
+    assert storage_problem(erofs, db).startswith(f"cannot write {tmp_path / 'x'} (Read-only file system)")
+    assert storage_problem(ValueError("no"), db) is None
+    assert storage_problem(sqlite3.DatabaseError("database disk image is malformed"), db) is None
+
+
+@contextlib.contextmanager
+def _read_only(path):
+    """`path` read-only: by its permissions, or (as root, whom they do not bind) a read-only bind mount."""
+    path.chmod(0o555)
+    mounted = False
+    try:
+        if os.access(path, os.W_OK):
+            mount = [["mount", "--bind", str(path), str(path)], ["mount", "-o", "remount,bind,ro", str(path)]]
+            for cmd in mount:
+                if subprocess.run(cmd, capture_output=True).returncode != 0:
+                    if mounted:
+                        subprocess.run(["umount", str(path)], capture_output=True)
+                    pytest.skip("a read-only directory needs a non-root user or the right to mount")
+                mounted = True
+        yield
+    finally:
+        if mounted:
+            subprocess.run(["umount", str(path)], check=True)
+        path.chmod(0o755)
+
+
+@pytest.mark.faults
+@pytest.mark.parametrize("command", ["report", "run", "recover from", "recover into"])
+def test_a_read_only_directory_is_a_message_and_exit_2(good, tmp_path, capsys, command):
+    out = tmp_path / "ro"
+    _copy(good, out)
+    into = tmp_path / "ro_parent"
+    into.mkdir()
+    argv = {"report": ["report", str(out)], "run": [*ARGS, "--out", str(out), "--resume"],
+            "recover from": ["recover", str(out), str(tmp_path / "new")],
+            "recover into": ["recover", str(out), str(into / "new")]}[command]
+    with _read_only(out if command != "recover into" else into):
+        rc = main(argv)
+    err = capsys.readouterr().err
+    if command == "recover from":  # reading a store where nothing may be written is fine
+        assert rc == 0, err
+        return
+    assert rc == 2 and "cannot write" in err and "is not writable" in err and "damaged" not in err, err

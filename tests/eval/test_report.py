@@ -205,3 +205,27 @@ def test_report_says_whether_the_history_window_had_any_effect(run_dir, tmp_path
                  "--arms", "base,etts", "--set", "tasks=[tabletop_buttons/0]"]) == 0
     section = (out / "report.md").read_text().split("### History buffer", 1)[1].split("\n## ", 1)[0]
     assert "| etts | 3 |" in section and "| yes |" in section and "K has no effect" not in section
+
+
+@pytest.mark.faults
+def test_a_full_disk_while_writing_the_report_is_a_message_and_leaves_no_partial_page(tmp_path, capsys, monkeypatch):
+    import errno
+    from pathlib import Path
+
+    out = tmp_path / "run"
+    assert main(["run", "tabletop", "--out", str(out), "--episodes", "1", "--no-progress", "--no-report"]) == 0
+    (out / "report.html").write_text("the previous report\n")
+    write_text = Path.write_text
+
+    def full(self, data, *args, **kwargs):
+        if self.name.endswith("report.html.part"):
+            write_text(self, data[: len(data) // 2], *args, **kwargs)
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return write_text(self, data, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "write_text", full)
+    assert main(["report", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"the disk holding {out / 'report.html'} is full (No space left on device" in err
+    assert (out / "report.html").read_text() == "the previous report\n"  # the old page, whole
+    assert not [p for p in out.iterdir() if p.name.endswith(".part")]

@@ -17,9 +17,11 @@ import sys
 from collections import Counter
 from pathlib import Path
 
+from etts.cli import EXIT_INTERRUPTED
 from etts.config import to_dict
 from etts.eval.binding import StoreMismatch, check_resume
-from etts.eval.damage import StoreError, damage_message, is_damage
+from etts.eval.damage import StoreError, damage_message, is_damage, storage_problem
+from etts.eval.files import write_atomic
 from etts.eval.lock import StoreLock, StoreLocked
 from etts.eval.ray_runner import InfrastructureError
 from etts.eval.spec import RunPlan
@@ -32,8 +34,11 @@ EXIT_OK, EXIT_REFUSED, EXIT_EPISODE_ERRORS = 0, 2, 3
 EXIT_STOPPED = EXIT_EPISODE_ERRORS
 
 
-def damaged(e: BaseException, db: Path) -> str | None:
-    """The damaged-store message for `e` when it is one (a `StoreError` or SQLite's own error), else None."""
+def damaged(e: BaseException, db: Path, resume: bool = False) -> str | None:
+    """The message for `e` when it is a damaged store (a `StoreError` or SQLite's own error) or a
+    disk or file system that refused (full, read-only: `storage_problem`; `resume` for a run), else None."""
+    if isinstance(e, OSError | sqlite3.Error) and (msg := storage_problem(e, db, resume)):
+        return msg
     if isinstance(e, StoreError):
         return str(e)
     if isinstance(e, sqlite3.DatabaseError) and is_damage(e):
@@ -62,14 +67,14 @@ def execute(plan: RunPlan, args: argparse.Namespace) -> int:
     out = plan.base.out_dir()
     db = out / "results.sqlite"
     new_dir, new_db = not out.exists(), not db.exists()
-    out.mkdir(parents=True, exist_ok=True)
     lock = StoreLock(db)
     try:
+        out.mkdir(parents=True, exist_ok=True)
         lock.acquire()
-    except StoreLocked as e:
-        if new_dir:
+    except (StoreLocked, OSError) as e:
+        if new_dir and out.is_dir():
             _remove_new(out, db, new_dir)
-        return _fail(e)
+        return _fail(damaged(e, out if isinstance(e, OSError) and not out.is_dir() else db) or e)
     ran = False
     try:
         if note := lock.stale_note():
@@ -84,10 +89,14 @@ def execute(plan: RunPlan, args: argparse.Namespace) -> int:
     except InfrastructureError as e:
         print(f"etts: error: {e}", file=sys.stderr)
         return EXIT_STOPPED
+    except KeyboardInterrupt:
+        print(f"\netts: interrupted; every episode that finished is in {db}: rerun with --resume to run the rest",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
     except (StoreMismatch, RuntimeError, KeyError, ValueError) as e:
         return _fail(damaged(e, db) or (e.args[0] if isinstance(e, KeyError) and e.args else e))
-    except sqlite3.DatabaseError as e:
-        if (msg := damaged(e, db)) is None:
+    except (sqlite3.DatabaseError, OSError) as e:
+        if (msg := damaged(e, db, resume=True)) is None:
             raise
         return _fail(msg)
     finally:
@@ -128,8 +137,8 @@ def _run(plan: RunPlan, args: argparse.Namespace, db: Path) -> int:
         episodes = [e for e in run.episodes() if e.arm in plan.arms]
     errors = Counter(e.arm for e in episodes if not e.ok)
     table = format_table(summaries)
-    (out / "summary.md").write_text(table + "\n")
-    (out / "summary.json").write_text(dump_summaries(summaries) + "\n")
+    write_atomic(out / "summary.md", table + "\n")
+    write_atomic(out / "summary.json", dump_summaries(summaries) + "\n")
     print(f"\n{plan.base.name}: {db}\n")
     print(table)
     where = f"the `error` column of {db} (status 'error')"

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import sqlite3
 from pathlib import Path
 
@@ -12,6 +14,14 @@ class StoreError(RuntimeError):
 
 
 HEADER = b"SQLite format 3\x00"
+
+
+def read_only_place(db: Path) -> bool:
+    """Whether the store `db` lies in a directory this process cannot write and has no write-ahead
+    log to read: SQLite cannot open such a WAL database read-only (it may not create its `-shm`
+    index), but the file alone is then the whole store, so it can be opened `immutable`."""
+    wal = db.with_name(db.name + "-wal")
+    return not os.access(db.parent, os.W_OK) and not (wal.exists() and wal.stat().st_size > 0)
 
 
 def _header_problem(path: Path) -> str | None:
@@ -142,9 +152,85 @@ def damage_message(path: Path, error: BaseException) -> str:
 
 
 def is_damage(e: sqlite3.DatabaseError) -> bool:
-    """True for errors of the file itself, not of a busy or locked database."""
+    """True for errors of the file itself, not of a busy or locked database nor of the disk or
+    file system under it (`storage_problem`)."""
     text = str(e).lower()
+    if _sqlite_storage(e) is not None:
+        return False
     return not (isinstance(e, sqlite3.OperationalError) and ("locked" in text or "busy" in text))
+
+
+#: SQLite's result codes for a disk or file system that refuses, not a damaged file.
+_FULL, _NO_WRITE, _IO = ("SQLITE_FULL",), ("SQLITE_READONLY", "SQLITE_CANTOPEN", "SQLITE_PERM"), ("SQLITE_IOERR",)
+
+
+def _sqlite_storage(e: BaseException) -> str | None:
+    """"full", "no write" or "io" for a SQLite error of the storage under the database, else None."""
+    if not isinstance(e, sqlite3.Error):
+        return None
+    name, text = str(getattr(e, "sqlite_errorname", "") or ""), str(e).lower()
+    if name.startswith(_FULL) or "disk is full" in text:
+        return "full"
+    if name.startswith(_NO_WRITE) or "readonly database" in text or "unable to open database file" in text:
+        return "no write"
+    if name.startswith(_IO) or "disk i/o error" in text:
+        return "io"
+    return None
+
+
+def _free(path: Path) -> str:
+    """`, N MB free` on the file system of `path` (its nearest existing ancestor), or empty."""
+    import shutil
+
+    for p in (path, *path.parents):
+        if p.exists():
+            with contextlib.suppress(OSError):
+                return f", {shutil.disk_usage(p).free / 1e6:.1f} MB free"
+            break
+    return ""
+
+
+def _writable_note(path: Path) -> str:
+    parent = path if path.is_dir() else path.parent
+    if parent.exists() and not os.access(parent, os.W_OK):
+        return f"{parent} is not writable (its permissions, or a read-only file system)"
+    return f"check that {parent} is readable and writable"
+
+
+def storage_problem(e: BaseException, path: Path, resume: bool = False) -> str | None:
+    """A one-line message for an error of the disk or file system under `path` (a full disk, a
+    read-only or unwritable directory, a path that is a file where a directory belongs or the
+    other way round), naming the path and the fix; None for any other error.
+
+    Args:
+        e: an `OSError` or a `sqlite3.Error`.
+        path: the file the command was reading or writing (an `OSError`'s own file name wins).
+        resume: the command was a run, which goes on with `--resume`.
+    """
+    import errno
+
+    kind = _sqlite_storage(e)
+    where = Path(e.filename) if isinstance(e, OSError) and e.filename else path
+    if isinstance(e, OSError):
+        code = e.errno
+        kind = ("full" if code in (errno.ENOSPC, errno.EDQUOT) else
+                "no write" if code in (errno.EROFS, errno.EACCES, errno.EPERM) else
+                "kind" if code in (errno.EISDIR, errno.ENOTDIR, errno.EEXIST) else "os")
+    if kind is None:
+        return None
+    cause = e.strerror if isinstance(e, OSError) and e.strerror else str(e)
+    if kind == "full":
+        again = ("run it again with --resume: every episode written before is in the store" if resume
+                 else "run the command again")
+        return f"the disk holding {where} is full ({cause}{_free(where)}): nothing half-written was kept; free space and {again}"
+    if kind == "no write":
+        return f"cannot write {where} ({cause}): {_writable_note(where)}"
+    if kind == "kind":
+        if isinstance(e, IsADirectoryError):
+            return f"{where} is a directory where a file belongs: move it away, or choose another --out"
+        blocker = next((p for p in (where, *where.parents) if p.exists() and not p.is_dir()), where)
+        return f"{blocker} is a file where a directory belongs: move it away, or choose another --out"
+    return f"{where}: {cause}"
 
 
 
@@ -172,7 +258,7 @@ def _well_formed(table: str, cols: list[str], row: tuple) -> bool:
 
 def _read_tables(src: Path) -> dict[str, tuple[list[str], list[tuple], bool]]:
     """table -> (columns, readable rows, complete?) of the four tables of the store at `src`."""
-    con = sqlite3.connect(f"file:{src}?mode=ro", uri=True)
+    con = sqlite3.connect(src.resolve().as_uri() + ("?immutable=1" if read_only_place(src) else "?mode=ro"), uri=True)
     try:
         con.execute("PRAGMA writable_schema=ON")  # read a schema whose tables point past a truncated end
         return {t: _rows(con, t) for t in ("arms", "meta", "episodes", "decisions")}
@@ -242,6 +328,20 @@ def salvage(src: Path, dst: Path) -> dict[str, int]:
     return {"episodes_kept": len(keep), "episodes_dropped": len(seen - kept), "complete": int(complete)}
 
 
+def _recover_refusal(src: Path, dst: Path) -> str | None:
+    """Why `etts recover` cannot start (no store to read, a new directory that holds one or cannot be written)."""
+    if not src.is_file():
+        return f"{src} not found"
+    if dst.exists():
+        return f"{dst} exists; choose a new directory"
+    base = next(p for p in (dst.parent, *dst.parents) if p.exists())
+    if not base.is_dir():
+        return f"{base} is a file where a directory belongs: choose another NEW_DIR"
+    if not os.access(base, os.W_OK):
+        return f"cannot write {dst.parent}: {_writable_note(base / 'x')}; choose another NEW_DIR"
+    return None
+
+
 def recover_main(argv: list[str]) -> int:
     """`etts recover DIR NEW_DIR`: copy the readable episodes of a damaged store into a new run directory."""
     import argparse
@@ -252,15 +352,18 @@ def recover_main(argv: list[str]) -> int:
     p.add_argument("new_dir", help="new run directory (must not hold a store)")
     args = p.parse_args(argv)
     src, dst = Path(args.dir) / "results.sqlite", Path(args.new_dir) / "results.sqlite"
-    if not src.is_file() or dst.exists():
-        why = f"{src} not found" if not src.is_file() else f"{dst} exists; choose a new directory"
+    if why := _recover_refusal(src, dst):
         print(f"etts: error: {why}", file=sys.stderr)
         return 2
     try:
         n = salvage(src, dst)
-    except sqlite3.DatabaseError as e:
-        dst.unlink(missing_ok=True)
-        print(f"etts: error: nothing in {src} is readable ({e})", file=sys.stderr)
+    except (OSError, sqlite3.Error, StoreError) as e:
+        for suffix in ("", "-wal", "-shm"):
+            with contextlib.suppress(OSError):
+                dst.with_name(dst.name + suffix).unlink(missing_ok=True)
+        why = (storage_problem(e, dst) or str(e) if isinstance(e, OSError | StoreError) or _sqlite_storage(e)
+               else f"nothing in {src} is readable ({e})")
+        print(f"etts: error: {why}", file=sys.stderr)
         return 2
     more = "" if n["complete"] else " (and any on the pages that could not be read)"
     print(f"{dst}: {n['episodes_kept']} episodes recovered, {n['episodes_dropped']} unreadable, malformed or incomplete "

@@ -16,7 +16,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from etts.eval.damage import StoreError, damage_message, integrity_message, integrity_problems, is_damage
+from etts.eval.damage import (
+    StoreError,
+    damage_message,
+    integrity_message,
+    integrity_problems,
+    is_damage,
+    read_only_place,
+)
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS episodes (
@@ -95,6 +102,12 @@ class EpisodeResult:
 
 
 
+def _connect(path: Path, readonly: bool) -> sqlite3.Connection:
+    if readonly and read_only_place(path):
+        return sqlite3.connect(path.resolve().as_uri() + "?immutable=1", uri=True, timeout=60.0)
+    return sqlite3.connect(path, timeout=60.0)
+
+
 class ResultsStore:
     """`DIR/results.sqlite`; safe to open from several processes (WAL, busy timeout).
 
@@ -113,7 +126,7 @@ class ResultsStore:
         self.readonly = readonly
         if not readonly:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.conn = sqlite3.connect(self.path, timeout=60.0)
+        self.conn = _connect(self.path, readonly)
         try:
             if readonly:
                 self.conn.execute("PRAGMA query_only=1")
