@@ -50,3 +50,24 @@ def test_two_writers_the_second_is_refused_and_a_killed_writers_lock_is_taken_ov
     err = capsys.readouterr().err
     assert f"took over the lock of {db} left by PID {proc.pid} (no longer running)" in err
     assert not lock.exists() and episode_count(db) >= done
+
+
+@pytest.mark.faults
+def test_a_lock_file_deleted_while_its_run_goes_on_still_keeps_a_second_writer_out(tmp_path):
+    db = tmp_path / "results.sqlite"
+    with StoreLock(db) as first:
+        first.path.unlink()  # a cleanup script, a hand
+        with pytest.raises(StoreLocked, match=rf"another etts run \(PID {os.getpid()}\) whose lock file .* was deleted"):
+            StoreLock(db).acquire()
+        assert not first.path.exists()  # the refused writer leaves no lock file of its own
+    with StoreLock(db):  # released: the next writer gets in
+        pass
+
+
+@pytest.mark.faults
+def test_a_lock_path_that_is_a_directory_is_a_message(tmp_path, capsys):
+    out = tmp_path / "run"
+    (out / "results.sqlite.lock").mkdir(parents=True)
+    assert main(["run", "tabletop", "--out", str(out), "--episodes", "1", "--no-progress", "--no-report"]) == 2
+    err = capsys.readouterr().err
+    assert f"{out / 'results.sqlite.lock'} is a directory where a file belongs" in err and "Traceback" not in err

@@ -4,6 +4,9 @@ The kernel drops a `flock` when its process ends, however it ends, so a lock fil
 that was killed (`kill -9`, out of memory, a power cut) is stale the moment its process is gone:
 the next run takes it over and says whose it was. A run that holds the lock makes a second
 writer fail at once with the holder's PID, instead of both running every episode.
+
+The writer also holds a `flock` on the store's directory, which no one deletes by mistake: a
+lock file removed while its run goes on (a cleanup script, a hand) still keeps a second writer out.
 """
 
 from __future__ import annotations
@@ -39,6 +42,21 @@ def _holder(text: str) -> tuple[int | None, str]:
         return None, ""
 
 
+def _flock_holder(st: os.stat_result) -> int | None:
+    """The PID holding a `flock` on the file `st` describes (Linux's /proc/locks), else None."""
+    where = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    try:
+        lines = Path("/proc/locks").read_text().splitlines()
+    except OSError:
+        return None
+    for line in lines:
+        parts = line.split()
+        if len(parts) > 5 and parts[1] == "FLOCK" and parts[5] == where:
+            with contextlib.suppress(ValueError):
+                return int(parts[4])
+    return None
+
+
 class StoreLock:
     """The write lock of the store at `db` (held from `acquire` to `release`).
 
@@ -52,6 +70,7 @@ class StoreLock:
         self.path = self.db.with_name(self.db.name + ".lock")
         self.taken_over: int | None = None
         self._fd: int | None = None
+        self._dir_fd: int | None = None
 
     def acquire(self) -> StoreLock:
         """Takes the lock, or raises `StoreLocked` naming the PID that holds it."""
@@ -74,6 +93,14 @@ class StoreLock:
                 os.close(fd)
                 continue
             break
+        try:
+            self._dir_fd = self._lock_dir()
+        except StoreLocked:
+            if os.fstat(fd).st_size == 0:  # the file this call created in place of a deleted one
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(self.path)
+            os.close(fd)
+            raise
         pid, _host = _holder(os.pread(fd, 256, 0).decode(errors="replace"))
         if pid is not None and pid != os.getpid():
             self.taken_over = pid
@@ -81,6 +108,21 @@ class StoreLock:
         os.pwrite(fd, f"{os.getpid()} {socket.gethostname()} {time.strftime('%Y-%m-%dT%H:%M:%S')}\n".encode(), 0)
         self._fd = fd
         return self
+
+    def _lock_dir(self) -> int:
+        """Takes the `flock` of the store's directory; raises `StoreLocked` while another writer holds it."""
+        fd = os.open(self.db.parent, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            pid = _flock_holder(os.fstat(fd))
+            os.close(fd)
+            who = f"PID {pid}" if pid else "another process"
+            raise StoreLocked(
+                f"{self.db} is being written by another etts run ({who}) whose lock file {self.path} was "
+                f"deleted; wait for it to end, or stop it (kill {pid if pid else '<PID>'}) and pass --resume, "
+                "or choose another --out") from None
+        return fd
 
     def stale_note(self) -> str | None:
         """A line for the console when this lock was taken over from a killed run."""
@@ -97,6 +139,9 @@ class StoreLock:
             os.unlink(self.path)
         os.close(self._fd)
         self._fd = None
+        if self._dir_fd is not None:
+            os.close(self._dir_fd)
+            self._dir_fd = None
 
     def __enter__(self) -> StoreLock:
         return self.acquire()
