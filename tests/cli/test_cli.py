@@ -180,3 +180,44 @@ def test_a_malformed_config_file_is_one_line_and_exit_2(tmp_path, capsys, text, 
     assert main(["config", str(tmp_path / "c.yaml")]) == 2
     err = capsys.readouterr().err
     assert message in err and err.startswith("etts: error: ") and err.count("\n") == 1
+
+
+@pytest.mark.faults
+def test_an_out_that_names_a_file_is_a_message_and_exit_2(tmp_path, capsys):
+    afile = tmp_path / "notes.txt"
+    afile.write_text("mine\n")
+    for out in (afile, afile / "run"):
+        assert main(["run", "tabletop", "--out", str(out), "--episodes", "1", "--no-progress", "--no-report"]) == 2
+        err = capsys.readouterr().err
+        assert f"{afile} is a file where a directory belongs" in err and "Traceback" not in err
+    assert afile.read_text() == "mine\n"
+
+
+@pytest.mark.faults
+def test_ctrl_c_is_one_line_exit_130_and_a_resume_finishes_the_run_exactly(tmp_path):
+    import signal
+    import sys
+    import time
+
+    from tests.eval.util import episode_count
+
+    args = ["run", "tabletop", "--episodes", "20", "--no-progress", "--no-report"]
+    out, ref = tmp_path / "run", tmp_path / "ref"
+    proc = subprocess.Popen([sys.executable, "-m", "etts.cli", *args, "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 90
+    while episode_count(out / "results.sqlite") < 3 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err
+    assert [line for line in err.splitlines() if "interrupted" in line] == [
+        f"etts: interrupted; every episode that finished is in {out / 'results.sqlite'}: rerun with --resume "
+        "to run the rest"]
+    assert not (out / "results.sqlite.lock").exists()
+    assert main([*args, "--out", str(out), "--resume"]) == 0
+    assert main([*args, "--out", str(ref)]) == 0
+    q = "SELECT arm, task, episode, seed, success, steps, status FROM episodes ORDER BY arm, task, episode"
+    assert (sqlite3.connect(out / "results.sqlite").execute(q).fetchall()
+            == sqlite3.connect(ref / "results.sqlite").execute(q).fetchall())

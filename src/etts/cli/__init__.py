@@ -44,6 +44,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+#: The exit code of a command stopped by Ctrl-C (128 + SIGINT, as a shell reports it).
+EXIT_INTERRUPTED = 130
+
+
 def _usage() -> str:
     lines = ["usage: etts <command> [args]", "", "commands:"]
     for name, (_, help_) in sorted(COMMANDS.items()):
@@ -77,5 +81,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"etts: unknown command {argv[0]!r} (commands: {', '.join(groups)})", file=sys.stderr)
         return 2
     mod_name, fn_name = target.split(":")
-    fn = getattr(importlib.import_module(mod_name), fn_name)
-    return int(fn(rest) or 0)
+    try:
+        fn = getattr(importlib.import_module(mod_name), fn_name)
+        return int(fn(rest) or 0)
+    except KeyboardInterrupt:  # Ctrl-C: one line, the shell's code for SIGINT, no traceback
+        print("\netts: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
