@@ -221,3 +221,17 @@ def test_a_dead_raylet_stops_the_run_with_exit_3_and_a_resume_finishes_it_exactl
     with ResultsStore(out / "results.sqlite") as a, ResultsStore(ref / "results.sqlite") as b:
         assert len(_episodes(a)) == 200 and _episodes(a) == _episodes(b)
         assert _steps(a) == _steps(b)
+
+
+@pytest.mark.faults
+def test_an_address_where_no_cluster_answers_is_refused_at_once_with_a_message(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "etts.cli", "run", "tabletop", "--runner", "ray", "--address",
+                        "127.0.0.1:1", "--out", str(out), "--no-report", "--no-progress"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert "cannot reach the Ray cluster at --address 127.0.0.1:1" in r.stderr and "Traceback" not in r.stderr
+    assert not out.exists()  # nothing written

@@ -215,7 +215,8 @@ def storage_problem(e: BaseException, path: Path, resume: bool = False) -> str |
         code = e.errno
         kind = ("full" if code in (errno.ENOSPC, errno.EDQUOT) else
                 "no write" if code in (errno.EROFS, errno.EACCES, errno.EPERM) else
-                "kind" if code in (errno.EISDIR, errno.ENOTDIR, errno.EEXIST) else "os")
+                "kind" if code in (errno.EISDIR, errno.ENOTDIR, errno.EEXIST) else
+                "os" if e.filename and not isinstance(e, ConnectionError) else None)  # a socket's error is no file's
     if kind is None:
         return None
     cause = e.strerror if isinstance(e, OSError) and e.strerror else str(e)

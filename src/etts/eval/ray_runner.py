@@ -131,12 +131,29 @@ def usable_cpus() -> int:
         return os.cpu_count() or 1
 
 
+def _check_reachable(address: str) -> None:
+    """Raises `RuntimeError` when nothing answers at a `HOST:PORT` (or `ray://HOST:PORT`) address
+    within `CONTROL_S`: Ray itself would wait for it without end."""
+    import socket
+
+    hostport = address.split("://", 1)[-1]
+    host, _, port = hostport.rpartition(":")
+    if not host or not port.isdigit():
+        return  # "auto", "local": Ray finds the session itself
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=CONTROL_S).close()
+    except OSError as e:
+        raise RuntimeError(f"cannot reach the Ray cluster at --address {address} ({e.strerror or e}): start it "
+                           "(`ray start --head`), check the address, or drop --address to start a local Ray") from None
+
+
 def init_ray(workers: int | None = None, address: str | None = None) -> bool:
     """Starts a local Ray (or connects to `address`) unless one is running; True if started here."""
     ray = _ray()
     if ray.is_initialized():
         return False
     if address:
+        _check_reachable(address)
         ray.init(address=address, log_to_driver=False, configure_logging=False)
     else:
         cpus = max(workers or 0, usable_cpus())
