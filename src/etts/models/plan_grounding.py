@@ -22,6 +22,7 @@ import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
@@ -39,6 +40,23 @@ def featurize(text: str) -> list[str]:
         b = f"<{w}>"
         out += [f"c:{b[i:i + 4]}" for i in range(len(b) - 3)]
     return out
+
+
+class Grounding(Protocol):
+    """What a plan judge offers (the trained `PlanGrounding`, the zero-shot `SentenceGrounding`)."""
+
+    plans: list[str]
+    instructions: list[str]
+
+    def probs(self, instruction: str) -> np.ndarray: ...
+
+    def prob_of(self, instruction: str, plan: str) -> float | None: ...
+
+    def best(self, instruction: str) -> tuple[str, float]: ...
+
+    def canonical(self, instruction: str) -> tuple[str, float]: ...
+
+    def grounded(self, instruction: str, min_confidence: float = 0.0) -> str: ...
 
 
 @dataclass
@@ -120,13 +138,18 @@ class PlanGrounding:
         return path
 
     @classmethod
-    def load(cls, path: str | Path) -> PlanGrounding:
-        """A model saved by `save` (a folder or the JSON file itself); ValueError naming the file
-        when it is missing or not such a model."""
+    def load(cls, path: str | Path) -> Grounding:
+        """A model saved by `save` (a folder or the JSON file itself), or the zero-shot judge saved
+        the same way (`etts.models.sentence_grounding`, `"kind": "sentence_encoder"`); ValueError
+        naming the file when it is missing or not such a model."""
         p = Path(path)
         p = p / FILE if p.is_dir() else p
         try:
             d = json.loads(p.read_text())
+            if isinstance(d, dict) and d.get("kind") == "sentence_encoder":
+                from etts.models.sentence_grounding import SentenceGrounding
+
+                return SentenceGrounding.from_dict(d)
             weights = np.asarray(d["weights"], dtype=np.float64).reshape(len(d["features"]), len(d["plans"]))
             return cls(list(d["plans"]), {f: k for k, f in enumerate(d["features"])}, weights,
                        np.asarray(d["bias"], dtype=np.float64), [str(x) for x in d.get("instructions", [])])
@@ -167,7 +190,7 @@ def fit(texts: Sequence[str], plans: Sequence[str], l2: float = 1e-4, steps: int
     return model
 
 
-def load_grounding(model: str, key: str) -> PlanGrounding:
+def load_grounding(model: str, key: str) -> Grounding:
     """The plan-grounding model a config names (a folder, the JSON file or an `etts:` path);
     ValueError naming the config `key` when it is empty."""
     from etts.weights import resolve

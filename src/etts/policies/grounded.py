@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from etts.config import knob
-from etts.models.plan_grounding import PlanGrounding, load_grounding
+from etts.models.plan_grounding import Grounding, load_grounding
 from etts.policies.base import PolicyConfig
 from etts.policies.embedded import EmbeddedECoTConfig
 from etts.protocols import ReasoningPolicy
@@ -28,7 +28,7 @@ from etts.types import Observation, Prompt, Reasoning
 class InstructionGroundedPolicy:
     """The base policy with each prompt's instruction grounded (other attributes forwarded)."""
 
-    def __init__(self, base: ReasoningPolicy, grounding: PlanGrounding, min_confidence: float) -> None:
+    def __init__(self, base: ReasoningPolicy, grounding: Grounding, min_confidence: float) -> None:
         self.base, self.grounding, self.min_confidence = base, grounding, min_confidence
 
     def __getattr__(self, name: str) -> Any:

@@ -33,7 +33,7 @@ import numpy as np
 
 from etts.config import knob
 from etts.models.critique import plan_sentence, same_plan
-from etts.models.plan_grounding import PlanGrounding, load_grounding
+from etts.models.plan_grounding import Grounding, load_grounding
 from etts.protocols import ActionVerifier, FeedbackAdvisor, ReasoningVerifier
 from etts.registry import ACTION_VERIFIERS, ADVISORS, REASONING_VERIFIERS
 from etts.types import HistoryEntry, JointPair, Observation, Reasoning, Scores
@@ -55,7 +55,7 @@ class _Wrapper:
 
 
 class PlanGroundedVerifier(_Wrapper):
-    def __init__(self, config: PlanGroundedVerifierConfig, base: ReasoningVerifier | None, grounding: PlanGrounding) -> None:
+    def __init__(self, config: PlanGroundedVerifierConfig, base: ReasoningVerifier | None, grounding: Grounding) -> None:
         self.config, self.base, self.grounding = config, base, grounding
 
     @property
@@ -120,7 +120,7 @@ class PlanGroundedVerifierConfig(ReasoningVerifierConfig):
 
 
 class PlanGroundedAdvisor(_Wrapper):
-    def __init__(self, config: PlanGroundedAdvisorConfig, base: FeedbackAdvisor | None, grounding: PlanGrounding) -> None:
+    def __init__(self, config: PlanGroundedAdvisorConfig, base: FeedbackAdvisor | None, grounding: Grounding) -> None:
         self.config, self.base, self.grounding = config, base, grounding
 
     @property
@@ -178,7 +178,7 @@ class PlanGroundedAdvisorConfig(AdvisorConfig):
 
 
 class PlanGroundedActionVerifier(_Wrapper):
-    def __init__(self, config: PlanGroundedActionVerifierConfig, base: ActionVerifier, grounding: PlanGrounding) -> None:
+    def __init__(self, config: PlanGroundedActionVerifierConfig, base: ActionVerifier, grounding: Grounding) -> None:
         self.config, self.base, self.grounding = config, base, grounding
 
     def grounded(self, instruction: str) -> str:
