@@ -100,6 +100,7 @@ BUILTIN_MODULES = (
     "etts.envs.buttons",
     "etts.envs.libero",
     "etts.envs.libero.plus",
+    "etts.envs.simpler",
     "etts.policies.tabletop",
     "etts.policies.buttons",
     "etts.policies.ecot",

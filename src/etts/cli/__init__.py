@@ -28,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "data spatial-examples": ("etts.train.spatial_examples:main", "render the spatial verifier prompt's few-shot examples"),
     "data liberoplus-assets": ("etts.envs.libero.plus_coverage:main", "which LIBERO-Plus tasks an asset tree covers (cached for etts list envs)"),
     "data action-pairs": ("etts.train.action_pairs:main", "policy-sampled action preference pairs at demo states"),
+    "setup simpler": ("etts.envs.simpler.install:main", "make SimplerEnv's own interpreter (and CPU Vulkan rendering where needed)"),
     "serve": ("etts.cli.serve:main", "serve a config's TTSPolicy over openpi's websocket protocol"),
     "bench serve": ("etts.bench.serve:main", "served vs in-process latency per call (JSON last line)"),
     "reasoning parse": ("etts.cli.reasoning:parse_main", "parse raw VLA reasoning output to JSON fields"),
