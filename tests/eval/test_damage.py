@@ -103,6 +103,9 @@ def _corrupt(out, how: str) -> None:
         "null record": "UPDATE decisions SET record='null' WHERE rowid=5",
         "arm config": "UPDATE arms SET config=''",
         "schema version": "UPDATE meta SET value='{bad' WHERE key='schema_version'",
+        "plan": "UPDATE meta SET value='5' WHERE key='plan'",
+        "steps": "UPDATE episodes SET steps='abc' WHERE rowid=1",
+        "step": "UPDATE decisions SET step=1.5 WHERE rowid=7",
     }[how]
     con = sqlite3.connect(db)
     with con:
@@ -117,6 +120,9 @@ def _corrupt(out, how: str) -> None:
     ("null record", "decisions.record is not a JSON object in row 5"),
     ("arm config", "arms.config is not a JSON object in row 1"),
     ("schema version", "meta.value is not JSON in key 'schema_version'"),
+    ("plan", "meta.value of key 'plan' is not a JSON object"),
+    ("steps", "episodes.steps is not an integer in row 1"),
+    ("step", "decisions.step is not an integer in row 7"),
 ])
 def test_damage_the_header_does_not_show_is_refused_before_anything_is_written(good, tmp_path, capsys, how, what):
     out = tmp_path / "d"
@@ -142,15 +148,17 @@ def test_a_damaged_store_is_refused_by_report_naming_the_row(good, tmp_path, cap
 
 
 @pytest.mark.faults
-def test_recover_drops_malformed_rows_and_their_episodes_so_the_new_store_reads(good, tmp_path, capsys):
+@pytest.mark.parametrize(("how", "kept"), [("record", 7), ("steps", 7), ("step", 7), ("plan", 8)])
+def test_recover_drops_malformed_rows_and_their_episodes_so_the_new_store_reads(good, tmp_path, capsys, how, kept):
     out, new = tmp_path / "d", tmp_path / "new"
     _copy(good, out)
-    _corrupt(out, "record")  # rows 1-3: the first episode's first steps
+    _corrupt(out, how)  # a row of the first episode (or the run's plan)
     assert main(["recover", str(out), str(new)]) == 0
-    assert "7 episodes recovered, 1 unreadable, malformed or incomplete dropped;" in capsys.readouterr().out
+    assert (f"{kept} episodes recovered, {8 - kept} unreadable, malformed or incomplete dropped;"
+            in capsys.readouterr().out)
     assert main(["report", str(new)]) == 0
     assert main([*ARGS, "--out", str(new), "--resume"]) == 0
-    assert "7 already in the store, 1 to run" in capsys.readouterr().err
+    assert f"{kept} already in the store, {8 - kept} to run" in capsys.readouterr().err
 
 
 @pytest.mark.faults

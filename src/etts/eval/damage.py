@@ -53,6 +53,19 @@ JSON_COLUMNS = (
 )
 
 
+#: The numeric columns readers convert: (table, column, SQLite storage classes allowed).
+NUMBER_COLUMNS = (
+    ("episodes", "episode", ("integer",)), ("episodes", "seed", ("integer",)),
+    ("episodes", "success", ("integer", "null")), ("episodes", "steps", ("integer", "null")),
+    ("episodes", "wall_s", ("real", "integer", "null")), ("episodes", "decisions", ("integer", "null")),
+    ("decisions", "episode", ("integer",)), ("decisions", "seed", ("integer",)), ("decisions", "step", ("integer",)),
+    ("decisions", "is_decision", ("integer",)), ("decisions", "batches", ("integer", "null")),
+    ("decisions", "total_s", ("real", "integer", "null")),
+)
+#: The JSON type (a Python class) of the meta values readers use beyond the schema version.
+META_TYPES: dict[str, type] = {"plan": dict, "environments": list}
+
+
 def _strict(constant: str) -> None:
     raise ValueError(f"{constant} is not JSON")
 
@@ -70,7 +83,7 @@ def json_ok(table: str, column: str, value: object) -> bool:
         data = json.loads(value, parse_constant=_strict) if table == "decisions" else json.loads(value)
     except ValueError:  # JSONDecodeError, bad UTF-8, NaN where strict JSON is needed
         return False
-    return table == "meta" or isinstance(data, dict)
+    return isinstance(data, dict) if table != "meta" else True
 
 
 def _columns(con: sqlite3.Connection, table: str) -> set[str]:
@@ -117,7 +130,25 @@ def integrity_problems(con: sqlite3.Connection) -> list[str]:
     for table, column, _ in JSON_COLUMNS:
         if column in _columns(con, table) and (bad := _bad_rows(con, table, column)):
             problems.append(_describe_bad(table, column, bad))
+    for table, column, kinds in NUMBER_COLUMNS:
+        if column in _columns(con, table):
+            allowed = ", ".join(f"'{k}'" for k in kinds)
+            rows = [r[0] for r in con.execute(f"SELECT rowid FROM {table} WHERE typeof({column}) NOT IN ({allowed}) "
+                                              "ORDER BY rowid LIMIT 6")]
+            if rows:
+                what = "an integer" if "real" not in kinds else "a number"
+                problems.append(f"{table}.{column} is not {what} in {_rows_text('row', rows)}")
+    if "meta" in {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}:
+        for key, kind in META_TYPES.items():
+            row = con.execute("SELECT value FROM meta WHERE key=?", (key,)).fetchone()
+            if row and json_ok("meta", "value", row[0]) and not isinstance(json.loads(row[0]), kind):
+                problems.append(f"meta.value of key {key!r} is not a JSON {'object' if kind is dict else 'array'}")
     return problems
+
+
+def _rows_text(word: str, rows: list[object]) -> str:
+    shown = ", ".join(map(str, rows[:5])) + (", ..." if len(rows) > 5 else "")
+    return f"{word}{'s' * (len(rows) > 1)} {shown}"
 
 
 def _way_on(path: Path, header: str | None) -> str:
@@ -253,8 +284,19 @@ def _rows(con: sqlite3.Connection, table: str) -> tuple[list[str], list[tuple], 
     return cols, [got[k] for k in sorted(got)], complete
 
 
+_STORAGE_CLASS = {type(None): "null", int: "integer", float: "real", str: "text", bytes: "blob"}
+
+
 def _well_formed(table: str, cols: list[str], row: tuple) -> bool:
-    return all(json_ok(table, col, value) for col, value in zip(cols, row, strict=True))
+    """Whether a row read by `_rows` passes what `integrity_problems` checks of its JSON and numbers."""
+    values = dict(zip(cols, row, strict=True))
+    kinds = {c: k for t, c, k in NUMBER_COLUMNS if t == table}
+    if any(_STORAGE_CLASS.get(type(values[c])) not in k for c, k in kinds.items() if c in values):
+        return False
+    if not all(json_ok(table, col, value) for col, value in values.items()):
+        return False
+    kind = META_TYPES.get(values.get("key")) if table == "meta" else None  # type: ignore[arg-type]
+    return kind is None or isinstance(json.loads(values["value"]), kind)
 
 
 def _read_tables(src: Path) -> dict[str, tuple[list[str], list[tuple], bool]]:
