@@ -22,7 +22,7 @@ def test_experiment_presets_are_listed_only_under_their_group(capsys):
 
 def test_every_group_is_a_folder_and_experiments_run_by_their_group_name():
     groups = grouped()
-    assert list(groups)[:5] == ["", "strategies", "ablations", "sweeps", "experiments"]
+    assert list(groups)[:6] == ["", "strategies", "ablations", "policies", "sweeps", "experiments"]
     assert all("/" not in name for name, _ in groups[""])
     plan = load_plan("experiments/default_tune")
     assert plan.base.name == "default_tune" and plan.base.first_episode == 40

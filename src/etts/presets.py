@@ -2,7 +2,7 @@
 
 Top-level files are the product presets (`default`, `libero_object_full`, `tabletop`, ...). Each
 folder is a group whose configs are named `<group>/<name>`: `strategies/` and `ablations/` are
-fragments merged into arms, `sweeps/` the paper's parameter analyses, and `experiments/` the
+fragments merged into arms, `policies/` the grounded policies and judges merged into arms, `sweeps/` the paper's parameter analyses, and `experiments/` the
 studies of docs/experiments (runnable, but not part of the product's default surface).
 """
 
@@ -17,6 +17,7 @@ from etts.config import BUNDLED_DIR
 GROUPS: dict[str, str] = {
     "strategies": "strategy presets, merged into an arm (`include: [strategies/NAME]`)",
     "ablations": "the paper's ablation rows, merged into an arm",
+    "policies": "policy and judge presets, merged into an arm (`include: [policies/NAME]`)",
     "sweeps": "the paper's parameter analyses (tabletop)",
     "experiments": "studies behind docs/experiments/ (run as `etts run experiments/NAME`)",
 }
