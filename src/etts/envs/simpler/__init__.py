@@ -54,6 +54,11 @@ class SimplerConfig(EnvConfig):
         home: the setup's folder; empty = `$ETTS_SIMPLER_HOME` or ~/.local/share/etts/simpler.
         vulkan: `auto` (the machine's GPU Vulkan driver when there is one, else the setup's CPU
             renderer), `cpu` (always the setup's lavapipe and layer) or `system` (as the machine is).
+        action_format: `bridge`: the policy sends the Bridge dataset's action (delta xyz, delta
+            roll/pitch/yaw, gripper in [0, 1] with 1 = open: what the Bridge OpenVLA / E-CoT
+            checkpoints decode to), converted as SimplerEnv's own Bridge policies do (Euler to
+            axis-angle, gripper binarised at 0.5 to +1 open / -1 close); `simpler`: the policy
+            sends SimplerEnv's action itself.
         success: `final` (SimplerEnv's evaluation: the success at the episode's last step, the
             episode running its full length) or `any` (success at any step ends the episode).
         max_steps: policy steps per episode; 0 = the task's own (60; 120 for the eggplant).
@@ -67,6 +72,7 @@ class SimplerConfig(EnvConfig):
     python: str = ""
     home: str = ""
     vulkan: Literal["auto", "cpu", "system"] = "auto"
+    action_format: Literal["bridge", "simpler"] = "bridge"
     success: Literal["final", "any"] = "final"
     max_steps: int = knob(0, ge=0, doc="policy steps per episode; 0 = SimplerEnv's (60, eggplant 120)")
     max_envs: int = knob(4, ge=1, le=len(TASKS), doc="SimplerEnv envs kept alive (one per task)")

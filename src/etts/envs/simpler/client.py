@@ -8,8 +8,10 @@ Observation: `images["3rd_view_camera"]` is SimplerEnv's visual-matching image (
 overlaid where the scene's background is) resized to `image_size`; `state` is 9 floats: the
 end-effector (TCP) position (3, metres, world frame), its orientation as a quaternion (w, x, y, z)
 (4) and the two finger joint positions (2). `privileged` holds the TCP and both objects' poses.
-Actions are SimplerEnv's WidowX actions, 7-D: end-effector delta xyz (metres), delta rotation
-(axis-angle, radians), gripper (+1 open, -1 close), as `simpler_env`'s policies send them.
+SimplerEnv's WidowX action is 7-D: end-effector delta xyz (metres), delta rotation (axis-angle,
+radians), gripper (+1 open, -1 close). With `action_format: bridge` (the default) the env takes the
+Bridge dataset's action instead (delta roll/pitch/yaw, gripper in [0, 1], 1 = open) and converts
+it as SimplerEnv's Bridge policies do (`bridge_to_simpler`).
 """
 
 from __future__ import annotations
@@ -35,6 +37,34 @@ WORKER = Path(__file__).with_name("worker.py")
 CAMERA = "3rd_view_camera"
 #: how much of the worker's stderr an error quotes
 TAIL_BYTES = 4000
+
+
+def euler_to_axis_angle(rpy: np.ndarray) -> np.ndarray:
+    """Static-frame x-y-z Euler angles (roll, pitch, yaw) -> rotation vector (axis x angle).
+
+    Computed as `transforms3d.euler.euler2axangle` (axes 'sxyz'), which SimplerEnv's Bridge
+    policies use: through the quaternion, so the angle lies in [0, 2 pi) as theirs does.
+    """
+    r, p, y = (float(v) / 2.0 for v in rpy)
+    ci, si, cj, sj, ck, sk = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    cc, cs, sc, ss = ci * ck, ci * sk, si * ck, si * sk
+    q = np.array([cj * cc + sj * ss, cj * sc - sj * cs, cj * ss + sj * cc, cj * cs - sj * sc])
+    q /= np.linalg.norm(q)
+    vec = q[1:]
+    norm = float(np.linalg.norm(vec))
+    if norm < 3 * np.finfo(np.float64).eps:
+        return np.zeros(3)
+    return vec / norm * 2.0 * np.arccos(np.clip(q[0], -1.0, 1.0))
+
+
+def bridge_to_simpler(action: np.ndarray) -> np.ndarray:
+    """A Bridge dataset action -> SimplerEnv's WidowX action, as SimplerEnv's Bridge policies convert.
+
+    (dx, dy, dz, droll, dpitch, dyaw, gripper in [0, 1], 1 = open) ->
+    (dx, dy, dz, axis-angle (3), +1 open if gripper > 0.5 else -1 close).
+    """
+    a = np.asarray(action, dtype=np.float64).reshape(7)
+    return np.concatenate([a[:3], euler_to_axis_angle(a[3:6]), [1.0 if a[6] > 0.5 else -1.0]])
 
 
 class SimplerUnavailable(RuntimeError):
@@ -233,7 +263,7 @@ class SimplerEnv:
         return self._observation(out["obs"], 0)
 
     def step(self, action: np.ndarray) -> StepResult:
-        """Applies one 7-D WidowX action; done at the step limit (or on success with `success: any`)."""
+        """Applies one 7-D action (`action_format`); done at the step limit (or on success with `success: any`)."""
         if self._task is None or self._worker is None:
             raise RuntimeError("step() before reset()")
         if self._done:
@@ -243,6 +273,8 @@ class SimplerEnv:
             raise ValueError(f"SimplerEnv WidowX actions are 7-D (xyz, rotation, gripper), got shape {a.shape}")
         if not np.isfinite(a).all():
             raise ValueError(f"non-finite action {a.tolist()}")
+        if self.config.action_format == "bridge":
+            a = bridge_to_simpler(a)
         out = self._worker.request("step", self.config.step_timeout_s, action=a.tolist())
         self._step += 1
         info = out["info"]
@@ -262,6 +294,7 @@ class SimplerEnv:
                 "grasped": self._grasped,
                 "consecutive_grasp": bool(info.get("episode_stats", {}).get("consecutive_grasp", False)),
                 "episode_stats": info.get("episode_stats", {}),
+                "env_action": a.tolist(),
             },
         )
 

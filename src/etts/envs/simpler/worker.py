@@ -173,13 +173,14 @@ def _hello() -> tuple[dict[str, Any], bool]:
     """Imports the stack and starts SAPIEN's Vulkan renderer once, as the envs will."""
     try:
         import numpy
-        import sapien.core as sapien
+        import sapien
+        import sapien.core
         import simpler_env  # noqa: F401
     except ImportError as e:
         return {"ok": False, "kind": "missing", "message": _first_line(e), "python": sys.executable}, False
     try:
-        engine = sapien.Engine()
-        renderer = sapien.SapienRenderer(offscreen_only=True)
+        engine = sapien.core.Engine()
+        renderer = sapien.core.SapienRenderer(offscreen_only=True)
         engine.set_renderer(renderer)
         del renderer, engine
     except Exception as e:  # SAPIEN raises RuntimeError with Vulkan's message
