@@ -101,7 +101,7 @@ def test_config_shows_the_values_the_arms_run_with_not_an_overridden_top_level(c
         ("strategy.epsilon=1.5", "strategy.epsilon must be in [0, 1], got 1.5"),
         ("strategy.type=etss", "unknown strategy 'etss'; did you mean 'etts'?"),
         ("strategy.normalizer=zscore", "strategy.normalizer must be one of"),
-        ("env.type=tabletopp", "unknown env 'tabletopp'; did you mean 'tabletop'?"),
+        ("env.type=tabletopp", "unknown env 'tabletopp'; did you mean 'tabletop'"),
     ],
 )
 def test_bad_config_exits_nonzero_naming_key(override, message, capsys):

@@ -56,17 +56,17 @@ def test_ray_gives_the_same_results_as_local(tmp_path, ray_session):
 
 
 def test_ray_records_errors_and_goes_on(tmp_path, ray_session):
-    # a non-finite action noise makes the env refuse the actions: an error inside every episode of that arm
+    # a policy made for another env fails at every step: an error inside every episode of that arm
     cfg = tmp_path / "c.yaml"
     cfg.write_text("include: tabletop.yaml\ntasks: [tabletop/0]\narms:\n  - {name: ok}\n"
-                   "  - {name: broken, set: {policy.action_noise: .nan}}\n")
+                   "  - {name: broken, set: {policy: {type: tabletop_buttons_scripted}}}\n")
     plan = load_plan(cfg, episodes=2)
     with ResultsStore(tmp_path / "results.sqlite") as store:
         run_ray(plan, store, workers=2, progress=False)
         by_arm = {(e.arm, e.episode): e for e in read_run(store).episodes()}
     assert len(by_arm) == 4
     assert all(by_arm[("ok", k)].status == "ok" for k in (0, 1))
-    assert all(by_arm[("broken", k)].status == "error" and "ValueError" in str(by_arm[("broken", k)].error)
+    assert all(by_arm[("broken", k)].status == "error" and "KeyError" in str(by_arm[("broken", k)].error)
                for k in (0, 1))
 
 
