@@ -11,7 +11,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from etts.types import HistoryEntry, JointPair, Observation, Prompt, Reasoning, Scores, StepResult, TaskSpec
+from etts.types import HistoryEntry, Observation, Prompt, Reasoning, Rejected, Scores, StepResult, TaskSpec
 
 
 @runtime_checkable
@@ -90,16 +90,9 @@ class ActionVerifier(Protocol):
 class FeedbackAdvisor(Protocol):
     """Writes corrective feedback F for the best pair of a rejected batch."""
 
-    def feedback(
-        self,
-        obs: Observation,
-        instruction: str,
-        pair: JointPair,
-        score: float,
-        action_score: float | None,
-        history: Sequence[HistoryEntry],
-    ) -> str | None:
-        """Returns the raw generated feedback text (cleaning happens in the engine), or None when
+    def feedback(self, rejected: Rejected) -> str | None:
+        """Returns the raw generated feedback text for `rejected` (the batch's best pair, its
+        scores, O_t, the original I and H_t) (cleaning happens in the engine), or None when
         the advisor has nothing to add: the next batch then gets the plain instruction, and no
         feedback is recorded (an empty or garbled text is recorded as unusable feedback)."""
         ...

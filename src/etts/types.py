@@ -6,7 +6,7 @@ can be stored, compared and serialised without knowing which model produced them
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -272,6 +272,28 @@ class HistoryEntry:
     pair: JointPair
     observation: Observation
     step: int
+
+
+@dataclass(frozen=True)
+class Rejected:
+    """What a feedback advisor is asked about: the best pair of a rejected batch, the
+    f(H_t, J*, O_t, I) of Algorithm 1.
+
+    Attributes:
+        obs: O_t, the observation the batch was sampled at.
+        instruction: I, the original instruction.
+        pair: J*, the batch's best pair.
+        score: its joint score S.
+        action_score: its raw S_a (None without an action verifier).
+        history: H_t, the executed pairs of the window, oldest first.
+    """
+
+    obs: Observation
+    instruction: str
+    pair: JointPair
+    score: float
+    action_score: float | None = None
+    history: Sequence[HistoryEntry] = ()
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from etts.envs.buttons import TabletopButtonsEnv, sequence_of
 from etts.eval.runner import run_episode
 from etts.eval.store import EpisodeKey
 from etts.policies.buttons import TabletopButtonsScriptedPolicy
-from etts.types import JointPair, Reasoning
+from etts.types import JointPair, Reasoning, Rejected
 from etts.verifiers.buttons import UNSURE, ButtonsAdvisorOracle, ButtonsReasoningOracle
 from tests.envs.test_buttons import rollout
 
@@ -47,9 +47,9 @@ def test_the_advisor_names_the_next_button_first():
     obs, history = entries[t].observation, entries[t - 3:t]
     adv = ButtonsAdvisorOracle()
     wrong = JointPair(_trace(seq[0], obs), np.zeros(3), 1, 0)
-    text = adv.feedback(obs, spec.instruction, wrong, 0.1, None, history)
+    text = adv.feedback(Rejected(obs, spec.instruction, wrong, 0.1, None, history))
     assert text.startswith(f"Press the {seq[1]} button next") and f"the {seq[0]} button already pressed" in text
-    blind = adv.feedback(obs, spec.instruction, wrong, 0.1, None, ())
+    blind = adv.feedback(Rejected(obs, spec.instruction, wrong, 0.1, None, ()))
     assert f"starting with the {seq[0]} button" in blind
 
 

@@ -13,7 +13,7 @@ from etts.policies.buttons import TabletopButtonsScriptedPolicy
 from etts.policies.tabletop import TabletopScriptedPolicy
 from etts.protocols import ActionVerifier, FeedbackAdvisor, ReasoningVerifier
 from etts.registry import ACTION_VERIFIERS, ADVISORS, REASONING_VERIFIERS
-from etts.types import JointPair, Prompt
+from etts.types import JointPair, Prompt, Rejected
 
 OFFLINE = {"none", "fixed", "tabletop_oracle", "buttons_oracle"}  # model-backed ones have contract tests of their own
 
@@ -70,7 +70,7 @@ def test_advisor_contract(name, scene):
         assert name == "none"
         return
     assert isinstance(a, FeedbackAdvisor)
-    text = a.feedback(obs, obs.instruction, JointPair(rs[0], acts[0], 1, 0), 0.2, -1.0, ())
+    text = a.feedback(Rejected(obs, obs.instruction, JointPair(rs[0], acts[0], 1, 0), 0.2, -1.0, ()))
     assert isinstance(text, str) and text.strip()
 
 

@@ -8,7 +8,7 @@ import pytest
 from etts.envs.libero import LiberoConfig
 from etts.protocols import ActionVerifier, FeedbackAdvisor, ReasoningVerifier
 from etts.registry import ACTION_VERIFIERS, ADVISORS, REASONING_VERIFIERS
-from etts.types import JointPair, Reasoning
+from etts.types import JointPair, Reasoning, Rejected
 from etts.verifiers.libero_oracle import move_agreement
 
 
@@ -112,13 +112,13 @@ def test_oracles_prefer_what_the_expert_would_do(episode):
 
     adv = ADVISORS.get("libero_oracle")().build()
     assert isinstance(adv, FeedbackAdvisor)
-    text = adv.feedback(obs, obs.instruction, JointPair(traces[2], acts[0], 1, 0), 0.05, None, ())
+    text = adv.feedback(Rejected(obs, obs.instruction, JointPair(traces[2], acts[0], 1, 0), 0.05, None, ()))
     assert text.startswith(f"The subtask is wrong: the robot should {want['subtask']}, not move to the ketchup.")
     # a trace with the right subtask under another task's plan is told the expert's plan first
-    told = adv.feedback(obs, obs.instruction, JointPair(planned(other), acts[0], 1, 0), 0.05, None, ())
+    told = adv.feedback(Rejected(obs, obs.instruction, JointPair(planned(other), acts[0], 1, 0), 0.05, None, ()))
     assert told.startswith(f"The plan should be: {want['plan']}; not: {other}. The robot should {want['subtask']}.")
-    assert ADVISORS.get("libero_oracle")(plan=False).build().feedback(
-        obs, obs.instruction, JointPair(planned(other), acts[0], 1, 0), 0.05, None, ()).startswith("The robot should")
+    assert ADVISORS.get("libero_oracle")(plan=False).build().feedback(Rejected(
+        obs, obs.instruction, JointPair(planned(other), acts[0], 1, 0), 0.05, None, ())).startswith("The robot should")
 
 
 @pytest.mark.sim

@@ -9,7 +9,7 @@ from etts.config import ConfigError, parse
 from etts.models.plan_grounding import fit
 from etts.protocols import ActionVerifier, FeedbackAdvisor, ReasoningVerifier
 from etts.registry import ACTION_VERIFIERS, ADVISORS, REASONING_VERIFIERS
-from etts.types import JointPair, Observation, Reasoning, Scores
+from etts.types import JointPair, Observation, Reasoning, Rejected, Scores
 
 PLATE = "move to the bowl, place the bowl on the plate"
 STOVE = "move to the bowl, place the bowl on the stove"
@@ -62,20 +62,20 @@ def test_verifier_multiplies_the_base_score_and_keeps_its_failures(model):
 def test_advisor_contract_states_the_likely_plan_only_when_the_trace_plans_another(model):
     a = ADVISORS.get("plan_grounded")(model=model).build()
     assert isinstance(a, FeedbackAdvisor) and a.uses_history is False
-    wrong = a.feedback(OBS, INSTRUCTION, JointPair(trace(PLATE), np.zeros(7), 0, 0), 0.1, None, ())
+    wrong = a.feedback(Rejected(OBS, INSTRUCTION, JointPair(trace(PLATE), np.zeros(7), 0, 0), 0.1, None, ()))
     assert wrong == f"The plan should be: {STOVE}; not: {PLATE}."
     # nothing to add (the trace plans the likely plan, or the model is unsure): None, not an empty answer
-    assert a.feedback(OBS, INSTRUCTION, JointPair(trace(STOVE), np.zeros(7), 0, 0), 0.1, None, ()) is None
+    assert a.feedback(Rejected(OBS, INSTRUCTION, JointPair(trace(STOVE), np.zeros(7), 0, 0), 0.1, None, ())) is None
     unsure = ADVISORS.get("plan_grounded")(model=model, min_confidence=1.0).build()
-    assert unsure.feedback(OBS, INSTRUCTION, JointPair(trace(PLATE), np.zeros(7), 0, 0), 0.1, None, ()) is None
+    assert unsure.feedback(Rejected(OBS, INSTRUCTION, JointPair(trace(PLATE), np.zeros(7), 0, 0), 0.1, None, ())) is None
 
 
 def test_advisor_replaces_the_base_critiques_plan_sentence(model):
     base = {"type": "fixed", "template": "The plan should be: open the drawer; not: x. The robot should move to the bowl."}
     a = parse(ADVISORS.get("plan_grounded"), {"model": model, "base": base}).build()
-    wrong = a.feedback(OBS, INSTRUCTION, JointPair(trace(PLATE), np.zeros(7), 0, 0), 0.1, None, ())
+    wrong = a.feedback(Rejected(OBS, INSTRUCTION, JointPair(trace(PLATE), np.zeros(7), 0, 0), 0.1, None, ()))
     assert wrong == f"The plan should be: {STOVE}; not: {PLATE}. The robot should move to the bowl."
-    right = a.feedback(OBS, INSTRUCTION, JointPair(trace(STOVE), np.zeros(7), 0, 0), 0.1, None, ())
+    right = a.feedback(Rejected(OBS, INSTRUCTION, JointPair(trace(STOVE), np.zeros(7), 0, 0), 0.1, None, ()))
     assert right == "The robot should move to the bowl."
 
 

@@ -11,7 +11,7 @@ from etts.backends.config import OpenAIBackendConfig
 from etts.config import ConfigError, parse_component
 from etts.protocols import FeedbackAdvisor, ReasoningVerifier
 from etts.reasoning.feedback import clean_feedback
-from etts.types import HistoryEntry, JointPair, Observation, Reasoning
+from etts.types import HistoryEntry, JointPair, Observation, Reasoning, Rejected
 from etts.verifiers.base import AdvisorConfig, ReasoningVerifierConfig
 from etts.verifiers.vlm import (
     VLMAdvisorConfig,
@@ -162,21 +162,21 @@ def test_engine_errors_raise_or_fail_per_config():
     assert not failed.ok.any() and all("cannot reach" in n for n in failed.notes)
     assert v.failures == 1 and "cannot reach" in v.records[-1]["note"]
     a = VLMFeedbackAdvisor(VLMAdvisorConfig(on_error="fail"), down)
-    assert a.feedback(_obs(0), INSTR, JointPair(_ecot(0), np.zeros(7), 1, 0), 0.2, None, ()) == ""
+    assert a.feedback(Rejected(_obs(0), INSTR, JointPair(_ecot(0), np.zeros(7), 1, 0), 0.2, None, ())) == ""
     assert a.failures == 1
 
 
 def test_feedback_prompt_reward_section():
     adv = VLMFeedbackAdvisor(VLMAdvisorConfig(max_new_tokens=8), backend())
     pair = JointPair(_ecot(0), np.array([0.1, -0.2, 0, 0, 0, 0, 1.0]), 1, 0)
-    with_reward = _text(adv.prompt(_obs(0), INSTR, pair, 0.42, 1.5))
+    with_reward = _text(adv.prompt(Rejected(_obs(0), INSTR, pair, 0.42, 1.5)))
     assert "**Evaluation Score:** 0.42" in with_reward
     assert "4. How can the action quality (reward) be improved?" in with_reward
     assert "**Action Quality (Reward):** 1.50" in with_reward and "[0.100, -0.200," in with_reward
-    without = _text(adv.prompt(_obs(0), INSTR, pair, 0.42, None))
+    without = _text(adv.prompt(Rejected(_obs(0), INSTR, pair, 0.42, None)))
     assert "4. How can" not in without and "Reward" not in without
     assert without.rstrip().endswith("(Low score indicates potential issues with the current plan)")
-    assert _images(adv.prompt(_obs(0), INSTR, pair, 0.4, None)) == 1
+    assert _images(adv.prompt(Rejected(_obs(0), INSTR, pair, 0.4, None))) == 1
 
 
 def test_feedback_prompt_holds_the_history_block():
@@ -184,18 +184,18 @@ def test_feedback_prompt_holds_the_history_block():
     pair = JointPair(_ecot(0), np.zeros(7), 1, 0)
     adv = VLMFeedbackAdvisor(VLMAdvisorConfig(), backend())
     hist = _history(2)
-    msg = adv.prompt(_obs(0), INSTR, pair, 0.3, None, hist)
+    msg = adv.prompt(Rejected(_obs(0), INSTR, pair, 0.3, None, hist))
     text = _text(msg)
     block = "**Recent Action History:**\nStep 0: Reasoning: " + _ecot(0).text
     assert block in text and "Step 10: Reasoning: " + _ecot(1).text in text
     assert text.index(f"**Overall Objective:**\n{INSTR}\n") < text.index(block) < text.index("**Robot's Current Reasoning:**")
     assert _images(msg) == 2 + 1 and adv.uses_history and adv.sends_history_images()
     no_images = VLMFeedbackAdvisor(VLMAdvisorConfig(history_images=False), backend())
-    assert _images(no_images.prompt(_obs(0), INSTR, pair, 0.3, None, hist)) == 1
+    assert _images(no_images.prompt(Rejected(_obs(0), INSTR, pair, 0.3, None, hist))) == 1
     off = VLMFeedbackAdvisor(VLMAdvisorConfig(history=False), backend())
-    msg_off = off.prompt(_obs(0), INSTR, pair, 0.3, None, hist)
+    msg_off = off.prompt(Rejected(_obs(0), INSTR, pair, 0.3, None, hist))
     assert "Recent Action History" not in _text(msg_off) and _images(msg_off) == 1
-    assert _text(msg_off) == _text(adv.prompt(_obs(0), INSTR, pair, 0.3, None, ()))
+    assert _text(msg_off) == _text(adv.prompt(Rejected(_obs(0), INSTR, pair, 0.3, None, ())))
 
 
 def test_history_images_are_counted_in_the_step_calls():
@@ -211,7 +211,7 @@ def test_history_images_are_counted_in_the_step_calls():
     spatial = Reasoning("<depth_3> [[10, 20], [200, 100]]", format="molmoact", fields={"points": [[10, 20], [200, 100]]})
     calls.score_reasoning(_obs(0), INSTR, [spatial], _history(2))  # the spatial prompt shows H_t as images
     assert meter.calls["history_pairs"] == 6 and meter.calls["history_images"] == 2
-    calls.feedback(_obs(0), INSTR, JointPair(_ecot(0), np.zeros(7), 1, 0), 0.2, None, _history(3))
+    calls.feedback(Rejected(_obs(0), INSTR, JointPair(_ecot(0), np.zeros(7), 1, 0), 0.2, None, _history(3)))
     assert meter.calls["history_pairs"] == 9 and meter.calls["history_images"] == 5
 
 
@@ -219,12 +219,12 @@ def test_feedback_generation_and_garbage_handling():
     adv = VLMFeedbackAdvisor(VLMAdvisorConfig(max_new_tokens=8), backend())
     assert isinstance(adv, FeedbackAdvisor)
     pair = JointPair(_ecot(0), np.zeros(7), 1, 0)
-    raw = adv.feedback(_obs(0), INSTR, pair, 0.3, 0.5, _history(1))
+    raw = adv.feedback(Rejected(_obs(0), INSTR, pair, 0.3, 0.5, _history(1)))
     assert isinstance(raw, str) and adv.records[-1]["raw"] == raw
     assert adv.records[-1]["ok"] == (clean_feedback(raw) is not None)  # recorded either way
     junk = VLMFeedbackAdvisor(VLMAdvisorConfig(), _Scripted([]))
     junk.backend.texts = ["}}}} ]]]] 0x00 ::::"]
-    out = junk.feedback(_obs(0), INSTR, pair, 0.3, None, ())
+    out = junk.feedback(Rejected(_obs(0), INSTR, pair, 0.3, None, ()))
     assert clean_feedback(out) is None and junk.failures == 1 and junk.records[-1]["note"]
 
 

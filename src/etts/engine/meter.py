@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from etts.protocols import ActionVerifier, FeedbackAdvisor, ReasoningPolicy, ReasoningVerifier
-from etts.types import HistoryEntry, JointPair, Observation, Prompt, Reasoning, Scores
+from etts.types import HistoryEntry, Observation, Prompt, Reasoning, Rejected, Scores
 
 MODEL_COMPONENTS = ("policy", "reasoning_verifier", "action_verifier", "feedback")
 
@@ -168,21 +168,14 @@ class MeteredCalls:
         """The action verifier's fitted Ŝ_a calibration (`etts.calibration.Calibration`), if any."""
         return getattr(self.c.action_verifier, "calibration", None)
 
-    def feedback(
-        self,
-        obs: Observation,
-        instruction: str,
-        pair: JointPair,
-        score: float,
-        action_score: float | None,
-        history: Sequence[HistoryEntry],
-    ) -> str | None:
+    def feedback(self, rejected: Rejected) -> str | None:
         """Raw feedback text, or None when the advisor is off or has nothing to add."""
         if self.c.advisor is None:
             return None
         with self.meter.time("feedback"):
-            raw = self.c.advisor.feedback(obs, instruction, pair, score, action_score, history)
+            raw = self.c.advisor.feedback(rejected)
         self.meter.calls["feedback"] += 1
+        history = rejected.history
         if history and getattr(self.c.advisor, "uses_history", True):
             self.meter.calls["history_pairs"] += len(history)
             sends = getattr(self.c.advisor, "sends_history_images", None)

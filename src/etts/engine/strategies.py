@@ -19,7 +19,16 @@ from etts.engine.scoring import joint_scores, normalize
 from etts.engine.selection import argmax_lexicographic, judge_batch
 from etts.reasoning.feedback import clean_feedback
 from etts.registry import STRATEGIES
-from etts.types import Candidate, Decision, FeedbackRecord, HistoryEntry, JointPair, Observation, Prompt
+from etts.types import (
+    Candidate,
+    Decision,
+    FeedbackRecord,
+    HistoryEntry,
+    JointPair,
+    Observation,
+    Prompt,
+    Rejected,
+)
 
 NormalizerName = Literal["sigmoid", "softmax", "minmax", "rank", "calibrated"]
 
@@ -196,7 +205,7 @@ class EttsStrategy(Strategy):
             last = i == cfg.reasoning_samples
             if cfg.feedback and not (last and cfg.skip_last_feedback):
                 best = candidates[offset + verdict.best]
-                raw = calls.feedback(obs, instr, best.pair, best.score, best.s_a, ctx.history)
+                raw = calls.feedback(Rejected(obs, instr, best.pair, best.score, best.s_a, ctx.history))
                 if raw is None:  # no advisor, or nothing to add: the next batch reads the instruction alone
                     prompt = Prompt(instr)
                 else:

@@ -40,7 +40,7 @@ from etts.train.tiny_vlm import (
     start_from,
     tiny_model,
 )
-from etts.types import JointPair
+from etts.types import JointPair, Rejected
 from etts.verifiers.vlm import VLMAdvisorConfig, VLMFeedbackAdvisor
 
 
@@ -106,7 +106,7 @@ def advisor_prompt(advisor: VLMFeedbackAdvisor, steps: Steps, r: Request) -> Any
     """The advisor's user message for `r` (the executed action shown is the expert's)."""
     i = r.example.index
     pair = JointPair(r.example.reasoning, steps.actions[i], batch=0, index=0)
-    return advisor.prompt(D.observation(steps, i), steps.instructions[i], pair, r.score, r.action_score)
+    return advisor.prompt(Rejected(D.observation(steps, i), steps.instructions[i], pair, r.score, r.action_score))
 
 
 def lm_inputs(advisor: VLMFeedbackAdvisor, steps: Steps, batch: Sequence[Request]) -> dict[str, torch.Tensor]:
@@ -158,7 +158,7 @@ def evaluate(advisor: VLMFeedbackAdvisor, steps: Steps, reqs: Sequence[Request])
     for r in reqs:
         i = r.example.index
         pair = JointPair(r.example.reasoning, steps.actions[i], batch=0, index=0)
-        text = advisor.feedback(D.observation(steps, i), steps.instructions[i], pair, r.score, r.action_score, [])
+        text = advisor.feedback(Rejected(D.observation(steps, i), steps.instructions[i], pair, r.score, r.action_score))
         for k, v in judge(text, steps.labels[i], r.target).items():
             hits.setdefault(k, []).append(v)
         if len(samples) < 5:

@@ -20,7 +20,7 @@ import numpy as np
 from etts.config import knob
 from etts.envs.buttons import next_move, progress_from_history, sequence_of
 from etts.registry import ADVISORS, REASONING_VERIFIERS
-from etts.types import HistoryEntry, JointPair, Observation, Reasoning
+from etts.types import HistoryEntry, Observation, Reasoning, Rejected
 from etts.verifiers.base import AdvisorConfig, ReasoningVerifierConfig
 from etts.verifiers.scripted import _noise_rng
 
@@ -94,10 +94,8 @@ class ButtonsAdvisorOracle:
 
     uses_history = True
 
-    def feedback(
-        self, obs: Observation, instruction: str, pair: JointPair, score: float, action_score: float | None,
-        history: Sequence[HistoryEntry],
-    ) -> str:
+    def feedback(self, rejected: Rejected) -> str:
+        obs, instruction, pair, history = rejected.obs, rejected.instruction, rejected.pair, rejected.history
         seq = sequence_of(instruction)
         expected = next_button(obs, instruction, history)
         if expected is None:

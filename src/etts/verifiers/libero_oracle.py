@@ -39,7 +39,7 @@ import numpy as np
 from etts.config import knob
 from etts.models.critique import same_plan
 from etts.registry import ACTION_VERIFIERS, ADVISORS, REASONING_VERIFIERS
-from etts.types import HistoryEntry, JointPair, Observation, Reasoning
+from etts.types import HistoryEntry, Observation, Reasoning, Rejected
 from etts.verifiers.base import ActionVerifierConfig, AdvisorConfig, ReasoningVerifierConfig
 from etts.verifiers.scripted import _noise_rng as _rng  # noise seeded by what is scored
 
@@ -170,15 +170,7 @@ class LiberoAdvisorOracle:
     def __init__(self, plan: bool = True) -> None:
         self.plan = plan
 
-    def feedback(
-        self,
-        obs: Observation,
-        instruction: str,
-        pair: JointPair,
-        score: float,
-        action_score: float | None,
-        history: Sequence[HistoryEntry],
-    ) -> str:
+    def feedback(self, rejected: Rejected) -> str:
         from etts.models.critique import critique
 
-        return critique(_expert(obs), pair.reasoning.fields, plan=self.plan)
+        return critique(_expert(rejected.obs), rejected.pair.reasoning.fields, plan=self.plan)

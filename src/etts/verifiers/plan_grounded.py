@@ -36,7 +36,7 @@ from etts.models.critique import plan_sentence, same_plan
 from etts.models.plan_grounding import Grounding, load_grounding
 from etts.protocols import ActionVerifier, FeedbackAdvisor, ReasoningVerifier
 from etts.registry import ACTION_VERIFIERS, ADVISORS, REASONING_VERIFIERS
-from etts.types import HistoryEntry, JointPair, Observation, Reasoning, Scores
+from etts.types import HistoryEntry, Observation, Reasoning, Rejected, Scores
 from etts.verifiers.base import ActionVerifierConfig, AdvisorConfig, ReasoningVerifierConfig
 from etts.verifiers.none import NoActionVerifier, NoAdvisor, NoReasoningVerifier
 
@@ -137,21 +137,13 @@ class PlanGroundedAdvisor(_Wrapper):
             return ""
         return plan_sentence(plan, str(got))
 
-    def feedback(
-        self,
-        obs: Observation,
-        instruction: str,
-        pair: JointPair,
-        score: float,
-        action_score: float | None,
-        history: Sequence[HistoryEntry],
-    ) -> str | None:
+    def feedback(self, rejected: Rejected) -> str | None:
         """The base's critique without its own plan sentence, after the grounded one. Without a
         base, None when there is no plan to state ("nothing to add": not an unusable answer)."""
-        sentence = self.plan_sentence(instruction, pair.reasoning)
+        sentence = self.plan_sentence(rejected.instruction, rejected.pair.reasoning)
         if self.base is None:
             return sentence or None
-        text = _PLAN_SENTENCE.sub("", self.base.feedback(obs, instruction, pair, score, action_score, history) or "")
+        text = _PLAN_SENTENCE.sub("", self.base.feedback(rejected) or "")
         return " ".join(s for s in (sentence, text.strip()) if s)
 
 

@@ -19,7 +19,7 @@ import numpy as np
 from etts.config import knob
 from etts.envs.tabletop import action_towards, move_phrase, subgoal
 from etts.registry import ACTION_VERIFIERS, ADVISORS, REASONING_VERIFIERS
-from etts.types import HistoryEntry, JointPair, Observation, Reasoning
+from etts.types import HistoryEntry, JointPair, Observation, Reasoning, Rejected
 from etts.verifiers.base import ActionVerifierConfig, AdvisorConfig, ReasoningVerifierConfig
 
 # ------------------------------------------------------------------------------------ fixed
@@ -107,16 +107,8 @@ class FixedAdvisor:
         self.template = template
         self.log: list[JointPair] = []
 
-    def feedback(
-        self,
-        obs: Observation,
-        instruction: str,
-        pair: JointPair,
-        score: float,
-        action_score: float | None,
-        history: Sequence[HistoryEntry],
-    ) -> str:
-        self.log.append(pair)
+    def feedback(self, rejected: Rejected) -> str:
+        self.log.append(rejected.pair)
         return self.template.format(n=len(self.log))
 
 
@@ -220,15 +212,8 @@ class TabletopAdvisorOracleConfig(AdvisorConfig):
 class TabletopAdvisorOracle:
     uses_history = False
 
-    def feedback(
-        self,
-        obs: Observation,
-        instruction: str,
-        pair: JointPair,
-        score: float,
-        action_score: float | None,
-        history: Sequence[HistoryEntry],
-    ) -> str:
+    def feedback(self, rejected: Rejected) -> str:
+        obs, pair = rejected.obs, rejected.pair
         priv = obs.privileged
         kind, target = subgoal(priv, priv["target_block"], priv["target_bowl"])
         move = move_phrase(target - np.asarray(priv["gripper"]))

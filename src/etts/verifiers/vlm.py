@@ -26,7 +26,7 @@ from etts.config import knob
 from etts.reasoning import prompts as P
 from etts.reasoning.feedback import clean_feedback
 from etts.registry import ADVISORS, REASONING_VERIFIERS
-from etts.types import HistoryEntry, JointPair, Observation, Reasoning, Scores
+from etts.types import HistoryEntry, Observation, Reasoning, Rejected, Scores
 from etts.verifiers.base import AdvisorConfig, ReasoningVerifierConfig
 from etts.verifiers.overlay import draw_visual_prompt, has_visual_prompt
 from etts.weights import resolve
@@ -228,18 +228,17 @@ class VLMFeedbackAdvisor(_Recorder):
         """Whether past observations go to the backend as images."""
         return self.config.history and self.config.history_images
 
-    def prompt(
-        self, obs: Observation, instruction: str, pair: JointPair, score: float, action_score: float | None,
-        history: Sequence[HistoryEntry] = (),
-    ) -> Message:
+    def prompt(self, rejected: Rejected) -> Message:
         """The feedback request for the rejected best pair: f(H_t, J*, O_t, I) of Algorithm 1.
 
         With `config.history`, the history block of the verifier's prompt (the executed pairs of
         H_t) follows the objective, and with `history_images` their observations precede the
         current one, oldest first.
         """
+        obs, instruction, pair, score, action_score = (
+            rejected.obs, rejected.instruction, rejected.pair, rejected.score, rejected.action_score)
         reward = action_score is not None and np.isfinite(action_score)
-        history = list(history) if self.config.history else []
+        history = list(rejected.history) if self.config.history else []
         text = P.FEEDBACK_PROMPT.format(
             reward_question=P.FEEDBACK_REWARD_QUESTION if reward else "",
             instruction=instruction,
@@ -261,17 +260,10 @@ class VLMFeedbackAdvisor(_Recorder):
         past = [np.asarray(h.observation.image) for h in history] if self.sends_history_images() else []
         return Message("user", (*past, image, text))
 
-    def feedback(
-        self,
-        obs: Observation,
-        instruction: str,
-        pair: JointPair,
-        score: float,
-        action_score: float | None,
-        history: Sequence[HistoryEntry],
-    ) -> str:
+    def feedback(self, rejected: Rejected) -> str:
         """Raw generated feedback ("" on an engine failure when `on_error: fail`)."""
-        conv = [self.prompt(obs, instruction, pair, score, action_score, history)]
+        obs = rejected.obs
+        conv = [self.prompt(rejected)]
         seed = self.config.seed + self._calls
         self._calls += 1
         try:
