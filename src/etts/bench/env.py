@@ -2,7 +2,8 @@
 
 Example: `etts bench env --suite libero_object --size 128 --steps 200 --workers 2`; LIBERO-Plus:
 `etts bench env --env libero_plus --category camera --suite libero_object ...` (its first 10 tasks of
-that category).
+that category); SimplerEnv: `etts bench env --env simpler --size 224 --steps 100 --workers 1`
+(`--task` picks the WidowX task, default all four in turn across workers).
 """
 
 from __future__ import annotations
@@ -15,12 +16,14 @@ import sys
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="etts bench env", description=__doc__)
-    p.add_argument("--env", choices=("libero", "libero_plus"), default="libero")
+    p.add_argument("--env", choices=("libero", "libero_plus", "simpler"), default="libero")
+    p.add_argument("--task", action="append", default=None, help="simpler: a task to time (repeatable)")
     p.add_argument("--suite", default="libero_object")
     p.add_argument("--category", default="camera", help="libero_plus: the perturbation category to time")
     p.add_argument("--size", type=int, default=128, help="image height and width (px)")
     p.add_argument("--steps", type=int, default=200, help="control steps per worker")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="env processes (default: one per core)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="env processes (default: one per core; simpler: 1)")
     p.add_argument("--cameras", default="agentview,wrist", help="comma-separated; empty = no images")
     p.add_argument("--mode", choices=("lockstep", "free"), default="lockstep")
     p.add_argument("--msaa", type=int, default=0)
@@ -36,6 +39,8 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str]) -> int:
     """Runs the benchmark; returns the exit code."""
     args = _parser().parse_args(argv)
+    if args.env == "simpler":
+        return _simpler(args)
     from etts.bench.libero_env import run_bench
     from etts.envs.libero import LiberoConfig
 
@@ -60,6 +65,27 @@ def main(argv: list[str]) -> int:
         **extra,
     )
     print(f"load average before: {os.getloadavg()}", file=sys.stderr)
-    result = run_bench(config, args.workers, args.steps, args.mode, args.seed, tasks)
+    result = run_bench(config, args.workers or os.cpu_count() or 1, args.steps, args.mode, args.seed, tasks)
+    print(json.dumps(result))
+    return 0
+
+
+def _simpler(args: argparse.Namespace) -> int:
+    from etts.bench.simpler_env import run_bench
+    from etts.envs.simpler import SimplerConfig
+    from etts.envs.simpler.layout import TASKS
+
+    tasks = args.task or list(TASKS)
+    unknown = [t for t in tasks if t not in TASKS]
+    if unknown:
+        print(f"etts bench env: unknown SimplerEnv task(s) {unknown}; valid: {', '.join(TASKS)}", file=sys.stderr)
+        return 2
+    workers = args.workers or 1
+    print(f"load average before: {os.getloadavg()}", file=sys.stderr)
+    try:
+        result = run_bench(SimplerConfig(image_size=args.size), tasks, workers, args.steps, args.seed)
+    except RuntimeError as e:
+        print(f"etts bench env: error: {e}", file=sys.stderr)
+        return 2
     print(json.dumps(result))
     return 0
