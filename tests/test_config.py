@@ -242,7 +242,7 @@ def test_libero_object_ablations_are_the_full_presets_rows_on_the_default_episod
 
 
 def test_default_tune_runs_the_default_etts_on_init_states_the_default_never_uses():
-    tune, default = load_plan("experiments/default_tune"), load_plan("libero_object_default")
+    tune, default = load_plan("experiments/object_tune"), load_plan("libero_object_default")
     first, last = tune.base.first_episode, tune.base.first_episode + tune.base.episodes
     assert default.base.first_episode + default.base.episodes <= first < last
     assert _changed(tune.arms["etts"], default.arms["etts"]) <= {"name", "out", "baseline", "first_episode"}
@@ -250,7 +250,7 @@ def test_default_tune_runs_the_default_etts_on_init_states_the_default_never_use
 
 
 def test_default_oracle_swaps_one_set_of_modules_per_arm_on_the_tuning_states():
-    oracle, tune = load_plan("experiments/default_oracle"), load_plan("experiments/default_tune")
+    oracle, tune = load_plan("experiments/object_oracle"), load_plan("experiments/object_tune")
     assert oracle.base.first_episode == tune.base.first_episode and oracle.base.episodes == tune.base.episodes
     assert _changed(oracle.arms["etts"], tune.arms["etts"]) <= {"name", "out", "baseline"}
     kinds = {n: (r.verifier.type, r.advisor.type, r.action_verifier.type) for n, r in oracle.arms.items() if n != "base"}
@@ -266,7 +266,7 @@ def test_default_oracle_swaps_one_set_of_modules_per_arm_on_the_tuning_states():
 
 
 def test_default_pro_is_the_default_on_libero_pro_object_perturbations():
-    pro, default = load_plan("experiments/default_pro"), load_plan("libero_object_default")
+    pro, default = load_plan("experiments/object_pro"), load_plan("libero_object_default")
     assert {r.env.suite for r in pro.arms.values()} == {"libero_object_object"}
     assert pro.base.first_episode == default.base.first_episode and pro.base.episodes == default.base.episodes
     for arm in ("base", "etts"):  # the default's arms, only the suite changed
@@ -277,7 +277,7 @@ def test_default_pro_is_the_default_on_libero_pro_object_perturbations():
 
 
 def test_default_tune_between_differs_from_the_default_etts_only_in_what_acts_between_decisions():
-    between, default = load_plan("experiments/default_tune_between"), load_plan("libero_object_default")
+    between, default = load_plan("experiments/object_tune_between"), load_plan("libero_object_default")
     assert default.base.first_episode + default.base.episodes <= between.base.first_episode
     assert between.base.tasks == ["libero_object/2", "libero_object/4", "libero_object/5"]
     for arm in ("base", "etts"):
@@ -287,7 +287,7 @@ def test_default_tune_between_differs_from_the_default_etts_only_in_what_acts_be
 
 
 def test_default_tune_feedback_pairs_each_steering_mode_with_the_same_modules():
-    fb, between = load_plan("experiments/default_tune_feedback"), load_plan("experiments/default_tune_between")
+    fb, between = load_plan("experiments/object_tune_feedback"), load_plan("experiments/object_tune_between")
     assert (fb.base.tasks, fb.base.first_episode, fb.base.episodes) == (
         between.base.tasks, between.base.first_episode, between.base.episodes)
     for arm in ("base", "etts"):
@@ -301,7 +301,7 @@ def test_default_tune_feedback_pairs_each_steering_mode_with_the_same_modules():
 
 
 def test_default_tune_temperature_heats_only_the_reasoning_and_verifies_every_step():
-    hot, default = load_plan("experiments/default_tune_temperature"), load_plan("libero_object_default")
+    hot, default = load_plan("experiments/object_tune_temperature"), load_plan("libero_object_default")
     assert default.base.first_episode + default.base.episodes <= hot.base.first_episode
     for t in (2, 3):
         base, etts = hot.arms[f"base_t{t}"], hot.arms[f"etts_t{t}"]

@@ -3,7 +3,7 @@
 Every Markdown file of the project (README.md, docs/**) is read for code (inline spans and fenced
 blocks) and links. A repository path (`src/...`, `docs/...`, `scripts/...`) must exist; a relative
 link must reach a file, and its `#anchor` a heading of that file; a bundled config name
-(`experiments/default_oracle`, the config argument of `etts run|config|serve`) must resolve; every
+(`experiments/object_oracle`, the config argument of `etts run|config|serve`) must resolve; every
 `etts <command>` must be a command whose `--help` succeeds; `python -m MODULE` must be importable.
 So a rename cannot leave the docs behind.
 """
@@ -26,7 +26,7 @@ from etts.config import ConfigError, resolve_config_path
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = sorted([ROOT / "README.md", *(ROOT / "docs").rglob("*.md")])
 PATH_RE = re.compile(r"(?<![\w$/.])(?:src/etts|tests|docs|configs|scripts|benchmarks|\.ci)/[\w./{},*-]*[\w}*]")
-GROUP_RE = re.compile(r"^(?:strategies|ablations|sweeps|experiments)/\w+(?:\.yaml)?$")
+GROUP_RE = re.compile(r"^(?:components|strategies|ablations|policies|sweeps|experiments)/\w+(?:\.yaml)?$")
 LINK_RE = re.compile(r"\[[^\]]*\]\(([^)\s]+)\)")
 #: commands whose first positional argument is a config
 CONFIG_ARG = {"run", "config", "serve"}

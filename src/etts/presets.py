@@ -1,9 +1,11 @@
 """The bundled configs (`configs/`), grouped as `etts list configs` shows them.
 
 Top-level files are the product presets (`default`, `libero_object_full`, `tabletop`, ...). Each
-folder is a group whose configs are named `<group>/<name>`: `strategies/` and `ablations/` are
-fragments merged into arms, `policies/` the grounded policies and judges merged into arms, `sweeps/` the paper's parameter analyses, and `experiments/` the
-studies of docs/experiments (runnable, but not part of the product's default surface).
+folder is a group whose configs are named `<group>/<name>`: `components/` are the blocks of env,
+models and default strategy that presets include (no arms), `strategies/` and `ablations/` are
+fragments merged into arms, `policies/` the grounded policies and judges merged into arms,
+`sweeps/` the paper's parameter analyses, and `experiments/` the studies of docs/experiments
+(runnable, but not part of the product's default surface).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from etts.config import BUNDLED_DIR
 
 #: group folder -> what its configs are, in listing order; other folders are listed after these
 GROUPS: dict[str, str] = {
+    "components": "env, models and default strategy of a setting, included by presets (`include: components/NAME.yaml`)",
     "strategies": "strategy presets, merged into an arm (`include: [strategies/NAME]`)",
     "ablations": "the paper's ablation rows, merged into an arm",
     "policies": "policy and judge presets, merged into an arm (`include: [policies/NAME]`)",

@@ -1,5 +1,5 @@
 # The main job (`etts run`): E-TTS against the base policy, best-of-N and RoboMonkey on held-out
-# LIBERO-Plus rewrites of LIBERO-Goal's instructions (libero_goal_plus.yaml), which the policy cannot
+# LIBERO-Plus rewrites of LIBERO-Goal's instructions (components/libero_goal_plus.yaml), which the policy cannot
 # read and a judge trained on other paraphrases can (a scene model judges the rest of the trace).
 # Arms: the in-house reasoning VLA alone (sampled and greedy), naive best-of-N, RoboMonkey and E-TTS
 # at the same sample budget, on the first five `eval` rewrites of each of the eight trained tasks
@@ -7,7 +7,7 @@
 # with `--runner ray --workers 2` (docs/embedded-default.md); `etts run libero_goal_plus_full` is the
 # larger preset (119 rewrites, every ablation row); `etts run libero_object_default` is the negative
 # control on LIBERO-Object.
-include: libero_goal_plus.yaml
+include: components/libero_goal_plus.yaml
 name: default
 baseline: base
 tasks:

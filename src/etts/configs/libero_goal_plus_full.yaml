@@ -1,9 +1,9 @@
-# The larger preset of the LIBERO-Goal setting (libero_goal_plus.yaml): every `eval` rewrite of the
+# The larger preset of the LIBERO-Goal setting (components/libero_goal_plus.yaml): every `eval` rewrite of the
 # eight LIBERO-Goal tasks the policy was trained on (0, 1, 2, 4, 6, 7, 8, 9; 119 rewrites, init state 0
 # each), every strategy at the same sample budget and every ablation row of E-TTS. About three hours on
 # 2 cores with `--runner ray --workers 2`. The task list is `etts.envs.libero.plus_tasks.rewrites(
 # "libero_goal", ("eval",), bases)` (a test checks it).
-include: libero_goal_plus.yaml
+include: components/libero_goal_plus.yaml
 name: libero_goal_plus_full
 baseline: base
 tasks:

@@ -5,7 +5,7 @@
 # oracle ceiling says selection cannot help here, and it does not (docs/libero-object-control.md).
 # Under 30 minutes on a 2-core CPU; `etts run libero_object_full` is the larger preset (50 init
 # states, every ablation row).
-include: libero_object.yaml
+include: components/libero_object.yaml
 name: libero_object_default
 episodes: 2
 baseline: base

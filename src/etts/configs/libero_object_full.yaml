@@ -1,7 +1,7 @@
 # The LIBERO-Object negative control's larger preset: its models on 50 bundled init states per task, with every strategy
 # and every ablation row of the paper's table (each = etts with the one knob of ablations/<row>.yaml) (E-TTS at the embedded budget; `etts_paper` = the
 # paper's M=N=20, Δ=10). Hours on 2 cores; use `--runner ray --workers N` on a bigger machine.
-include: libero_object.yaml
+include: components/libero_object.yaml
 name: libero_object_full
 episodes: 50
 baseline: base

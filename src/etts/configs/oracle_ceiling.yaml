@@ -8,7 +8,7 @@
 #       --set 'tasks=[libero_goal/1,libero_goal/8]' --runner ray --workers 2
 # The oracles take over mid-task for one pick-and-place (LIBERO-Object, -Spatial and the
 # pick-and-place tasks of LIBERO-Goal); init states 40-46, which the bundled evaluations never use.
-include: libero_object.yaml
+include: components/libero_object.yaml
 name: oracle_ceiling
 first_episode: 40
 episodes: 7

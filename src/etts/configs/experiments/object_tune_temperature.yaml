@@ -6,7 +6,7 @@
 # every step (Δ = 1, so no unverified hot trace acts in between). All ten tasks, init states 40-41,
 # which the LIBERO-Object default never evaluates. Measured: docs/experiments/reasoning-temperature.md.
 include: ../libero_object_default.yaml
-name: default_tune_temperature
+name: object_tune_temperature
 first_episode: 40
 baseline: base_t2
 arms:

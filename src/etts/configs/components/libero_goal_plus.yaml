@@ -14,9 +14,10 @@
 #                    own closed-loop states (`etts train scene-action`); an action scores minus its
 #                    distance to that head's expected action under the model's own trace. Used by
 #                    RoboMonkey and the rows that scale actions.
+# E-TTS at the LIBERO-Goal budget (strategies/etts_goal.yaml) unless an arm includes another strategy.
 # Episodes are the `eval` rewrites (never used for training or tuning), init state 0 of each task as
 # LIBERO-Plus evaluates.
-include: libero_object.yaml
+include: strategies/etts_goal.yaml
 name: libero_goal_plus
 env: {type: libero_plus, suite: libero_goal, category: language}
 policy:
@@ -41,3 +42,4 @@ action_verifier:
   trace: own
 first_episode: 0
 episodes: 1
+tasks: []

@@ -2,7 +2,7 @@
 # bundled init states 40-41 (the LIBERO-Object default reports 0-1), E-TTS as shipped (η = 0.4) against η = 0.2
 # and η = 0.6. ~12 min on 2 Ray workers. Measured: docs/experiments/threshold.md.
 include: ../libero_object_default.yaml
-name: default_tune
+name: object_tune
 first_episode: 40
 baseline: etts
 arms:

@@ -3,10 +3,10 @@
 # states; in closed loop the policy often keeps sampling the subtask a critique rejects. With
 # `policy.feedback_steering: constrain` the subtask and move a critique asks for are fixed in the
 # next batch's traces (the rest sampled conditioned on them). On the LIBERO-Object default's three hardest tasks
-# and init states 40-49 (as default_tune_between), with the shipped advisor and with the oracle one
+# and init states 40-49 (as object_tune_between), with the shipped advisor and with the oracle one
 # (privileged state: an upper bound, never deployable). Measured: docs/experiments/feedback-steering.md.
 include: ../libero_object_default.yaml
-name: default_tune_feedback
+name: object_tune_feedback
 first_episode: 40
 episodes: 10
 tasks: [libero_object/2, libero_object/4, libero_object/5]

@@ -2,9 +2,9 @@
 # init states 40-41 (the LIBERO-Object default reports 0-1). An oracle judges by what the LIBERO scripted expert
 # would do from the current state (`type: libero_oracle`, docs/verifiers.md): privileged simulator
 # state, so this is a diagnostic of how much each module could still buy, never a deployable
-# configuration. ~45 min on 2 Ray workers. Measured: docs/experiments/oracle-ceiling.md.
+# configuration. ~45 min on 2 Ray workers. Measured: docs/experiments/oracle-ceiling-libero-object.md.
 include: ../libero_object_default.yaml
-name: default_oracle
+name: object_oracle
 first_episode: 40
 baseline: etts
 arms:

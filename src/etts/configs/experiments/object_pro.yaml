@@ -5,7 +5,7 @@
 # verification can buy here, never a deployable setting). ~15 min on 2 Ray workers.
 # Measured: docs/experiments/libero-pro-perturbations.md.
 include: ../libero_object_default.yaml
-name: default_pro
+name: object_pro
 env: {suite: libero_object_object}
 baseline: base
 arms:

@@ -6,7 +6,7 @@
 #     after a decision and samples only the action, as E-CoT reuses its reasoning; the shipped
 #     `between: base` draws a fresh base-policy sample there, so the verifiers choose one step in Δ.
 include: ../libero_object_default.yaml
-name: default_tune_between
+name: object_tune_between
 first_episode: 40
 episodes: 10
 tasks: [libero_object/2, libero_object/4, libero_object/5]
