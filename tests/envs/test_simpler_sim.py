@@ -202,3 +202,4 @@ arms:
     for _, task, _, _, info in rows:
         info = json.loads(info)
         assert info["simpler_env"] == TASKS[task].env_id and isinstance(info["stand_ins"], list)
+        assert isinstance(info["partial_success"], bool) and "is_src_obj_grasped" in info["simpler_episode_stats"]

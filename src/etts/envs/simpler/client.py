@@ -280,6 +280,7 @@ class SimplerEnv:
         info = out["info"]
         now = bool(info.get("success", out["terminated"]))
         self._grasped = self._grasped or bool(info.get("is_src_obj_grasped", False))
+        stats = info.get("episode_stats", {})
         last = self._step >= self._max_steps or (self.config.success == "any" and now)
         self._done = last
         success = now if (self.config.success == "any" or last) else False
@@ -292,9 +293,11 @@ class SimplerEnv:
                 "task": self._task, "step": self._step, "max_steps": self._max_steps, "success_now": now,
                 # SimplerEnv's partial success: the source object was grasped at some step
                 "grasped": self._grasped,
-                "consecutive_grasp": bool(info.get("episode_stats", {}).get("consecutive_grasp", False)),
-                "episode_stats": info.get("episode_stats", {}),
+                "consecutive_grasp": bool(stats.get("consecutive_grasp", False)),
+                "episode_stats": stats,
                 "env_action": a.tolist(),
+                # stored with the episode (its last step's): SimplerEnv's per-episode outcome flags
+                "episode_info": {"partial_success": self._grasped, "simpler_episode_stats": stats},
             },
         )
 
