@@ -393,3 +393,43 @@ def test_manifest_reader_tolerates_garbage(tmp_path):
     assert read_manifest(tmp_path) == {}
     (tmp_path / "manifest.json").write_text(json.dumps({"python": "/x"}))
     assert read_manifest(tmp_path) == {"python": "/x"}
+
+
+# ----------------------------------------------------------------------------- etts setup simpler
+
+
+def test_the_layer_builds_from_its_source_with_a_manifest_the_loader_reads(tmp_path):
+    import shutil
+
+    from etts.envs.simpler.install import build_layer
+
+    if not os.path.exists("/usr/include/vulkan/vk_layer.h") or not shutil.which("cc"):
+        if os.environ.get("ETTS_REQUIRE_SIMPLER") == "1":
+            pytest.fail("no Vulkan headers or C compiler after `etts setup simpler`")
+        pytest.skip("needs libvulkan-dev and a C compiler (etts setup simpler installs them)")
+    dest = build_layer(tmp_path / "layer")
+    manifest = json.loads((dest / "etts_vk_strip_ext.json").read_text())
+    layer = manifest["layer"]
+    assert layer["name"] == vk.LAYER_NAME and Path(layer["library_path"]).exists()
+    assert [e["name"] for e in layer["device_extensions"]] == ["VK_KHR_external_semaphore_fd"]
+    symbols = subprocess.run(["nm", "-D", "--defined-only", layer["library_path"]], capture_output=True, text=True).stdout
+    exported = {line.split()[-1] for line in symbols.splitlines() if line.strip()}
+    assert "vkNegotiateLoaderLayerInterfaceVersion" in exported  # the loader's only entry point
+    assert not any(s.startswith("layer_") for s in exported)  # everything else stays private
+
+
+def test_setup_copies_a_local_source_and_refuses_a_wrong_one_in_one_line(tmp_path, capsys):
+    from etts.envs.simpler.install import main, sources
+
+    origin = tmp_path / "origin"
+    for name in ("SimplerEnv", "ManiSkill2_real2sim"):
+        (origin / name / "pkg").mkdir(parents=True)
+        (origin / name / "pkg" / "f.txt").write_text(name)
+        (origin / name / "pkg" / "f.txt").chmod(0o444)
+    src = sources(tmp_path / "home", str(origin))
+    assert (src / "SimplerEnv" / "pkg" / "f.txt").read_text() == "SimplerEnv"
+    assert os.access(src / "ManiSkill2_real2sim" / "pkg" / "f.txt", os.W_OK)  # a read-only origin, writable copies
+    code = main(["--source", str(tmp_path / "nowhere"), "--home", str(tmp_path / "h"), "--no-system",
+                 "--cpu-vulkan", "no", "--skip-check"])
+    err = capsys.readouterr().err
+    assert code == 2 and "must hold SimplerEnv/ and ManiSkill2_real2sim/" in err and "Traceback" not in err

@@ -226,6 +226,11 @@ def main(argv: list[str]) -> int:
     home = Path(args.home).expanduser().resolve() if args.home else default_home()
     home.mkdir(parents=True, exist_ok=True)
     try:
+        if args.source != "repos":  # a wrong folder is refused before anything is installed
+            for name in REPOS:
+                if not (Path(args.source).expanduser() / name).is_dir():
+                    raise SetupError(f"{Path(args.source) / name} is not a folder: "
+                                     "--source must hold SimplerEnv/ and ManiSkill2_real2sim/")
         cpu = args.cpu_vulkan == "yes" or (args.cpu_vulkan == "auto" and not vk.gpu_vulkan_present())
         system_packages(install=not args.no_system)
         manifest = read_manifest(home)
