@@ -5,6 +5,8 @@ blocks) and links. A repository path (`src/...`, `docs/...`, `scripts/...`) must
 link must reach a file, and its `#anchor` a heading of that file; a bundled config name
 (`experiments/object_oracle`, the config argument of `etts run|config|serve`) must resolve; every
 `etts <command>` must be a command whose `--help` succeeds; `python -m MODULE` must be importable.
+The bundled configs' comments (and so the descriptions `etts list configs` shows) are read the same
+way: a config file they name must resolve from the file, as `include:` does.
 So a rename cannot leave the docs behind.
 """
 
@@ -21,7 +23,7 @@ from pathlib import Path
 import pytest
 
 from etts.cli import COMMANDS, main
-from etts.config import ConfigError, resolve_config_path
+from etts.config import BUNDLED_DIR, ConfigError, resolve_config_path
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = sorted([ROOT / "README.md", *(ROOT / "docs").rglob("*.md")])
@@ -110,9 +112,8 @@ def config_exists(name: str) -> bool:
     return True
 
 
-def problems(doc: Path) -> list[str]:
-    """What `doc` names that does not exist."""
-    text, found = doc.read_text(), []
+def link_problems(text: str, doc: Path) -> list[str]:
+    found = []
     for target in LINK_RE.findall(text):
         if re.match(r"^[a-z]+:", target):
             continue
@@ -122,7 +123,19 @@ def problems(doc: Path) -> list[str]:
             found.append(f"link {target}: no such file")
         elif anchor and dest.suffix == ".md" and anchor not in anchors(dest):
             found.append(f"link {target}: no heading #{anchor} in {dest.name}")
-    for line in code_of(text):
+    return found
+
+
+def problems(doc: Path) -> list[str]:
+    """What `doc` names that does not exist."""
+    text = doc.read_text()
+    return link_problems(text, doc) + code_problems(code_of(text))
+
+
+def code_problems(lines: list[str]) -> list[str]:
+    """What lines of code (commands, paths, config names) name that does not exist."""
+    found: list[str] = []
+    for line in lines:
         for raw in PATH_RE.findall(line):
             for path in expand(raw):
                 if not PLACEHOLDER.search(path) and not any(ROOT.glob(path)):
@@ -149,6 +162,76 @@ def problems(doc: Path) -> list[str]:
                     and not config_exists(positional):
                 found.append(f"config {positional} (etts {name}): not found")
     return found
+
+
+YAMLS = sorted(BUNDLED_DIR.rglob("*.yaml"))
+#: a config file named in a comment: `goal_plus_gate.yaml`, `strategies/etts_goal.yaml`
+YAML_NAME_RE = re.compile(r"(?<![\w/.<-])[\w/.-]*\w\.yaml\b")
+
+
+def comments_of(text: str) -> list[str]:
+    """A YAML file's comments, one entry per comment line (a command continued with `\\` joined)."""
+    lines = []
+    for ln in text.splitlines():
+        m = re.search(r"(?:^|\s)#(.*)$", ln)
+        if m:
+            lines.append(m.group(1).strip())
+    return [ln for ln in "\n".join(lines).replace("\\\n", " ").splitlines() if ln]
+
+
+def yaml_problems(path: Path) -> list[str]:
+    """What a bundled config's comments name that does not exist: paths, links, config files
+    (relative to the file, as `include:` resolves them), bundled config names and `etts` commands."""
+    comments = comments_of(path.read_text())
+    found = link_problems("\n".join(comments), ROOT / "README.md")
+    for line in comments:
+        for name in YAML_NAME_RE.findall(line):
+            if PATH_RE.fullmatch(name) or PLACEHOLDER.search(name):
+                continue
+            try:
+                resolve_config_path(name, path.parent)
+            except ConfigError:
+                found.append(f"config file {name}: not found")
+    return found + code_problems(comments)
+
+
+@pytest.mark.parametrize("config", YAMLS, ids=[str(p.relative_to(BUNDLED_DIR)) for p in YAMLS])
+def test_every_path_config_and_command_named_in_a_config_comment_exists(config):
+    assert yaml_problems(config) == []
+
+
+#: a result: a success count (`17/30`), a share (`72 %`) or a paired count (`+6 / −8`)
+RESULT_RE = re.compile(r"(?<![\w/.])\d+ ?/ ?\d+(?![\w/])|\d+(?:\.\d+)? ?%|\+\d+ ?/ ?[−-]\d+")
+
+
+@pytest.mark.parametrize("config", YAMLS, ids=[str(p.relative_to(BUNDLED_DIR)) for p in YAMLS])
+def test_config_comments_carry_no_results(config):
+    """A measurement belongs on the docs page that has its command and table, not in a preset."""
+    assert [c for c in comments_of(config.read_text()) if RESULT_RE.search(c)] == []
+    assert RESULT_RE.findall("base 17/30, etts 15/30 (+6 / −8); 72 % of 60") == ["17/30", "15/30", "+6 / −8", "72 %"]
+
+
+def test_every_path_and_config_named_in_the_config_list_exists():
+    from etts.presets import format_list
+
+    assert code_problems(format_list().splitlines()) == []
+
+
+def test_the_yaml_checker_reads_comments_only(tmp_path):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(
+        "# Measured: docs/nowhere.md; the arms of `missing_gate.yaml` and strategies/etts_goal.yaml\n"
+        "#   etts run experiments/nope --set x=1 \\\n"
+        "#       --arms base\n"
+        "name: x  # as in ablations/<row>.yaml and docs/evaluation.md\n"
+        "policy: {checkpoint: docs/not_a_comment.md}\n"
+    )
+    assert yaml_problems(cfg) == [
+        "config file missing_gate.yaml: not found",
+        "path docs/nowhere.md: does not exist",
+        "config experiments/nope: not a bundled config",
+        "config experiments/nope (etts run): not found",
+    ]
 
 
 @pytest.mark.parametrize(

@@ -1,5 +1,5 @@
 # SimplerEnv's WidowX (Bridge) visual-matching evaluation, the paper's main benchmark: its four tasks,
-# object configurations 0-23 of each (24 episodes per task, as SimplerEnv's scripts/*_bridge.sh), the
+# object configurations 0-23 of each (24 episodes per task, as SimplerEnv's own Bridge scripts), the
 # tasks' own step limits (60; 120 for the eggplant) and SimplerEnv's success (at the last step), with
 # E-CoT's Bridge checkpoint, the Qwen2.5-VL-7B verifier and advisor, and E-TTS at the paper's budget
 # against the base policy, naive best-of-N and RoboMonkey. A GPU machine: `etts setup simpler`, then

@@ -5,8 +5,8 @@
 # rejected trace plans another. The plan-grounding model is trained on paraphrases the policy never
 # saw; for this gate on the `train` split alone, so that the 60 `tune` rewrites are held out from it
 # too. The `_plan` arms' advisor states the plan alone (`base: {type: none}`): no subtask or move for
-# the policy to be held to, where the trained advisor's are right 65 and 72 % of the time, below the
-# policy's own. Models on the command line (docs/experiments/goal-paraphrase-gate.md):
+# the policy to be held to, where the trained advisor's are less often right than the policy's own.
+# Models on the command line (docs/experiments/goal-paraphrase-gate.md):
 #   etts run experiments/goal_plus_grounded_gate --set all_arms.policy.checkpoint=DIR/model \
 #       --set all_arms.verifier.model=PG --set all_arms.advisor.model=PG \
 #       --set all_arms.verifier.base.backend.model=RV/model --set all_arms.advisor.base.backend.model=ADV/model \

@@ -1,7 +1,6 @@
 # What acts between the embedded E-TTS's decisions, tuned on the LIBERO-Object default's three
-# hardest tasks (2, 4, 5: the sampled base policy wins 5-7 of 10 there on states 0-9) and on init
-# states 40-49, which the LIBERO-Object default never evaluates. 12 min on 2 Ray workers. Measured
-# (docs/experiments/between-decisions.md): base 17/30, etts 15/30, etts_reuse 10/30 — the shipped `between: base` stays.
+# hardest tasks (2, 4, 5) and on init states 40-49, which the LIBERO-Object default never evaluates.
+# 12 min on 2 Ray workers. Measured: docs/experiments/between-decisions.md.
 #   etts_reuse: `between: reuse_reasoning` keeps the executed (verified) reasoning on the Δ - 1 steps
 #     after a decision and samples only the action, as E-CoT reuses its reasoning; the shipped
 #     `between: base` draws a fresh base-policy sample there, so the verifiers choose one step in Δ.

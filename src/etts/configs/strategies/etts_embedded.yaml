@@ -4,9 +4,9 @@
 #
 # Ŝ_a = min-max over each batch's N actions (the paper does not say how it normalises S_a; the
 # paper preset's sigmoid is our choice): the embedded action verifier's Bradley-Terry logits sit
-# within about ±0.3 of 0, so their sigmoid is ≈ 0.5 and S = S_c · Ŝ_a stayed below η = 0.4 in the first default run (431 decisions: best S
-# at most 0.37, none accepted; 266 fell back after 4 batches and 3 critiques). With min-max the
-# best action of a batch has Ŝ_a = 1, so η becomes a threshold on the reasoning verifier's P(yes).
+# within about ±0.3 of 0, so their sigmoid is ≈ 0.5 and S = S_c · Ŝ_a stays below η = 0.4
+# (docs/experiments/budget.md). With min-max the best action of a batch has Ŝ_a = 1, so η becomes a
+# threshold on the reasoning verifier's P(yes).
 include: etts.yaml
 strategy:
   interval: 5
