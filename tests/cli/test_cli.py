@@ -221,3 +221,19 @@ def test_ctrl_c_is_one_line_exit_130_and_a_resume_finishes_the_run_exactly(tmp_p
     q = "SELECT arm, task, episode, seed, success, steps, status FROM episodes ORDER BY arm, task, episode"
     assert (sqlite3.connect(out / "results.sqlite").execute(q).fetchall()
             == sqlite3.connect(ref / "results.sqlite").execute(q).fetchall())
+
+
+def test_run_replan_executes_chunks_and_records_the_protocol(tmp_path):
+    """`--replan K` runs each query's chunk of K actions open loop (held for the per-step tabletop
+    policy) and is part of the arm's recorded config."""
+    import json
+    import sqlite3
+
+    out = tmp_path / "r"
+    assert main(["run", "tabletop", "--episodes", "1", "--replan", "3", "--set", "tasks=[tabletop/0]",
+                 "--no-report", "--no-progress", "--out", str(out)]) == 0
+    with sqlite3.connect(out / "results.sqlite") as con:
+        cfg = json.loads(con.execute("SELECT config FROM arms").fetchone()[0])
+        steps = [r[0] for r in con.execute("SELECT step FROM decisions ORDER BY step")]
+    assert cfg["replan"] == 3 and cfg["chunk_fill"] == "auto"
+    assert steps[:3] == [0, 3, 6]  # one query every 3 control steps

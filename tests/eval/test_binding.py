@@ -119,6 +119,17 @@ def test_the_hash_covers_what_changes_an_episode_and_not_where_or_how_it_is_run(
     assert differences(cfg, {**cfg, "strategy": {"type": "etts", "threshold": 0.5}}) == ["strategy.threshold: 0.4 -> 0.5"]
 
 
+def test_the_chunked_protocol_binds_only_away_from_one_action_per_query():
+    """`replan: 1` (the default) hashes as a config without the key, so stores recorded before it
+    existed stay resumable; `replan: 5` or another `chunk_fill` under it is another protocol."""
+    cfg = {"env": {"type": "tabletop"}, "policy": {"type": "p"}, "strategy": {"type": "base"}, "seed": 42}
+    assert config_hash(cfg) == config_hash({**cfg, "replan": 1, "chunk_fill": "auto"})
+    assert config_hash(cfg) == config_hash({**cfg, "replan": 1, "chunk_fill": "hold"})
+    five = {**cfg, "replan": 5, "chunk_fill": "auto"}
+    assert config_hash(five) != config_hash(cfg)
+    assert config_hash(five) != config_hash({**five, "chunk_fill": "hold"})
+
+
 def test_modules_a_strategy_never_calls_do_not_bind_its_episodes():
     cfg = {"env": {"type": "tabletop"}, "policy": {"type": "p"}, "seed": 42, "max_steps": None,
            "verifier": {"type": "plan_grounded", "base": {"type": "none"}}, "action_verifier": {"type": "reward_model", "path": "a"},

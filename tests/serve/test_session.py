@@ -290,3 +290,77 @@ def test_run_and_serve_verify_a_chunked_policy_at_the_same_control_steps(declare
         if reply["etts"]["is_decision_step"]:
             served.append(4 * k)
     assert served == run_steps
+
+
+class PointEnv(CountingEnv):
+    """A point whose state (x, y, gripper) integrates the action's (dx, dy) with gain 0.5."""
+
+    def reset(self, task, episode, seed):  # type: ignore[no-untyped-def]
+        self.pos = np.zeros(3)
+        return super().reset(task, episode, seed)
+
+    def _obs(self):  # type: ignore[no-untyped-def]
+        obs = super()._obs()
+        return replace(obs, state=np.array(getattr(self, "pos", np.zeros(3)), dtype=np.float32))
+
+    def step(self, action):  # type: ignore[no-untyped-def]
+        self.pos = self.pos + 0.5 * np.array([action[0], action[1], 0.0])
+        return super().step(action)
+
+
+class StateReadingPolicy(RecordingPolicy):
+    """Per-step actions towards (1, 1) from the observed state, plus sampling noise."""
+
+    action_horizon = 1
+
+    def sample_actions(self, obs, prompt, reasoning, n, rng):  # type: ignore[no-untyped-def]
+        a = np.zeros((n, 3))
+        a[:, :2] = (1.0 - np.asarray(obs.state)[:2]) + rng.normal(0, 0.1, size=(n, 2))
+        return a
+
+
+@pytest.mark.parametrize("fill", ["rollout", "hold"])
+def test_etts_run_replan_executes_the_chunks_etts_serve_sends(fill: str) -> None:
+    """`etts run --replan 4` and a served client replanning every 4 steps get the same chunks and
+    verify at the same control steps: both fill through `etts.engine.chunks`."""
+    from etts.engine.chunks import resolve_fill
+    from etts.eval.runner import Chunking, episode_seeds, run_episode
+    from etts.eval.store import EpisodeKey
+    from etts.policies.conventions import ChunkRollout
+
+    model = ChunkRollout(state_dims=[0, 1], action_dims=[0, 1], gain=0.5)
+
+    def tts() -> TTSPolicy:
+        cfg = EttsConfig(interval=3, reasoning_samples=2, action_samples=3, epsilon=0.0)
+        return TTSPolicy(StateReadingPolicy(action_dim=3), cfg.build(), FixedReasoningVerifier([0.9]),
+                         FixedActionVerifier([0.0, 2.0, 1.0]), seed=0)
+
+    assert resolve_fill(fill, 4, StateReadingPolicy(), model.advance) == fill
+    env = PointEnv(limit=24)
+    spec = env.tasks()[0]
+    executed: list[np.ndarray] = []
+    original = env.step
+    env.step = lambda a: (executed.append(np.array(a)), original(a))[1]  # type: ignore[method-assign]
+    res = run_episode(env, tts(), EpisodeKey("etts", spec.name, 0, 42), spec, 0, None,
+                      chunking=Chunking(4, fill, model.advance))  # type: ignore[arg-type]
+    assert res.status == "ok" and res.steps == 24, res.error
+    run_decisions = [d["step"] for d in res.decisions if d["is_decision_step"]]
+
+    mapping = replace(LIBERO, action_chunk=4, chunk_fill=fill, rollout=model)
+    served = tts()
+    served.reset(episode_seeds(42, 0, 0)[1])  # the runner's policy seed of this episode
+    s = Session(served, mapping, auto_episodes=False)
+    env2 = PointEnv(limit=24)
+    obs = env2.reset(spec.name, 0, 0)
+    sent: list[np.ndarray] = []
+    served_decisions: list[int] = []
+    for _ in range(6):
+        reply = s.infer(obs)
+        e = reply["etts"]
+        assert e["chunk"] == fill and reply["actions"].shape == (4, 3)
+        served_decisions += [obs.step + r for r, m in enumerate(e["chunk_modes"]) if m != "base"]
+        for a in reply["actions"]:
+            sent.append(a)
+            obs = env2.step(a).observation
+    np.testing.assert_allclose(np.stack(sent), np.stack(executed))
+    assert run_decisions == served_decisions and len(run_decisions) >= 6

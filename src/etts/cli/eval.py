@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 from typing import Any
 
 import yaml
@@ -72,6 +71,9 @@ def run_main(argv: list[str]) -> int:
     p.add_argument("--episodes", type=int, help="episodes per task (overrides the config)")
     p.add_argument("--repeats", type=int, default=None, metavar="R",
                    help="run every episode with R seeds derived from the config seed (the same for every arm)")
+    p.add_argument("--replan", type=int, default=None, metavar="K",
+                   help="execute K actions per policy query, as a robot client replanning every K steps does "
+                        "(each query's chunk filled as etts serve fills a reply; `chunk_fill`)")
     p.add_argument("--runner", choices=["local", "ray"], default="local")
     p.add_argument("--workers", type=_workers, default=None, help="parallel workers (ray runner; default: CPUs)")
     p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
@@ -92,6 +94,7 @@ def run_main(argv: list[str]) -> int:
 
     overrides = list(args.overrides) + ([f"videos={args.videos}"] if args.videos is not None else [])
     overrides += [f"repeats={args.repeats}"] if args.repeats is not None else []
+    overrides += [f"replan={args.replan}"] if args.replan is not None else []
     try:
         plan = load_plan(args.config, overrides, episodes=args.episodes, out=args.out, only=args.arms)
     except (ConfigError, RegistryError) as e:
@@ -100,27 +103,6 @@ def run_main(argv: list[str]) -> int:
     from etts.cli.run import execute
 
     return execute(plan, args)
-
-
-def report_main(argv: list[str]) -> int:
-    """`etts report DIR [--max-videos N]`: write DIR/report.md and the self-contained DIR/report.html."""
-    p = argparse.ArgumentParser(prog="etts report", description="Markdown + self-contained HTML report of a run.")
-    p.add_argument("dir", help="run directory (holds results.sqlite)")
-    p.add_argument("--max-videos", type=int, default=12, help="annotated rollouts to include (one per arm)")
-    args = p.parse_args(argv)
-    from etts.cli.run import damaged
-    from etts.eval.report import write_report
-
-    try:
-        md, page = write_report(args.dir, max_videos=args.max_videos)
-    except FileNotFoundError as e:
-        return _fail(e)
-    except Exception as e:
-        if (msg := damaged(e, Path(args.dir) / "results.sqlite")) is None:
-            raise
-        return _fail(msg)
-    print(f"{md}\n{page}")
-    return 0
 
 
 def config_main(argv: list[str]) -> int:

@@ -57,11 +57,20 @@ def _calls(strategy: Any) -> tuple[str, ...]:
     return tuple(getattr(cls, "calls", MODULE_KEYS))
 
 
+#: Keys that decide what an episode does only away from their default (so stores recorded before
+#: they existed keep their binding).
+PROTOCOL_KEYS = {"replan": 1}
+
+
 def episode_config(config: Mapping[str, Any]) -> dict[str, Any]:
     """The episode-deciding part of a resolved arm config (as `to_dict` gives it): the modules the
-    arm's strategy never calls are left out."""
+    arm's strategy never calls are left out; the chunked protocol (`replan`, `chunk_fill`) counts
+    when `replan` is not 1."""
     calls = _calls(config.get("strategy"))
-    return {k: _strip(config.get(k)) for k in EPISODE_KEYS if k not in MODULE_KEYS or k in calls}
+    out = {k: _strip(config.get(k)) for k in EPISODE_KEYS if k not in MODULE_KEYS or k in calls}
+    if config.get("replan", PROTOCOL_KEYS["replan"]) != PROTOCOL_KEYS["replan"]:
+        out.update(replan=config.get("replan"), chunk_fill=config.get("chunk_fill", "auto"))
+    return out
 
 
 def config_hash(config: Mapping[str, Any]) -> str:

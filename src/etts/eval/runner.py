@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from etts.config import to_dict
+from etts.engine.chunks import Fill, StateModel, chunk_of, fill_chunk, resolve_fill
 from etts.engine.tts_policy import TTSPolicy
 from etts.eval import provenance
 from etts.eval.binding import check_resume, write_config_yaml
@@ -28,6 +29,7 @@ from etts.eval.progress import Progress, size_line
 from etts.eval.records import record_dict
 from etts.eval.spec import RunConfig, RunPlan, episode_seeds
 from etts.eval.store import EpisodeKey, EpisodeResult, ResultsStore
+from etts.policies.conventions import env_rollout
 from etts.protocols import Env
 from etts.types import Observation, TaskSpec
 
@@ -65,12 +67,24 @@ def _frame(obs: Observation) -> np.ndarray:
     return np.asarray(obs.images.get("agentview", obs.image))
 
 
+@dataclass(frozen=True)
+class Chunking:
+    """The chunked protocol of `replan` > 1: each query's chunk of `need` actions, filled as
+    `etts serve` fills a reply (`etts.engine.chunks`), runs open loop."""
+
+    need: int
+    fill: Fill
+    advance: StateModel | None = None
+
+
 def run_episode(
     env: Env, tts: TTSPolicy, key: EpisodeKey, spec: TaskSpec, task_index: int, max_steps: int | None,
-    frames: list[np.ndarray] | None = None,
+    frames: list[np.ndarray] | None = None, chunking: Chunking | None = None,
 ) -> EpisodeResult:
     """Runs one episode; any exception is caught and recorded as `status='error'`.
 
+    Each query executes the policy's action (the rows of its chunk), or with `chunking` the first
+    `need` rows of the query's filled chunk, before the next query.
     With `frames`, the agentview image of every observation (reset included) is appended to it.
     The episode's `info` is its task's `TaskSpec.info` plus the `episode_info` mapping of the last
     `StepResult.info` that has one (an env's per-episode outcome beyond success, e.g. SimplerEnv's
@@ -90,11 +104,16 @@ def run_episode(
         tts.reset(policy_seed)
         done = False
         while not done and steps < limit:
-            rec = tts.step(obs)
-            calls.update(rec.calls)
-            decisions.append(record_dict(rec, obs))
-            chunk = np.asarray(rec.decision.action)
-            for action in chunk.reshape(-1, chunk.shape[-1]) if chunk.ndim > 1 else [chunk]:
+            if chunking is None:
+                recs = [tts.step(obs)]
+                rows = chunk_of(recs[0])
+            else:
+                recs, rows, _ = fill_chunk(tts, obs, chunking.need, chunking.fill, chunking.advance)
+                rows = rows[: chunking.need]
+            for rec in recs:
+                calls.update(rec.calls)
+                decisions.append(record_dict(rec, obs))
+            for action in rows:
                 res = env.step(action)
                 obs, steps = res.observation, steps + 1
                 if frames is not None:
@@ -166,6 +185,15 @@ class EpisodeWorker:
             self._policies[arm] = build_policy(self.arms[arm], self._component)
         return self._policies[arm]
 
+    def chunking(self, arm: str) -> Chunking | None:
+        """The arm's chunked protocol (`replan` > 1), its fill resolved for its policy."""
+        cfg = self.arms[arm]
+        if cfg.replan <= 1:
+            return None
+        rollout = env_rollout(cfg.env.type)
+        advance = rollout.advance if rollout is not None else None
+        return Chunking(cfg.replan, resolve_fill(cfg.chunk_fill, cfg.replan, self.policy(arm).policy, advance), advance)
+
     def tasks(self, arm: str) -> list[tuple[int, TaskSpec]]:
         """(index, spec) of the arm's tasks."""
         return select_tasks(self.env(arm), self.arms[arm].tasks)
@@ -175,10 +203,10 @@ class EpisodeWorker:
         cfg = self.arms[job.arm]
         frames: list[np.ndarray] | None = [] if job.record_video else None
         try:
-            env, tts = self.env(job.arm), self.policy(job.arm)
+            env, tts, chunking = self.env(job.arm), self.policy(job.arm), self.chunking(job.arm)
         except Exception:
             return EpisodeResult(job.key, False, 0, "error", 0.0, {}, job.spec.instruction, traceback.format_exc())
-        res = run_episode(env, tts, job.key, job.spec, job.task_index, cfg.max_steps, frames)
+        res = run_episode(env, tts, job.key, job.spec, job.task_index, cfg.max_steps, frames, chunking)
         res.encode_steps()
         if frames:
             from etts.eval.videos import encode_mp4

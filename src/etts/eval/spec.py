@@ -102,6 +102,12 @@ class RunConfig:
             present, else the last `method` arm).
         videos: record agentview videos of the first `videos` episodes per arm and task.
         video_fps: frame rate of the recorded videos.
+        replan: actions executed per policy query, as a robot client that replans every k steps
+            does (openpi's LIBERO loop: 5); 1 queries at every step. Each query's chunk is filled
+            as `etts serve` fills a reply (`chunk_fill`, `etts.engine.chunks`).
+        chunk_fill: how a query's chunk is filled for a policy with fewer actions per
+            observation: `auto` (its chunk head if it has one, else `rollout` where the env has a
+            state model, else `hold`), `hold`, `rollout` or `head`.
     """
 
     env: EnvConfig
@@ -125,6 +131,8 @@ class RunConfig:
     reference: str | None = None
     videos: int = knob(0, ge=0, doc="record the first K episodes per arm and task as MP4")
     video_fps: int = knob(10, ge=1, le=60)
+    replan: int = knob(1, ge=1, le=1000, doc="actions executed per policy query (a client's replan horizon)")
+    chunk_fill: Literal["auto", "hold", "rollout", "head"] = "auto"
 
     def out_dir(self) -> Path:
         return Path(self.out or f"runs/{self.name}")

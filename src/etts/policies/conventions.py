@@ -90,3 +90,15 @@ class ChunkRollout:
 
     def describe(self) -> dict[str, Any]:
         return {"state_dims": list(self.state_dims), "action_dims": list(self.action_dims), "gain": self.gain}
+
+
+LIBERO_ROLLOUT = ChunkRollout(state_dims=[0, 1, 2], action_dims=[0, 1, 2], gain=0.013)
+"""LIBERO's OSC_POSE moves the end effector ~1.3 cm per unit xyz action per step, in the state's world frame."""
+ENV_ROLLOUTS: dict[str, ChunkRollout] = {"libero": LIBERO_ROLLOUT, "libero_plus": LIBERO_ROLLOUT}
+"""Env types whose chunks can be filled by rollout (the tabletop envs cannot: their scripted
+policies read the simulator's gripper position, which a state model does not advance)."""
+
+
+def env_rollout(env_type: str) -> ChunkRollout | None:
+    """The state model of an env type's chunk rollout (`chunk_fill: rollout`), or None."""
+    return ENV_ROLLOUTS.get(env_type)

@@ -32,6 +32,7 @@ import numpy as np
 from etts.config import ConfigError, load_yaml, parse
 from etts.policies.conventions import (
     IMAGE_TRANSFORMS,
+    LIBERO_ROLLOUT,
     ChunkRollout,
     EpisodeBoundary,
     ImageTransform,
@@ -154,7 +155,7 @@ PRESETS: dict[str, ObsMapping] = {
         # the policy's chunk head when it has one (the embedded default does), else the rollout:
         # OSC_POSE moves the end effector ~1.3 cm per unit xyz action per step, in the state's world frame
         chunk_fill="auto",
-        rollout=ChunkRollout(state_dims=[0, 1, 2], action_dims=[0, 1, 2], gain=0.013),
+        rollout=LIBERO_ROLLOUT,
         # one reply moves the end effector a few cm; a reset puts it back at the start pose
         episodes=EpisodeBoundary(prompt=True, state_jump=0.15, state_dims=[0, 1, 2]),
     ),

@@ -2,16 +2,8 @@
 
 Action chunks: every reply holds at least the embodiment's `action_chunk` (H) actions. A policy
 that declares fewer (`action_horizon`, the embedded policy: 1) has them filled as the mapping's
-`chunk_fill` says. `rollout`: one `TTSPolicy.step` per row, row k+1 on the received images with
-the state advanced by the mapping's `ChunkRollout` model from row k's action, so E-TTS decides at
-t = Δ, 2Δ, ... exactly as in `etts run` and its verifiers score the candidates of that row.
-`head`: one `TTSPolicy.step(obs, span=H)` per reply, a decision step when any of its H control steps
-is one; the strategy decides the first action as for a per-step policy (the verifiers score the
-candidate first actions), and the policy's chunk head (`sample_chunk`) adds rows 1..H-1 for the
-same observation and the executed trace. `hold` (and any policy's own chunk): one
-`TTSPolicy.step(obs, span=H)` per reply, decided the same way, the verifiers scoring the candidate
-actions (held over the chunk) or chunks. The reply's `etts.chunk` says which (`policy`, `hold`,
-`rollout`, `head`).
+`chunk_fill` says (`policy`, `hold`, `rollout`, `head`: `etts.engine.chunks`, which `etts run
+--replan H` fills the same way); the reply's `etts.chunk` says which.
 
 Episodes: a connection's first frame starts an episode with the config's seed; a `reset` control
 frame starts one with the client's seed; and for clients that never send one (openpi's examples),
@@ -22,14 +14,14 @@ one with a seed derived from the config's seed and the episode number.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from typing import Any, Protocol
 
 import numpy as np
 
+from etts.engine.chunks import Fill, fill_chunk
 from etts.engine.tts_policy import TTSPolicy
 from etts.serve.mapping import ObsMapping, to_observation
-from etts.types import Candidate, Observation, Prompt, StepRecord
+from etts.types import Candidate, Observation, StepRecord
 
 
 class SteppablePolicy(Protocol):
@@ -149,20 +141,8 @@ class Session:
 
     def infer(self, obs: Observation) -> dict[str, Any]:
         """Runs one reply's steps; the reply holds `actions` as an (H, D) chunk and the summary."""
-        need, fill = self.mapping.action_chunk, self.fill
-        if fill == "rollout":
-            recs, actions = self._rollout(obs, need)
-        elif fill == "head":
-            recs = [self.policy.step(obs, span=need)]
-            actions = self._head(obs, recs[0], need)
-        else:
-            recs = [self.policy.step(obs, span=need)]
-            actions = _chunk(recs[0])
-            if actions.shape[0] < need:  # a per-step policy: hold its (last) action over the chunk
-                actions = np.concatenate([actions, np.repeat(actions[-1:], need - actions.shape[0], axis=0)])
-                fill = "hold"
-            else:
-                fill = "policy"
+        recs, actions, fill = fill_chunk(self.policy, obs, self.mapping.action_chunk, self.fill,
+                                         self.mapping.rollout.advance)
         self.steps = obs.step + actions.shape[0]
         shown = next((r for r in recs if r.is_decision_step), recs[0])
         summary = decision_summary(shown)
@@ -171,38 +151,12 @@ class Session:
         return {"actions": actions, "etts": summary}
 
     @property
-    def fill(self) -> str:
+    def fill(self) -> Fill:
         """`policy`, or the mapping's `chunk_fill` for a policy declaring fewer actions than needed."""
         return chunk_fill(self.mapping, getattr(getattr(self.policy, "policy", None), "action_horizon", None))
 
-    def _rollout(self, obs: Observation, need: int) -> tuple[list[StepRecord], np.ndarray]:
-        """One policy step per row: row k+1 on the last image with the state `rollout` predicts."""
-        recs: list[StepRecord] = []
-        rows: list[np.ndarray] = []
-        for k in range(need):
-            if k:
-                obs = replace(obs, state=self.mapping.rollout.advance(obs.state, rows[-1]), step=obs.step + 1)
-            recs.append(self.policy.step(obs, span=1))
-            rows.append(_chunk(recs[-1])[0])
-        return recs, np.stack(rows)
 
-
-    def _head(self, obs: Observation, rec: StepRecord, need: int) -> np.ndarray:
-        """The executed action, then the policy's chunk head's rows for the same observation, the
-        executed trace and the prompt it was sampled under (the feedback of the batch before)."""
-        policy = getattr(self.policy, "policy", None)
-        sample_chunk = getattr(policy, "sample_chunk", None)
-        if sample_chunk is None:
-            raise RuntimeError(f"chunk_fill 'head' needs a policy with sample_chunk, not {type(policy).__name__}")
-        pair = rec.decision.pair
-        fb = next((f.text for f in rec.decision.feedback if f.batch == pair.batch - 1 and f.text), "")
-        prompt = Prompt(obs.instruction, feedback=fb, previous_reasoning=None) if fb else Prompt(obs.instruction)
-        rng = getattr(self.policy, "rng", None)
-        rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(self.seed)
-        return np.asarray(sample_chunk(obs, prompt, pair.reasoning, _chunk(rec)[0], need, rng))
-
-
-def chunk_fill(mapping: ObsMapping, policy_horizon: int | None) -> str:
+def chunk_fill(mapping: ObsMapping, policy_horizon: int | None) -> Fill:
     """How replies are filled: `policy` (its own chunk; held if a reply comes short) unless the
     policy declares fewer actions than `mapping.action_chunk`, then `mapping.chunk_fill` (an
     unresolved `auto`: `rollout`, or `hold` without a rollout model)."""
@@ -211,12 +165,3 @@ def chunk_fill(mapping: ObsMapping, policy_horizon: int | None) -> str:
             return "rollout" if mapping.rollout.check() is None else "hold"
         return mapping.chunk_fill
     return "policy"
-
-
-def _chunk(rec: StepRecord) -> np.ndarray:
-    actions = np.asarray(rec.decision.action)
-    if actions.ndim == 1:
-        actions = actions[None, :]  # openpi clients index a chunk: actions[:replan_steps]
-    if actions.ndim != 2 or actions.shape[0] == 0:
-        raise RuntimeError(f"the policy returned an action of shape {actions.shape}; expected (D,) or (H, D)")
-    return actions
