@@ -14,12 +14,16 @@ import argparse
 import re
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def main() -> int:
+def main(argv: list[str] | None = None, root: Path = ROOT, run: Callable[..., Any] = subprocess.run) -> int:
+    """Runs the command (`run`, in `root`) and fills `root/README.md`'s block; 2 when it has none."""
+    argv = sys.argv[1:] if argv is None else argv
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--config", default="default")
     p.add_argument("--arms", default="", help="only these arms of the config (etts run --arms)")
@@ -28,7 +32,7 @@ def main() -> int:
     p.add_argument("--runner", default="local", choices=["local", "ray"])
     p.add_argument("--workers", type=int, default=0)
     p.add_argument("--marker", default="results", help="README block to fill: <!-- MARKER:start --> ... <!-- MARKER:end -->")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     cmd = ["etts", "run", args.config, "--out", args.out, "--no-progress"]
     if args.arms:
         cmd += ["--arms", args.arms]
@@ -36,16 +40,16 @@ def main() -> int:
         cmd += ["--episodes", str(args.episodes)]
     if args.runner == "ray":
         cmd += ["--runner", "ray"] + (["--workers", str(args.workers)] if args.workers else [])
-    out = Path(args.out)
+    out = root / args.out
     if (out / "results.sqlite").exists():
         cmd.append("--resume")
-    subprocess.run(cmd, check=True, cwd=ROOT)
-    table = (ROOT / out / "summary.md").read_text().strip()
+    run(cmd, check=True, cwd=root)
+    table = (out / "summary.md").read_text().strip()
     shown = " ".join(c for c in cmd if c != "--no-progress" and c != "--resume")
-    regen = " ".join(["python scripts/readme_results.py", *sys.argv[1:]])
+    regen = " ".join(["python scripts/readme_results.py", *argv])
     m = args.marker
     block = f"<!-- {m}:start -->\nProduced by `{shown}` (regenerate: `{regen}`):\n\n{table}\n<!-- {m}:end -->"
-    readme = ROOT / "README.md"
+    readme = root / "README.md"
     text = readme.read_text()
     pattern = rf"<!-- {re.escape(m)}:start -->.*?<!-- {re.escape(m)}:end -->"
     if not re.search(pattern, text, flags=re.S):

@@ -1,6 +1,6 @@
 """The `etts` command line.
 
-The dispatcher, and the argument parsing of `run`, `config`, `list`, `report` (`cli.eval`, `cli.run`),
+The dispatcher, and the argument parsing of `run`, `config`, `list` (`cli.eval`, `cli.run`), `report` (`cli.report`),
 `serve` (`cli.serve`), `expert` and `data demos` (`cli.libero`) and `reasoning parse`
 (`cli.reasoning`). Trainers, benchmarks (`etts.bench`) and data tools keep their `main` next to
 their code, in the layer they belong to (docs/architecture.md). Subcommands are looked up in `COMMANDS` (name -> "module:function") and imported only when used,
@@ -18,7 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("etts.cli.eval:run_main", "run a config (default: configs/default.yaml) and print the table"),
     "config": ("etts.cli.eval:config_main", "print the resolved, validated config"),
     "list": ("etts.cli.eval:list_main", "list strategies|policies|verifiers|envs|configs"),
-    "report": ("etts.cli.eval:report_main", "write report.md + self-contained report.html for a run dir"),
+    "report": ("etts.cli.report:main", "write report.md + report.html for a run dir, or print one analysis (--paired, --plan-share)"),
     "recover": ("etts.eval.damage:recover_main", "copy a damaged store's readable episodes to a new run dir"),
     "bench runner": ("etts.bench.runner:main", "episodes/s of the local vs ray runner (JSON last line)"),
     "bench engine": ("etts.bench.engine:main", "engine overhead per decision on tabletop (JSON)"),
@@ -40,6 +40,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train scene-action": ("etts.train.scene_action:main", "teach a reasoning VLA's action head the expert's actions at closed-loop states"),
     "train plan-grounding": ("etts.train.plan_grounding:main", "learn which plan an instruction asks for (paraphrase classifier)"),
     "train feedback": ("etts.train.feedback:main", "train the tiny VLM feedback advisor (critique LM)"),
+    "eval verifier": ("etts.train.held_out:verifier_main", "held-out AUROC of a reasoning-verifier folder (JSON)"),
+    "eval advisor": ("etts.train.held_out:advisor_main", "held-out critique accuracy of a feedback-advisor folder (JSON)"),
+    "eval action-verifier": ("etts.train.held_out:action_verifier_main", "held-out pair accuracy and best-of-N of an action verifier (JSON)"),
+    "eval action-verifiers": ("etts.train.held_out:action_verifiers_main", "several action verifiers on every state of a pairs file (JSON rows)"),
+    "eval calibration": ("etts.train.held_out:calibration_main", "Markdown table of action-verifier calibrations"),
     "bench verifier": ("etts.bench.verifier:main", "VLM verifier candidates/s: single, batched, prefix (JSON)"),
     "serve-vlm": ("etts.serve.vlm:main", "OpenAI-compatible chat-completions server for a local VLM (loopback)"),
 }

@@ -72,3 +72,43 @@ def compare(episodes: Iterable[EpisodeRow], arm: str, against: str) -> Paired | 
     wins = sum(a[k] and not b[k] for k in shared)
     losses = sum(b[k] and not a[k] for k in shared)
     return Paired(against, len(shared), wins, losses, mcnemar_exact(wins, losses))
+
+
+def paired_tables(episodes: Iterable[EpisodeRow], arm: str, against: list[str]) -> str:
+    """`etts report --paired ARM --against A,B`: two Markdown tables. The first counts, on the
+    episodes both finished, the successes of `arm` and of each other arm and the episodes each alone
+    solved, with the exact McNemar p (the report's own paired column compares with the baseline
+    only); the second gives these arms' successes per LIBERO task perturbed (`info["base"]`), per
+    task elsewhere.
+
+    Raises:
+        ValueError: an arm with no finished episode (the message names the arms there are).
+    """
+    eps = [e for e in episodes if e.ok]
+    arms = list(dict.fromkeys(e.arm for e in eps))
+    missing = [a for a in [arm, *against] if a not in arms]
+    if missing:
+        raise ValueError(f"no finished episodes of {', '.join(missing)}; its arms: {', '.join(arms)}")
+    lines = [f"| {arm} against | episodes | {arm} | other | {arm} alone / other alone | exact McNemar p |",
+             "|---|---|---|---|---|---|"]
+    mine_by_key = outcomes(eps, arm)
+    for other in against:
+        pr = compare(eps, arm, other)
+        if pr is None:
+            lines.append(f"| {other} | 0 | | | | |")
+            continue
+        a, b = mine_by_key, outcomes(eps, other)
+        shared = a.keys() & b.keys()
+        mine, theirs = sum(a[k] for k in shared), sum(b[k] for k in shared)
+        lines.append(f"| {other} | {pr.pairs} | {mine} | {theirs} | +{pr.wins} / −{pr.losses} | {format_p(pr.p_value)} |")
+    by: dict[tuple[str, str], list[int]] = {}
+    for e in eps:
+        cell = by.setdefault((e.arm, str(e.info.get("base", e.task))), [0, 0])
+        cell[0] += int(e.success)
+        cell[1] += 1
+    groups = sorted({g for _, g in by})
+    lines += ["", "| arm | " + " | ".join(groups) + " |", "|---|" + "---|" * len(groups)]
+    for name in [arm, *against]:
+        lines.append(f"| {name} | " + " | ".join("{}/{}".format(*by[(name, g)]) if (name, g) in by else "–"
+                                                for g in groups) + " |")
+    return "\n".join(lines)

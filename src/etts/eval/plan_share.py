@@ -5,7 +5,7 @@ selection mode that chose them (accepted, explored, fallback), and how well the 
 verifier's S_c separates the sampled traces that plan the task from those that do not (AUROC in
 closed loop: the policy's own candidates, labelled by the expert's plan).
 
-    python scripts/plan_share.py runs/goal_plus_gate_126 --arm oracle_all_d1
+    etts report runs/goal_plus_gate_126 --plan-share oracle_all_d1
 
 The task's plan is the scripted expert's (`etts.eval.labels.expert_plan` at the episode's first
 state: privileged, read here for the diagnosis only). Needs the LIBERO simulator.
@@ -13,7 +13,6 @@ state: privileged, read here for the diagnosis only). Needs the LIBERO simulator
 
 from __future__ import annotations
 
-import argparse
 from collections import Counter
 from pathlib import Path
 
@@ -57,22 +56,24 @@ def expert_plans(run_config: dict, tasks: list[str], episodes: dict[str, int]) -
     return {t: str(p) for t, p in plans.items()}
 
 
-def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
-    ap.add_argument("run", help="run directory (etts run --out)")
-    ap.add_argument("--arm", required=True)
-    args = ap.parse_args(argv)
+def plan_share_tables(run_dir: str | Path, arm: str) -> str:
+    """`etts report --plan-share ARM`: the tables above, for one arm of a LIBERO run.
+
+    Raises:
+        ValueError: the arm has no finished episode (the message names the run's arms).
+    """
     import yaml
 
-    with read_run(args.run) as run:
-        config = yaml.safe_load(Path(args.run, "config.yaml").read_text())
-        arm_cfg = config["arms"][args.arm] if "arms" in config and args.arm in config["arms"] else config
-        eps = [e for e in run.episodes(args.arm) if e.ok]
+    out: list[str] = []
+    with read_run(run_dir) as run:
+        config = yaml.safe_load(Path(run_dir, "config.yaml").read_text())
+        arm_cfg = config["arms"][arm] if "arms" in config and arm in config["arms"] else config
+        eps = [e for e in run.episodes(arm) if e.ok]
         if not eps:
-            ap.error(f"no finished episodes of arm {args.arm!r} in {args.run}; its arms: {', '.join(a.name for a in run.arms())}")
+            raise ValueError(f"no finished episodes of arm {arm!r}; its arms: {', '.join(a.name for a in run.arms())}")
         plans = expert_plans(arm_cfg, sorted({e.task for e in eps}), {e.task: e.episode for e in eps})
-        print("| task | episode | success | sampled traces with the task's plan | decisions that executed it | instruction |")
-        print("|---|---|---|---|---|---|")
+        out.append("| task | episode | success | sampled traces with the task's plan | decisions that executed it | instruction |")
+        out.append("|---|---|---|---|---|---|")
         kinds: Counter[str] = Counter()
         by_mode: dict[bool, Counter[tuple[str, bool]]] = {True: Counter(), False: Counter()}
         scores: list[float] = []
@@ -92,25 +93,22 @@ def main(argv: list[str] | None = None) -> None:
             n_executed, n_right = sum(modes.values()), sum(n for (_, ok), n in modes.items() if ok)
             share_s = sum(sampled) / max(1, len(sampled))
             share_e = n_right / max(1, n_executed)
-            print(f"| {e.task} | {e.episode} | {int(e.success)} | {sum(sampled)}/{len(sampled)} | "
-                  f"{n_right}/{n_executed} | {e.instruction[:60]} |")
+            out.append(f"| {e.task} | {e.episode} | {int(e.success)} | {sum(sampled)}/{len(sampled)} | "
+                       f"{n_right}/{n_executed} | {e.instruction[:60]} |")
             if not e.success:
                 kinds["plan never sampled" if share_s < NEVER else "plan executed, lost" if share_e >= ALWAYS else "mixed"] += 1
-        print(f"\nlost episodes: {sum(kinds.values())} of {len(eps)}; plan never sampled (< {NEVER:.0%} of samples): "
-              f"{kinds['plan never sampled']}; plan executed (>= {ALWAYS:.0%} of decisions) and lost: "
-              f"{kinds['plan executed, lost']}; mixed: {kinds['mixed']}")
-        print("\n| selection mode | decisions (won episodes) | executed the task's plan | decisions (lost episodes) | executed the task's plan |")
-        print("|---|---|---|---|---|")
-        for mode in sorted({m for c in by_mode.values() for m, _ in c}):
-            cells = []
-            for won in (True, False):
-                n_right, n = by_mode[won][mode, True], by_mode[won][mode, True] + by_mode[won][mode, False]
-                cells += [str(n), f"{n_right / n:.1%}" if n else "–"]
-            print(f"| {mode} | " + " | ".join(cells) + " |")
-        a = auroc(scores, right)
-        print(f"S_c against the expert's plan, over {len(scores)} scored traces ({sum(right)} plan the task): "
-              f"AUROC {'–' if a is None else f'{a:.3f}'}")
-
-
-if __name__ == "__main__":
-    main()
+    out.append(f"\nlost episodes: {sum(kinds.values())} of {len(eps)}; plan never sampled (< {NEVER:.0%} of samples): "
+               f"{kinds['plan never sampled']}; plan executed (>= {ALWAYS:.0%} of decisions) and lost: "
+               f"{kinds['plan executed, lost']}; mixed: {kinds['mixed']}")
+    out.append("\n| selection mode | decisions (won episodes) | executed the task's plan | decisions (lost episodes) | executed the task's plan |")
+    out.append("|---|---|---|---|---|")
+    for mode in sorted({m for c in by_mode.values() for m, _ in c}):
+        cells = []
+        for won in (True, False):
+            n_right, n = by_mode[won][mode, True], by_mode[won][mode, True] + by_mode[won][mode, False]
+            cells += [str(n), f"{n_right / n:.1%}" if n else "–"]
+        out.append(f"| {mode} | " + " | ".join(cells) + " |")
+    a = auroc(scores, right)  # type: ignore[arg-type]
+    out.append(f"S_c against the expert's plan, over {len(scores)} scored traces ({sum(right)} plan the task): "
+               f"AUROC {'–' if a is None else f'{a:.3f}'}")
+    return "\n".join(out)
