@@ -6,7 +6,7 @@ import pytest
 
 from etts.config import ConfigError, load_yaml, parse, parse_override, set_dotted, to_dict
 from etts.engine.strategies import EttsConfig
-from etts.eval.spec import RunConfig, load_plan
+from etts.spec.plan import RunConfig, load_plan
 
 
 def plan(tmp_path, text, overrides=()):

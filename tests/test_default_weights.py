@@ -5,8 +5,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from etts.eval.runner import build_policy
-from etts.eval.spec import load_plan
+from etts.spec.build import build_policy
+from etts.spec.plan import load_plan
 from etts.types import Observation
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")

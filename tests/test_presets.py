@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from etts.cli import main
-from etts.eval.spec import load_plan
 from etts.presets import format_list, grouped
+from etts.spec.plan import load_plan
 
 
 def test_experiment_presets_are_listed_only_under_their_group(capsys):
@@ -43,7 +43,7 @@ def test_every_bundled_run_config_parses():
     from pathlib import Path
 
     import etts
-    from etts.eval.spec import load_plan
+    from etts.spec.plan import load_plan
 
     root = Path(etts.__file__).parent / "configs"
     names = [str(p.relative_to(root))[:-5] for p in [*root.glob("*.yaml"), *root.glob("experiments/*.yaml")]]
@@ -53,7 +53,7 @@ def test_every_bundled_run_config_parses():
 
 
 def test_the_rewrite_gates_steer_the_plan_by_feedback_at_every_step():
-    from etts.eval.spec import load_plan
+    from etts.spec.plan import load_plan
 
     steer = load_plan("experiments/goal_plus_steer_gate").arms
     for name in ("oracle_steer_d1", "oracle_steer_va_d1", "oracle_steer"):

@@ -41,7 +41,7 @@ HEAVY = ["torch", "transformers", "vllm", "mujoco", "ray", "robosuite", "libero"
 
 def test_import_and_list_stay_light():
     code = (
-        "import sys, etts, etts.registry as r, etts.eval.spec, etts.cli.eval as c\n"
+        "import sys, etts, etts.registry as r, etts.spec.plan, etts.cli.eval as c\n"
         "for reg in (r.STRATEGIES, r.POLICIES, r.REASONING_VERIFIERS, r.ACTION_VERIFIERS, r.ADVISORS, r.ENVS):\n"
         "    reg.names()\n"
         "for k in ('strategies', 'policies', 'verifiers', 'envs', 'configs'):\n"

@@ -4,6 +4,7 @@ Importing this package is cheap: it never imports torch, transformers, vllm, muj
 records below are imported eagerly; the policy, the E-TTS config and the protocols on first use::
 
     import etts
+    policy = etts.load_policy("default", arm="etts")  # a preset's arm, built (etts.spec.build)
     policy = etts.TTSPolicy(...)            # etts.engine.tts_policy
     etts.EttsConfig(reasoning_samples=4)    # etts.engine.strategies
     isinstance(my_vla, etts.ReasoningPolicy)  # etts.protocols
@@ -39,12 +40,14 @@ if TYPE_CHECKING:
         ReasoningPolicy,
         ReasoningVerifier,
     )
+    from etts.spec.build import load_policy
 
 __version__ = "0.1.0"
 
 #: public name -> the module it lives in, imported on first attribute access
 _LAZY = {
     "TTSPolicy": "etts.engine.tts_policy",
+    "load_policy": "etts.spec.build",
     "EttsConfig": "etts.engine.strategies",
     "Policy": "etts.protocols",
     "ReasoningPolicy": "etts.protocols",
@@ -87,4 +90,5 @@ __all__ = [
     "TTSPolicy",
     "TaskSpec",
     "__version__",
+    "load_policy",
 ]

@@ -159,7 +159,7 @@ def history_note(cfg: Any) -> str:
 
 def explain(name: str, arm: str | None = None) -> str:
     """The knob tables of config `name` (a bundled name or a path), for one arm of a full config."""
-    from etts.eval.spec import RunConfig, load_plan
+    from etts.spec.plan import RunConfig, load_plan
 
     raw = load_yaml(name)
     sections = ("env", "policy", "verifier", "action_verifier", "advisor", "strategy")

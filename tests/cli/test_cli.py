@@ -30,7 +30,7 @@ def test_run_all_strategies_prints_table_and_writes_store(tmp_path, capsys):
 def test_repeats_run_every_arm_with_the_same_three_seeds_and_report_mean_sd(tmp_path, capsys):
     import json
 
-    from etts.eval.spec import repeat_seed
+    from etts.spec.plan import repeat_seed
 
     out = tmp_path / "rep"
     rc = main(["run", "tabletop", "--out", str(out), "--episodes", "2", "--repeats", "3", "--no-progress",

@@ -7,8 +7,8 @@ import pytest
 from etts.cli import main
 from etts.eval.reader import read_run
 from etts.eval.runner import run_local
-from etts.eval.spec import load_plan
 from etts.eval.store import ResultsStore
+from etts.spec.plan import load_plan
 
 
 def _run(tmp_path, tasks: str, episodes: int, arms: list[str]):

@@ -34,7 +34,7 @@ def test_registered_and_bad_selectors_name_the_key_and_allowed_values():
 
 
 def test_presets_select_the_papers_layout_and_the_small_object_run():
-    from etts.eval.spec import load_plan
+    from etts.spec.plan import load_plan
 
     paper, small = load_plan("libero_plus"), load_plan("libero_plus_object")
     for plan in (paper, small):

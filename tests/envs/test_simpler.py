@@ -380,7 +380,7 @@ def test_the_layout_is_simplerenvs_bridge_evaluation():
 
 
 def test_the_preset_runs_the_layout():
-    from etts.eval.spec import load_plan
+    from etts.spec.plan import load_plan
 
     plan = load_plan("simpler_widowx")
     for arm in plan.arms.values():

@@ -12,9 +12,9 @@ from etts.eval.reader import read_run
 from etts.eval.report import write_report
 from etts.eval.rows import EpisodeRow
 from etts.eval.runner import run_local
-from etts.eval.spec import load_plan
 from etts.eval.store import ResultsStore
 from etts.registry import ENVS
+from etts.spec.plan import load_plan
 from etts.types import TaskSpec
 
 CATS = ("camera", "noise")

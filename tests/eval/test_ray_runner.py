@@ -13,10 +13,10 @@ import ray
 from etts.eval.ray_runner import InfrastructureError, run_ray
 from etts.eval.reader import read_run
 from etts.eval.runner import EpisodeWorker, Job, run_local
-from etts.eval.spec import load_plan
 from etts.eval.store import ResultsStore
 from etts.policies.tabletop import TabletopScriptedConfig, TabletopScriptedPolicy
 from etts.registry import POLICIES
+from etts.spec.plan import load_plan
 from etts.types import Observation, Prompt, Reasoning, TaskSpec
 
 

@@ -11,8 +11,8 @@ from etts.eval.damage import StoreError
 from etts.eval.metrics import summarize_store
 from etts.eval.reader import read_run
 from etts.eval.rows import CandidateRow, EpisodeRow, StepRow
-from etts.eval.spec import load_plan
 from etts.eval.store import SCHEMA_VERSION, VERSION_KEY, ResultsStore
+from etts.spec.plan import load_plan
 
 # The store as written before it carried a schema version: no `video` column, arms without meta,
 # position or hash, candidates without ok flags and the reasoning text per candidate.

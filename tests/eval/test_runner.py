@@ -18,11 +18,11 @@ from etts.cli import main
 from etts.config import ConfigError
 from etts.eval.reader import read_run
 from etts.eval.runner import EpisodeWorker, run_local
-from etts.eval.spec import load_plan
 from etts.eval.store import ResultsStore
 from etts.eval.videos import read_mp4
 from etts.policies.tabletop import TabletopScriptedConfig, TabletopScriptedPolicy
 from etts.registry import POLICIES
+from etts.spec.plan import load_plan
 from etts.types import Observation, Prompt, Reasoning
 from tests.eval.util import episode_count
 
@@ -199,7 +199,7 @@ def test_first_episode_offsets_the_init_states_and_the_videos_follow(tmp_path):
 
 
 def test_a_set_that_an_arms_presets_replace_is_reported_with_those_arms(capsys):
-    from etts.eval.spec import shadowed_warnings
+    from etts.spec.plan import shadowed_warnings
 
     plan = load_plan("default", ["strategy.threshold=0.8", "first_episode=3"])
     assert plan.shadowed == {"strategy.threshold": ["base", "base_greedy", "best_of_n", "robomonkey", "etts"]}

@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 from openpi_client.websocket_client_policy import WebsocketClientPolicy
 
-from etts.eval.runner import build_policy, run_episode
-from etts.eval.spec import load_plan
+from etts.eval.runner import run_episode
 from etts.eval.store import EpisodeKey
 from etts.serve.build import select_arm
 from etts.serve.libero_client import LoopArgs, run_loop, summary
+from etts.spec.build import build_policy
+from etts.spec.plan import load_plan
 from tests.serve.util import free_port, start_server
 
 pytestmark = [

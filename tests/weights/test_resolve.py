@@ -26,8 +26,8 @@ def test_product_presets_reference_only_shipped_weights():
     """Every model a top-level preset names (checkpoint, model, path) is a shipped `etts:` file,
     so `etts run <preset>` works on a fresh install; experiments take theirs on the command line."""
     from etts.config import to_dict
-    from etts.eval.spec import load_plan
     from etts.presets import grouped
+    from etts.spec.plan import load_plan
 
     def models(d, key=""):
         if isinstance(d, dict):

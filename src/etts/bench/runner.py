@@ -75,8 +75,8 @@ def main(argv: list[str]) -> int:
     args = p.parse_args(argv)
     from etts.eval.ray_runner import init_ray, run_ray, usable_cpus
     from etts.eval.runner import run_local
-    from etts.eval.spec import load_plan
     from etts.eval.store import ResultsStore
+    from etts.spec.plan import load_plan
 
     plan = load_plan("tabletop", [f"env.image_size={args.image_size}", *args.overrides], episodes=args.episodes)
     t0 = time.perf_counter()

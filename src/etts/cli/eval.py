@@ -45,7 +45,7 @@ def _fail(e: Exception | str) -> int:
 
 
 def _warn_shadowed(plan: Any) -> None:
-    from etts.eval.spec import shadowed_warnings
+    from etts.spec.plan import shadowed_warnings
 
     for line in shadowed_warnings(plan):
         print(f"etts: warning: {line}", file=sys.stderr)
@@ -90,7 +90,7 @@ def run_main(argv: list[str]) -> int:
     for flag, given in (("--retry-errors", args.retry_errors), ("--reset-arm", bool(args.reset_arm))):
         if given and not args.resume:
             return _fail(ValueError(f"{flag} works on an existing store: add --resume"))
-    from etts.eval.spec import load_plan
+    from etts.spec.plan import load_plan
 
     overrides = list(args.overrides) + ([f"videos={args.videos}"] if args.videos is not None else [])
     overrides += [f"repeats={args.repeats}"] if args.repeats is not None else []
@@ -124,7 +124,7 @@ def config_main(argv: list[str]) -> int:
         except (ConfigError, RegistryError) as e:
             return _fail(e)
         return 0
-    from etts.eval.spec import load_plan, resolved_dict
+    from etts.spec.plan import load_plan, resolved_dict
 
     try:
         plan = load_plan(args.config, args.overrides, only=args.arms)

@@ -24,8 +24,8 @@ from etts.eval.damage import StoreError, damage_message, is_damage, storage_prob
 from etts.eval.files import write_atomic
 from etts.eval.lock import StoreLock, StoreLocked
 from etts.eval.ray_runner import InfrastructureError
-from etts.eval.spec import RunPlan
 from etts.eval.store import ResultsStore
+from etts.spec.plan import RunPlan
 
 #: `etts run` exit codes (docs/evaluation.md): 0 every episode ran; 2 nothing ran (bad config or
 #: flags, a store that is damaged, locked or holds another config); 3 the run ended with errored episodes,

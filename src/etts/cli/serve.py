@@ -48,7 +48,7 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str]) -> int:
     """Entry point of `etts serve`."""
     args = _parser().parse_args(argv)
-    from etts.eval.spec import load_plan
+    from etts.spec.plan import load_plan
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     logging.getLogger("websockets").setLevel(logging.WARNING)  # not one line per health check

@@ -23,8 +23,8 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from etts.eval.spec import RunPlan
     from etts.eval.store import ResultsStore
+    from etts.spec.plan import RunPlan
 
 #: Top-level keys of a resolved arm config that decide what an episode does.
 EPISODE_KEYS = ("env", "policy", "verifier", "action_verifier", "advisor", "strategy", "seed", "max_steps")
@@ -164,7 +164,7 @@ def write_config_yaml(plan: RunPlan, store: ResultsStore) -> None:
     import yaml
 
     from etts.eval.reader import read_run
-    from etts.eval.spec import resolved_dict
+    from etts.spec.plan import resolved_dict
 
     arms = {a.name: dict(a.config) for a in read_run(store).arms()}
     path = store.path.parent / "config.yaml"

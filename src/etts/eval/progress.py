@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 from etts.eval.store import EpisodeResult
 
 if TYPE_CHECKING:
-    from etts.eval.spec import RunPlan
+    from etts.spec.plan import RunPlan
 
 
 class Progress:

@@ -27,28 +27,12 @@ from etts.eval import provenance
 from etts.eval.binding import check_resume, write_config_yaml
 from etts.eval.progress import Progress, size_line
 from etts.eval.records import record_dict
-from etts.eval.spec import RunConfig, RunPlan, episode_seeds
 from etts.eval.store import EpisodeKey, EpisodeResult, ResultsStore
 from etts.policies.conventions import env_rollout
 from etts.protocols import Env
+from etts.spec.build import build_policy
+from etts.spec.plan import RunConfig, RunPlan, episode_seeds
 from etts.types import Observation, TaskSpec
-
-
-def build_policy(cfg: RunConfig, build: Callable[[str, Any], Any] | None = None) -> TTSPolicy:
-    """Builds the policy, verifiers, advisor and strategy of one arm into a TTSPolicy.
-
-    `build(section, config)` returns a component (default: `config.build()`); workers pass a
-    cache so that arms sharing a model load it once.
-    """
-    make = build or (lambda _section, c: c.build())
-    return TTSPolicy(
-        policy=make("policy", cfg.policy),
-        strategy=cfg.strategy.build(),
-        reasoning_verifier=make("verifier", cfg.verifier),
-        action_verifier=make("action_verifier", cfg.action_verifier),
-        advisor=make("advisor", cfg.advisor),
-        seed=cfg.seed,
-    )
 
 
 def select_tasks(env: Env, names: list[str]) -> list[tuple[int, TaskSpec]]:

@@ -7,10 +7,10 @@ from dataclasses import replace
 from typing import Any
 
 from etts.config import ConfigError, to_dict
-from etts.eval.spec import RunConfig, RunPlan
 from etts.policies.conventions import EpisodeBoundary
 from etts.serve.mapping import PRESETS, ObsMapping, load_mapping
 from etts.serve.server import PolicyServer, ServerOptions
+from etts.spec.plan import RunConfig, RunPlan
 
 ENV_EMBODIMENT = {"tabletop": "tabletop", "libero": "libero"}
 
@@ -99,8 +99,8 @@ def server_metadata(
 
 def build_server(cfg: RunConfig, arm: str, mapping: ObsMapping, options: ServerOptions) -> PolicyServer:
     """Loads the arm's models once and returns the server (not yet listening)."""
-    from etts.eval.runner import build_policy
     from etts.serve.session import chunk_fill, session_policy
+    from etts.spec.build import build_policy
 
     options.check()  # fail before loading models
     template = build_policy(cfg)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from etts.config import BUNDLED_DIR, ConfigError
-from etts.eval.spec import load_plan
-from etts.eval.sweep import expand_sweep
+from etts.spec.plan import load_plan
+from etts.spec.sweep import expand_sweep
 
 
 def test_scalar_axes_form_a_grid_in_key_order():

@@ -40,8 +40,8 @@ from etts.config import (
 )
 from etts.engine.strategies import EttsConfig, StrategyConfig
 from etts.envs.base import EnvConfig
-from etts.eval.sweep import expand_sweep
 from etts.policies.base import PolicyConfig
+from etts.spec.sweep import expand_sweep
 from etts.verifiers.base import ActionVerifierConfig, AdvisorConfig, ReasoningVerifierConfig
 from etts.verifiers.none import NoActionVerifier, NoAdvisor, NoReasoningVerifier
 
@@ -95,7 +95,7 @@ class RunConfig:
         out: output directory (default `runs/<name>`).
         arms: the compared methods; empty means a single arm named after the strategy.
         all_arms: overrides applied to every arm after its presets (e.g. an env-specific Δ).
-        sweep: axes expanding every arm into a grid (see `etts.eval.sweep`); arms may have their own.
+        sweep: axes expanding every arm into a grid (see `etts.spec.sweep`); arms may have their own.
         baseline: arm the relative SR gain and latency increase are computed against
             (default: `base` when present, else the first arm).
         reference: the full method the ablation table compares against (default: `etts` when
