@@ -261,3 +261,9 @@ def test_the_checker_finds_what_a_rename_leaves_behind(tmp_path):
         "config experiments/nope: not a bundled config",
         "module etts.nope: not importable",
     ]
+
+
+def test_every_experiment_page_is_in_the_index():
+    index = (ROOT / "docs/experiments/README.md").read_text()
+    pages = sorted(p.name for p in (ROOT / "docs/experiments").glob("*.md") if p.name != "README.md")
+    assert [p for p in pages if f"]({p})" not in index] == []
