@@ -1,10 +1,11 @@
-"""`instruction_grounded`: a policy that reads the canonical instruction a plan-grounding model finds.
+"""`instruction_grounded`: any policy, handed a judge's reading of its instruction before it acts.
 
-A diagnostic, not E-TTS: what a judge's language knowledge is worth when it is handed to the
-policy directly instead of through verification and feedback. Every prompt's instruction is
-replaced by the canonical instruction of the most likely plan (`etts.models.plan_grounding`,
-`PlanGrounding.canonical`; the instruction is kept below `min_confidence`); feedback, sampling and
-everything else are the base policy's.
+The knowledge-matched baseline: what a judge's language knowledge is worth when it is handed to
+the policy directly instead of through verification and feedback, and the policy E-TTS composed
+with grounding runs over. Every prompt's instruction is replaced by the canonical instruction of
+the most likely plan (`model:` a trained plan judge, `etts.models.plan_grounding`, or the zero-shot
+one, `etts.models.sentence_grounding`; the instruction is kept below `min_confidence`); feedback,
+sampling and everything else are the base policy's.
 
     policy: {type: instruction_grounded, model: DIR, base: {type: embedded_ecot, checkpoint: ...}}
 """
