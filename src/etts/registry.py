@@ -103,6 +103,7 @@ BUILTIN_MODULES = (
     "etts.envs.simpler",
     "etts.policies.tabletop",
     "etts.policies.buttons",
+    "etts.policies.simpler_expert",
     "etts.policies.ecot",
     "etts.policies.molmoact",
     "etts.policies.er1",

@@ -327,5 +327,5 @@ class SimplerEnv:
             state=np.concatenate([tcp, fingers]).astype(np.float32),
             instruction=obs["instruction"],
             step=step,
-            privileged=dict(obs["privileged"]),
+            privileged={**obs["privileged"], "task": self._task},
         )
