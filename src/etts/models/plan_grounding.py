@@ -59,8 +59,45 @@ class Grounding(Protocol):
     def grounded(self, instruction: str, min_confidence: float = 0.0) -> str: ...
 
 
+class PlanChoice:
+    """What a plan judge derives from its `probs`: the probability of a plan, the most likely plan,
+    its canonical instruction, the grounded instruction (shared by the trained and the zero-shot judge)."""
+
+    plans: list[str]
+    instructions: list[str]
+
+    def probs(self, instruction: str) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def prob_of(self, instruction: str, plan: str) -> float | None:
+        """P(`plan` | instruction) (plans compared by `same_plan`); None for a plan not among `plans`."""
+        for k, p in enumerate(self.plans):
+            if same_plan(plan, p):
+                return float(self.probs(instruction)[k])
+        return None
+
+    def best(self, instruction: str) -> tuple[str, float]:
+        """The most likely plan for `instruction` and its probability."""
+        p = self.probs(instruction)
+        k = int(np.argmax(p))
+        return self.plans[k], float(p[k])
+
+    def canonical(self, instruction: str) -> tuple[str, float]:
+        """The canonical instruction of the most likely plan for `instruction`, and the plan's
+        probability ("" when the model was fitted without instructions)."""
+        plan, p = self.best(instruction)
+        k = self.plans.index(plan)
+        return (self.instructions[k] if k < len(self.instructions) else ""), p
+
+    def grounded(self, instruction: str, min_confidence: float = 0.0) -> str:
+        """`canonical(instruction)`'s text when the plan's probability is at least
+        `min_confidence`, else `instruction` itself (also when no canonical instruction is known)."""
+        text, p = self.canonical(instruction)
+        return text if text and p >= min_confidence else instruction
+
+
 @dataclass
-class PlanGrounding:
+class PlanGrounding(PlanChoice):
     """P(plan | instruction) over `plans`.
 
     Attributes:
@@ -99,32 +136,6 @@ class PlanGrounding:
             p.flags.writeable = False
             self._probs[instruction] = p
         return p
-
-    def prob_of(self, instruction: str, plan: str) -> float | None:
-        """P(`plan` | instruction) (plans compared by `same_plan`); None for a plan not among `plans`."""
-        for k, p in enumerate(self.plans):
-            if same_plan(plan, p):
-                return float(self.probs(instruction)[k])
-        return None
-
-    def best(self, instruction: str) -> tuple[str, float]:
-        """The most likely plan for `instruction` and its probability."""
-        p = self.probs(instruction)
-        k = int(np.argmax(p))
-        return self.plans[k], float(p[k])
-
-    def canonical(self, instruction: str) -> tuple[str, float]:
-        """The canonical instruction of the most likely plan for `instruction`, and the plan's
-        probability ("" when the model was fitted without instructions)."""
-        plan, p = self.best(instruction)
-        k = self.plans.index(plan)
-        return (self.instructions[k] if k < len(self.instructions) else ""), p
-
-    def grounded(self, instruction: str, min_confidence: float = 0.0) -> str:
-        """`canonical(instruction)`'s text when the plan's probability is at least
-        `min_confidence`, else `instruction` itself (also when no canonical instruction is known)."""
-        text, p = self.canonical(instruction)
-        return text if text and p >= min_confidence else instruction
 
     def save(self, folder: str | Path) -> Path:
         """Writes `folder/plan_grounding.json`; returns its path."""
