@@ -11,3 +11,6 @@ strategy:
   type: base
 tasks: []
 episodes: 24
+baseline: expert
+arms:
+  - {name: expert}
