@@ -203,3 +203,16 @@ arms:
         info = json.loads(info)
         assert info["simpler_env"] == TASKS[task].env_id and isinstance(info["stand_ins"], list)
         assert isinstance(info["partial_success"], bool) and "is_src_obj_grasped" in info["simpler_episode_stats"]
+
+
+def test_the_scripted_expert_solves_episode_0_of_every_task_through_etts_run(tmp_path, capsys):
+    from etts.cli import main
+
+    out = tmp_path / "expert"
+    code = main(["run", "simpler_widowx_expert", "--set", "episodes=1", "--out", str(out), "--no-progress"])
+    assert code == 0, capsys.readouterr().err
+    rows = sqlite3.connect(out / "results.sqlite").execute("SELECT task, success, steps, info FROM episodes").fetchall()
+    assert sorted(t for t, *_ in rows) == sorted(TASKS)
+    for task, success, steps, info in rows:
+        assert success == 1 and steps == TASKS[task].max_steps, task  # success at the last step
+        assert json.loads(info)["partial_success"] is True
