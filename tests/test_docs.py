@@ -7,7 +7,8 @@ link must reach a file, and its `#anchor` a heading of that file; a bundled conf
 `etts <command>` must be a command whose `--help` succeeds; `python -m MODULE` must be importable.
 The bundled configs' comments (and so the descriptions `etts list configs` shows) are read the same
 way: a config file they name must resolve from the file, as `include:` does.
-So a rename cannot leave the docs behind.
+So a rename cannot leave the docs behind. Product pages (README.md, docs/*.md) carry no dated
+timing, acceptance-criteria list or development history: those belong on docs/experiments/ pages.
 """
 
 from __future__ import annotations
@@ -267,3 +268,58 @@ def test_every_experiment_page_is_in_the_index():
     index = (ROOT / "docs/experiments/README.md").read_text()
     pages = sorted(p.name for p in (ROOT / "docs/experiments").glob("*.md") if p.name != "README.md")
     assert [p for p in pages if f"]({p})" not in index] == []
+
+
+#: product pages: what the product is and how to use it; how it was made lives in docs/experiments/
+PRODUCT_PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+#: a dated timing, an acceptance-criteria heading or development history, each with what it flags
+NOTEBOOK = {
+    "a date": re.compile(r"\b20\d\d-[01]\d-[0-3]\d\b"),
+    "a time of day": re.compile(r"\b[0-2]\d:[0-5]\d(?:[–-][0-2]\d:[0-5]\d)? UTC\b"),
+    "the host's load at the time": re.compile(r"\bload ~ ?\d|\bthis (?:loaded )?host\b"),
+    "another day's run": re.compile(r"\bon a later day\b|\bin an earlier run\b|\b(?:the )?earlier code\b"),
+    "an acceptance-criteria heading": re.compile(r"^#+ (?:Targets\b|.*\btargets?, measured\b)|^\| *targets? *\|", re.M),
+    "development history": re.compile(
+        r"\b(?:the|a) (?:previous|former|old) default\b|\bgate by gate\b|\bwhen the default's design was chosen\b"
+        r"|\buntil the [\w-]+ (?:default|setting) replaced it\b"
+        r"|\b(?:this|that|an earlier|a later|the previous|the next|the last) session\b", re.I),
+}
+
+
+def notebook_of(text: str) -> list[str]:
+    """What in a product page's text belongs on an experiment page: `what: the matched text`."""
+    return [f"{what}: {m.group(0)!r}" for what, rx in NOTEBOOK.items() for m in rx.finditer(text)]
+
+
+@pytest.mark.parametrize("doc", PRODUCT_PAGES, ids=[str(d.relative_to(ROOT)) for d in PRODUCT_PAGES])
+def test_product_pages_carry_no_dated_timing_targets_or_history(doc):
+    """A product page says what the product is, how to run it and re-create it, what it measured and
+    its limits; dated timings, acceptance lists and how a setting was found go to docs/experiments/."""
+    assert notebook_of(doc.read_text()) == []
+
+
+def test_the_notebook_checker_flags_what_it_should_and_not_product_text():
+    assert notebook_of(
+        "Final check (2026-12-13 12:07, load ~2), 15:38–18:03 UTC; timed on a later day.\n## Targets\n"
+        "## Summary: the targets, measured\n\n| target | measured |\n"
+        "How this setting was found, gate by gate. The previous default, LIBERO-Object, stays.\n"
+        "It was the embedded default until the LIBERO-Goal setting replaced it; in this session.\n"
+    ) == [
+        "a date: '2026-12-13'",
+        "a time of day: '15:38–18:03 UTC'",
+        "the host's load at the time: 'load ~2'",
+        "another day's run: 'on a later day'",
+        "an acceptance-criteria heading: '## Targets'",
+        "an acceptance-criteria heading: '## Summary: the targets, measured'",
+        "an acceptance-criteria heading: '| target |'",
+        "development history: 'gate by gate'",
+        "development history: 'The previous default'",
+        "development history: 'until the LIBERO-Goal setting replaced it'",
+        "development history: 'this session'",
+    ]
+    # product text that must pass: a Ray session, a load average as a reported field, a target task
+    assert notebook_of(
+        "Uses a running Ray session when there is one; each session an equal CPU share.\n"
+        "the 1-minute load average (reported); `--target` names the goal; the default's targets list\n"
+        "## Tasks, episodes, protocol\n## Action targets\n| arm | success |\nresume this run's store\n"
+    ) == []
