@@ -22,6 +22,7 @@ from etts.envs.simpler.client import CAMERA, euler_to_axis_angle
 from etts.envs.simpler.layout import TASKS
 from etts.protocols import Env
 from tests.envs.simpler_source import simpler_home
+from tests.policies.common import NORM_STATS
 
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
 
@@ -216,3 +217,49 @@ def test_the_scripted_expert_solves_episode_0_of_every_task_through_etts_run(tmp
     for task, success, steps, info in rows:
         assert success == 1 and steps == TASKS[task].max_steps, task  # success at the last step
         assert json.loads(info)["partial_success"] is True
+
+
+@pytest.fixture(scope="module")
+def tiny_reward_model(tmp_path_factory):
+    """A random tiny Qwen2.5-VL reward model over Bridge-format actions (the preset's verifier class)."""
+    from etts.verifiers.reward_net import RewardNet
+
+    stats = NORM_STATS["bridge_orig"]["action"]
+    return RewardNet.create("tiny:32", stats["q01"], stats["q99"]).save(tmp_path_factory.mktemp("tiny_rm"))
+
+
+def test_the_paper_preset_runs_its_four_arms_at_the_papers_budgets_on_tiny_models(tmp_path, capsys, tiny_ecot,
+                                                                                   tiny_reward_model):
+    """simpler_widowx with only its models' locations replaced by tiny random models of the same
+    classes (and the trace length cut): one decision step (t = 10) per arm at the paper's budgets."""
+    from etts.cli import main
+
+    out = tmp_path / "paper"
+    sets = [
+        f"policy.checkpoint={tiny_ecot}", "policy.device=cpu", "policy.dtype=float32",
+        "policy.trust_remote_code=false", "policy.image_placeholder=<image>", "policy.max_reasoning_tokens=4",
+        "verifier.backend.model=tiny:32", "verifier.backend.device=cpu",
+        "advisor.backend.model=tiny:32", "advisor.backend.device=cpu", "advisor.max_new_tokens=4",
+        f"action_verifier.path={tiny_reward_model}", "action_verifier.device=cpu",
+        "tasks=[widowx_carrot_on_plate]", "episodes=1", "max_steps=11", f"env.image_size={SIZE}",
+    ]
+    code = main(["run", "simpler_widowx", "--out", str(out), "--no-progress", *[a for s in sets for a in ("--set", s)]])
+    assert code == 0, capsys.readouterr().err
+    con = sqlite3.connect(out / "results.sqlite")
+    rows = con.execute("SELECT arm, status, steps, calls FROM episodes").fetchall()
+    assert sorted(r[0] for r in rows) == ["base", "best_of_n", "etts", "robomonkey"]
+    assert {r[1] for r in rows} == {"ok"} and {r[2] for r in rows} == {11}
+    calls = {arm: json.loads(c) for arm, _, _, c in rows}
+    # one decision (t = 10) after ten single-sample steps: E-TTS's batches B <= M = 20 of N = 20 actions each
+    batches = calls["etts"]["reasoning_samples"] - 10
+    assert 1 <= batches <= 20 and calls["etts"]["action_samples"] == 10 + 20 * batches
+    assert calls["best_of_n"]["reasoning_samples"] == 10 + 15  # N = 15 pairs
+    assert calls["robomonkey"]["action_verifier_items"] == 10  # K = 10 resampled actions scored
+    stats = NORM_STATS["bridge_orig"]["action"]
+    for _, record in con.execute("SELECT arm, record FROM decisions WHERE is_decision = 1"):
+        rec = json.loads(record)
+        action = np.asarray(rec["candidates"][rec["executed"]]["action"], dtype=float)
+        # un-normalised onto the Bridge statistics' [q01, q99]; the gripper (mask false) is its bin's raw value
+        assert (action[:6] >= np.asarray(stats["q01"][:6]) - 1e-6).all()
+        assert (action[:6] <= np.asarray(stats["q99"][:6]) + 1e-6).all()
+        assert -1.0 <= action[6] <= 1.0
