@@ -104,8 +104,8 @@ def lavapipe(home: Path, install: bool) -> dict[str, str]:
     lib = mesa / "usr" / "lib" / "x86_64-linux-gnu"
     so = lib / "libvulkan_lvp.so"
     if not so.exists():
-        if not shutil.which("apt-get"):
-            raise SetupError("no apt-get: provide a Mesa >= 24 lavapipe and set VK_ICD_FILENAMES, then use vulkan: system")
+        if not shutil.which("apt-get") or _codename() != "bookworm":
+            return _system_lavapipe()
         sudo = _sudo()
         if not _has_backports():
             if not install or sudo is None:
@@ -124,6 +124,26 @@ def lavapipe(home: Path, install: bool) -> dict[str, str]:
     icd.write_text(json.dumps({"file_format_version": "1.0.0",
                                "ICD": {"api_version": "1.3.0", "library_path": str(so)}}, indent=1))
     return {"icd": str(icd), "lib_dir": str(lib)}
+
+
+def _system_lavapipe() -> dict[str, str]:
+    """The system's own lavapipe, off Debian 12 (where the system Mesa may be new enough)."""
+    found = sorted(p for d in vk.ICD_DIRS for p in Path(d).glob("lvp_icd*.json"))
+    if not found:
+        raise SetupError("no lavapipe: install Mesa >= 24's Vulkan drivers (Debian/Ubuntu: mesa-vulkan-drivers), "
+                         "then rerun; Mesa 22's lavapipe is too old for SAPIEN")
+    _say(f"using the system's lavapipe {found[0]} (SAPIEN needs Mesa >= 24)")
+    return {"icd": str(found[0])}
+
+
+def _codename(path: str = "/etc/os-release") -> str:
+    try:
+        for line in Path(path).read_text().splitlines():
+            if line.startswith("VERSION_CODENAME="):
+                return line.split("=", 1)[1].strip().strip('"')
+    except OSError:
+        pass
+    return ""
 
 
 def _has_backports() -> bool:
