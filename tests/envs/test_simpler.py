@@ -433,3 +433,15 @@ def test_setup_copies_a_local_source_and_refuses_a_wrong_one_in_one_line(tmp_pat
                  "--cpu-vulkan", "no", "--skip-check"])
     err = capsys.readouterr().err
     assert code == 2 and "must hold SimplerEnv/ and ManiSkill2_real2sim/" in err and "Traceback" not in err
+
+
+def test_a_bridge_action_converts_as_simplerenvs_bridge_policies_do():
+    from etts.envs.simpler.client import bridge_to_simpler, euler_to_axis_angle
+
+    a = bridge_to_simpler(np.array([0.01, -0.02, 0.03, 0.0, 0.0, 0.0, 0.51]))
+    assert a.tolist() == [0.01, -0.02, 0.03, 0.0, 0.0, 0.0, 1.0]  # > 0.5: open (+1)
+    assert bridge_to_simpler(np.array([0, 0, 0, 0, 0, 0, 0.5]))[6] == -1.0  # 0.5 is not open
+    assert bridge_to_simpler(np.array([0, 0, 0, 0, 0, 0, -0.4]))[6] == -1.0  # a raw bin below 0: close
+    np.testing.assert_allclose(euler_to_axis_angle([0.0, 0.0, 0.3]), [0.0, 0.0, 0.3])  # pure yaw
+    np.testing.assert_allclose(euler_to_axis_angle([-0.2, 0.0, 0.0]), [-0.2, 0.0, 0.0])
+    assert np.linalg.norm(euler_to_axis_angle([3.0, 0.0, 0.0])) == pytest.approx(3.0)
