@@ -99,7 +99,7 @@ def test_the_default_does_not_resolve_through_its_negative_control(monkeypatch):
         assert not any(f.startswith("libero_object") for f in read), name
 
 
-#: each arm's store binding (`etts.eval.binding.config_hash`): a store written before a preset's files
+#: each arm's store binding (`etts.eval.store.episode_config.config_hash`): a store written before a preset's files
 #: were reorganised must stay resumable, so moving a block between files may not change these
 BINDINGS = {
     "default": {"base": "baa5494ceeb7a2f1", "base_greedy": "6797b78c90ed1b16", "best_of_n": "a8a5ca384a02b693",
@@ -120,7 +120,7 @@ BINDINGS = {
 
 def test_the_presets_store_bindings_are_those_their_stores_were_written_with():
     from etts.config import to_dict
-    from etts.eval.binding import config_hash
+    from etts.eval.store.episode_config import config_hash
 
     for name, want in BINDINGS.items():
         arms = load_plan(name).arms

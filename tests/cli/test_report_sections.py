@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 
 from etts.cli import main
-from etts.eval.reader import read_run
 from etts.eval.runner import run_local
-from etts.eval.store import ResultsStore
+from etts.eval.store.reader import read_run
+from etts.eval.store.results import ResultsStore
 from etts.spec.plan import load_plan
 
 
@@ -50,8 +50,8 @@ def test_paired_needs_against_and_a_store(tmp_path, capsys):
 
 
 def test_plan_share_splits_executed_traces_by_the_mode_that_chose_them():
-    from etts.eval.plan_share import executed_by_mode
-    from etts.eval.rows import CandidateRow, ReasoningRow, StepRow
+    from etts.eval.report.plan_share import executed_by_mode
+    from etts.eval.store.rows import CandidateRow, ReasoningRow, StepRow
 
     right = ReasoningRow("TASK: t PLAN: pick up the black bowl, place the black bowl on the plate SUBTASK: move to the black bowl")
     wrong = ReasoningRow("TASK: t PLAN: pick up the cream cheese, place the cream cheese in the bowl SUBTASK: move to the cream cheese")

@@ -7,8 +7,8 @@ import numpy as np
 from etts.backends.base import BackendError, VLMBackend, YesNo
 from etts.engine.strategies import BestOfNConfig, EttsConfig, RoboMonkeyConfig
 from etts.engine.tts_policy import TTSPolicy
-from etts.eval.records import record_dict
-from etts.eval.rows import StepRow
+from etts.eval.store.records import record_dict
+from etts.eval.store.rows import StepRow
 from etts.types import Scores
 from etts.verifiers.scripted import FixedActionVerifier, FixedReasoningVerifier
 from etts.verifiers.vlm import VLMReasoningVerifier, VLMReasoningVerifierConfig

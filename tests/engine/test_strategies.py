@@ -114,7 +114,7 @@ def test_robomonkey_scales_only_actions_one_trace_per_decision():
     texts = {c.pair.reasoning.text for c in rec.decision.candidates}
     assert texts == {"r0"} and len(rec.decision.candidates) == 6
     assert rec.calls["reasoning_samples"] == 1 and rec.calls["action_samples"] == 4 and rec.calls["policy_calls"] == 2
-    from etts.eval.records import record_dict
+    from etts.eval.store.records import record_dict
 
     assert len(record_dict(rec)["reasonings"]) == 1  # the store holds the one trace once
 

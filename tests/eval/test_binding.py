@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from etts.cli import main
-from etts.eval.binding import StoreMismatch, check_resume, config_hash, differences
+from etts.eval.store.binding import StoreMismatch, check_resume, differences
+from etts.eval.store.episode_config import config_hash
 
 ARGS = ["run", "tabletop", "--episodes", "1", "--set", "tasks=[tabletop/0]", "--no-progress", "--no-report"]
 

@@ -184,7 +184,7 @@ def _episodes(db):
 
 @pytest.mark.faults
 def test_a_full_disk_mid_run_says_so_keeps_the_store_and_a_resume_finishes_it(good, tmp_path, capsys, monkeypatch):
-    from etts.eval.store import ResultsStore
+    from etts.eval.store.results import ResultsStore
 
     write, calls = ResultsStore.write, []
 
@@ -213,7 +213,7 @@ def test_a_full_disk_mid_run_says_so_keeps_the_store_and_a_resume_finishes_it(go
 def test_storage_problems_are_named_with_the_path_and_the_fix(tmp_path):
     import errno
 
-    from etts.eval.damage import is_damage, storage_problem
+    from etts.eval.store.damage import is_damage, storage_problem
 
     db = tmp_path / "results.sqlite"
     full = sqlite3.OperationalError("database or disk is full")

@@ -7,12 +7,12 @@ from dataclasses import dataclass
 from typing import Any
 
 from etts.envs.tabletop import TabletopConfig, TabletopEnv
-from etts.eval.groups import breakdown, group_tables
-from etts.eval.reader import read_run
-from etts.eval.report import write_report
-from etts.eval.rows import EpisodeRow
+from etts.eval.report.groups import breakdown, group_tables
+from etts.eval.report.page import write_report
 from etts.eval.runner import run_local
-from etts.eval.store import ResultsStore
+from etts.eval.store.reader import read_run
+from etts.eval.store.results import ResultsStore
+from etts.eval.store.rows import EpisodeRow
 from etts.registry import ENVS
 from etts.spec.plan import load_plan
 from etts.types import TaskSpec

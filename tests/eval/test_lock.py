@@ -11,7 +11,7 @@ import time
 import pytest
 
 from etts.cli import main
-from etts.eval.lock import StoreLock, StoreLocked
+from etts.eval.store.lock import StoreLock, StoreLocked
 from tests.eval.util import episode_count
 
 

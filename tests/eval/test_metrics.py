@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from etts.eval.diagnostics import auroc, reliability
-from etts.eval.metrics import add_relative, relative_change, summarize, wilson_interval
-from etts.eval.rows import EpisodeRow, StepRow, StepStat
+from etts.eval.report.diagnostics import auroc, reliability
+from etts.eval.report.metrics import add_relative, relative_change, summarize, wilson_interval
+from etts.eval.store.rows import EpisodeRow, StepRow, StepStat
 
 
 @pytest.mark.parametrize(
@@ -97,7 +97,7 @@ def test_relative_gain_and_latency_against_baseline():
 
 
 def test_critique_stats_count_critiques_that_restate_or_change_the_trace():
-    from etts.eval.diagnostics import critique_stats
+    from etts.eval.report.diagnostics import critique_stats
 
     def trace(sub, move):
         return {"text": f"TASK: t PLAN: p SUBTASK: {sub} MOVE: {move}", "format": "ecot"}

@@ -6,10 +6,10 @@ import json
 
 import pytest
 
-from etts.eval.metrics import format_table, summarize_store
-from etts.eval.paired import compare, format_p, mcnemar_exact
-from etts.eval.rows import EpisodeRow
-from etts.eval.store import EpisodeKey, EpisodeResult, ResultsStore
+from etts.eval.report.metrics import format_table, summarize_store
+from etts.eval.report.paired import compare, format_p, mcnemar_exact
+from etts.eval.store.results import EpisodeKey, EpisodeResult, ResultsStore
+from etts.eval.store.rows import EpisodeRow
 
 
 @pytest.mark.parametrize(

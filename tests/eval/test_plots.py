@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from etts.eval.metrics import ArmSummary
-from etts.eval.plots import sr_vs_latency_figure
+from etts.eval.report.metrics import ArmSummary
+from etts.eval.report.plots import sr_vs_latency_figure
 
 
 def _arm(name: str, sr: float, step_ms: float, group: str = "method") -> ArmSummary:

@@ -8,8 +8,8 @@ import sqlite3
 from importlib import metadata
 
 from etts.cli import main
-from etts.eval import provenance
-from etts.eval.store import ResultsStore
+from etts.eval.store import provenance
+from etts.eval.store.results import ResultsStore
 
 
 def test_environment_names_python_and_the_installed_packages():

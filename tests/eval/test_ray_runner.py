@@ -11,9 +11,9 @@ import pytest
 import ray
 
 from etts.eval.ray_runner import InfrastructureError, run_ray
-from etts.eval.reader import read_run
 from etts.eval.runner import EpisodeWorker, Job, run_local
-from etts.eval.store import ResultsStore
+from etts.eval.store.reader import read_run
+from etts.eval.store.results import ResultsStore
 from etts.policies.tabletop import TabletopScriptedConfig, TabletopScriptedPolicy
 from etts.registry import POLICIES
 from etts.spec.plan import load_plan

@@ -7,11 +7,11 @@ import sqlite3
 
 import pytest
 
-from etts.eval.damage import StoreError
-from etts.eval.metrics import summarize_store
-from etts.eval.reader import read_run
-from etts.eval.rows import CandidateRow, EpisodeRow, StepRow
-from etts.eval.store import SCHEMA_VERSION, VERSION_KEY, ResultsStore
+from etts.eval.report.metrics import summarize_store
+from etts.eval.store.damage import StoreError
+from etts.eval.store.reader import read_run
+from etts.eval.store.results import SCHEMA_VERSION, VERSION_KEY, ResultsStore
+from etts.eval.store.rows import CandidateRow, EpisodeRow, StepRow
 from etts.spec.plan import load_plan
 
 # The store as written before it carried a schema version: no `video` column, arms without meta,
@@ -160,3 +160,14 @@ def test_etts_report_reads_a_version_1_store_without_changing_it(tmp_path, capsy
     assert "0 to run" in capsys.readouterr().err
     with read_run(out) as run:
         assert run.version == SCHEMA_VERSION
+
+
+def test_the_store_package_gives_the_reader_and_the_store_by_their_documented_names(tmp_path):
+    import etts.eval.store as store
+
+    assert store.read_run is read_run and store.ResultsStore is ResultsStore and store.StoreError is StoreError
+    assert store.SCHEMA_VERSION == SCHEMA_VERSION
+    with store.ResultsStore(tmp_path / "results.sqlite") as db:
+        db.write(store.EpisodeResult(store.EpisodeKey("a", "t", 0, 1), True, 3, "ok", 0.1, {}))
+    with store.read_run(tmp_path) as run:
+        assert [e.key.arm for e in run.episodes()] == ["a"]

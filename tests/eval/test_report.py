@@ -11,7 +11,7 @@ import pytest
 from PIL import Image
 
 from etts.cli import main
-from etts.eval.report import write_report
+from etts.eval.report.page import write_report
 from etts.eval.videos import read_mp4
 
 VOID = {"meta", "img", "br", "hr", "link", "input", "source"}
@@ -179,7 +179,7 @@ def test_report_and_summary_count_verifier_failures_per_arm_and_component(tmp_pa
     rc = main(["run", "tabletop", "--out", str(out), "--episodes", "1", "--no-progress", "--set", "tasks=[tabletop/0]",
                "--set", "verifier={type: fixed, scores: [0.9, null, 0.2]}"])  # every third S_c is no verdict
     assert rc == 0
-    from etts.eval.reader import read_run
+    from etts.eval.store.reader import read_run
 
     with read_run(out) as run:
         counts = run.failure_counts()

@@ -16,9 +16,9 @@ import pytest
 
 from etts.cli import main
 from etts.config import ConfigError
-from etts.eval.reader import read_run
 from etts.eval.runner import EpisodeWorker, run_local
-from etts.eval.store import ResultsStore
+from etts.eval.store.reader import read_run
+from etts.eval.store.results import ResultsStore
 from etts.eval.videos import read_mp4
 from etts.policies.tabletop import TabletopScriptedConfig, TabletopScriptedPolicy
 from etts.registry import POLICIES
@@ -176,7 +176,7 @@ def test_cli_flags_exist(flag, capsys):
 
 def test_jobs_run_episode_major_and_skip_done(tmp_path):
     from etts.eval.runner import plan_jobs
-    from etts.eval.store import EpisodeKey
+    from etts.eval.store.results import EpisodeKey
 
     plan = load_plan("tabletop_table", ["tasks=[tabletop/0, tabletop/1]"], episodes=2)
     worker = EpisodeWorker(plan.arms)
@@ -211,7 +211,7 @@ def test_a_set_that_an_arms_presets_replace_is_reported_with_those_arms(capsys):
 
 def test_progress_line_shows_running_success_per_arm():
     from etts.eval.progress import Progress
-    from etts.eval.store import EpisodeKey, EpisodeResult
+    from etts.eval.store.results import EpisodeKey, EpisodeResult
 
     p = Progress(3, ["base", "etts"], enabled=False)
     for arm, ok in (("etts", True), ("base", False), ("etts", False)):
@@ -246,7 +246,7 @@ def test_plain_progress_prints_every_interval_with_the_remaining_time():
     import io
 
     from etts.eval.progress import Progress
-    from etts.eval.store import EpisodeKey, EpisodeResult
+    from etts.eval.store.results import EpisodeKey, EpisodeResult
 
     buf = io.StringIO()
     with contextlib.redirect_stderr(buf), Progress(3, ["a"], plain=True, interval=0.0) as p:

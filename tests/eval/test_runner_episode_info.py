@@ -7,7 +7,7 @@ import numpy as np
 from etts.engine.strategies import BaseConfig
 from etts.engine.tts_policy import TTSPolicy
 from etts.eval.runner import run_episode
-from etts.eval.store import EpisodeKey
+from etts.eval.store.results import EpisodeKey
 from etts.types import Observation, Reasoning, StepResult, TaskSpec
 
 SPEC = TaskSpec("t", "do it", max_steps=3, num_episodes=1, info={"layout": "a"})

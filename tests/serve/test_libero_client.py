@@ -12,7 +12,7 @@ import pytest
 from openpi_client.websocket_client_policy import WebsocketClientPolicy
 
 from etts.eval.runner import run_episode
-from etts.eval.store import EpisodeKey
+from etts.eval.store.results import EpisodeKey
 from etts.serve.build import select_arm
 from etts.serve.libero_client import LoopArgs, run_loop, summary
 from etts.spec.build import build_policy

@@ -271,7 +271,7 @@ def test_run_and_serve_verify_a_chunked_policy_at_the_same_control_steps(declare
     """Δ counts control steps in both: with chunks of 4 and Δ = 10, the calls covering steps 10,
     20, 30, ... are decisions (at steps 8, 20, 28, 40), in `etts run`'s loop and in `etts serve`."""
     from etts.eval.runner import run_episode
-    from etts.eval.store import EpisodeKey
+    from etts.eval.store.results import EpisodeKey
 
     env = CountingEnv(limit=48)
     spec = env.tasks()[0]
@@ -325,7 +325,7 @@ def test_etts_run_replan_executes_the_chunks_etts_serve_sends(fill: str) -> None
     verify at the same control steps: both fill through `etts.engine.chunks`."""
     from etts.engine.chunks import resolve_fill
     from etts.eval.runner import Chunking, episode_seeds, run_episode
-    from etts.eval.store import EpisodeKey
+    from etts.eval.store.results import EpisodeKey
     from etts.policies.conventions import ChunkRollout
 
     model = ChunkRollout(state_dims=[0, 1], action_dims=[0, 1], gain=0.5)

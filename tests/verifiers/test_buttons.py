@@ -10,7 +10,7 @@ from etts.engine.strategies import StrategyConfig
 from etts.engine.tts_policy import TTSPolicy
 from etts.envs.buttons import TabletopButtonsEnv, sequence_of
 from etts.eval.runner import run_episode
-from etts.eval.store import EpisodeKey
+from etts.eval.store.results import EpisodeKey
 from etts.policies.buttons import TabletopButtonsScriptedPolicy
 from etts.types import JointPair, Reasoning, Rejected
 from etts.verifiers.buttons import UNSURE, ButtonsAdvisorOracle, ButtonsReasoningOracle

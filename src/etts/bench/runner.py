@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from etts.eval.reader import read_run
+from etts.eval.store.reader import read_run
 
 
 def _results(store: Any) -> dict[tuple[Any, ...], tuple[Any, ...]]:
@@ -75,7 +75,7 @@ def main(argv: list[str]) -> int:
     args = p.parse_args(argv)
     from etts.eval.ray_runner import init_ray, run_ray, usable_cpus
     from etts.eval.runner import run_local
-    from etts.eval.store import ResultsStore
+    from etts.eval.store.results import ResultsStore
     from etts.spec.plan import load_plan
 
     plan = load_plan("tabletop", [f"env.image_size={args.image_size}", *args.overrides], episodes=args.episodes)

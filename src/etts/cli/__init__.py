@@ -19,7 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "config": ("etts.cli.eval:config_main", "print the resolved, validated config"),
     "list": ("etts.cli.eval:list_main", "list strategies|policies|verifiers|envs|configs"),
     "report": ("etts.cli.report:main", "write report.md + report.html for a run dir, or print one analysis (--paired, --plan-share)"),
-    "recover": ("etts.eval.damage:recover_main", "copy a damaged store's readable episodes to a new run dir"),
+    "recover": ("etts.eval.store.recover:recover_main", "copy a damaged store's readable episodes to a new run dir"),
     "bench runner": ("etts.bench.runner:main", "episodes/s of the local vs ray runner (JSON last line)"),
     "bench engine": ("etts.bench.engine:main", "engine overhead per decision on tabletop (JSON)"),
     "bench env": ("etts.bench.env:main", "env steps/s (JSON last line)"),

@@ -39,7 +39,7 @@ def main(argv: list[str]) -> int:
     try:
         if args.paired is not None or args.plan_share is not None:
             return _sections(p, args)
-        from etts.eval.report import write_report
+        from etts.eval.report.page import write_report
 
         md, page = write_report(args.dir, max_videos=args.max_videos)
     except FileNotFoundError as e:
@@ -53,20 +53,20 @@ def main(argv: list[str]) -> int:
 
 
 def _sections(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
-    from etts.eval.reader import read_run
+    from etts.eval.store.reader import read_run
 
     if not (Path(args.dir) / "results.sqlite").is_file():
         raise FileNotFoundError(f"{args.dir}: no results.sqlite (the --out of etts run)")
     out = []
     try:
         if args.paired is not None:
-            from etts.eval.paired import paired_tables
+            from etts.eval.report.paired import paired_tables
 
             with read_run(args.dir) as run:
                 episodes = run.episodes()
             out.append(paired_tables(episodes, args.paired, [a for a in args.against.split(",") if a]))
         if args.plan_share is not None:
-            from etts.eval.plan_share import plan_share_tables
+            from etts.eval.report.plan_share import plan_share_tables
 
             out.append(plan_share_tables(args.dir, args.plan_share))
     except ValueError as e:

@@ -19,12 +19,12 @@ from pathlib import Path
 
 from etts.cli import EXIT_INTERRUPTED
 from etts.config import to_dict
-from etts.eval.binding import StoreMismatch, check_resume
-from etts.eval.damage import StoreError, damage_message, is_damage, storage_problem
-from etts.eval.files import write_atomic
-from etts.eval.lock import StoreLock, StoreLocked
 from etts.eval.ray_runner import InfrastructureError
-from etts.eval.store import ResultsStore
+from etts.eval.store.binding import StoreMismatch, check_resume
+from etts.eval.store.damage import StoreError, damage_message, is_damage, storage_problem
+from etts.eval.store.files import write_atomic
+from etts.eval.store.lock import StoreLock, StoreLocked
+from etts.eval.store.results import ResultsStore
 from etts.spec.plan import RunPlan
 
 #: `etts run` exit codes (docs/evaluation.md): 0 every episode ran; 2 nothing ran (bad config or
@@ -116,8 +116,8 @@ def _empty(db: Path) -> bool:
 
 
 def _run(plan: RunPlan, args: argparse.Namespace, db: Path) -> int:
-    from etts.eval.metrics import dump_summaries, format_table, summarize_store
-    from etts.eval.reader import read_run
+    from etts.eval.report.metrics import dump_summaries, format_table, summarize_store
+    from etts.eval.store.reader import read_run
 
     out = db.parent
     with ResultsStore(db) as store:
@@ -143,7 +143,7 @@ def _run(plan: RunPlan, args: argparse.Namespace, db: Path) -> int:
     print(table)
     where = f"the `error` column of {db} (status 'error')"
     if not args.no_report:
-        from etts.eval.report import write_report
+        from etts.eval.report.page import write_report
 
         md, page = write_report(out)
         print(f"\nreport: {md}  {page}")

@@ -59,7 +59,7 @@ class StrategyConfig(ComponentConfig):
 
     registry = STRATEGIES
     #: The config sections of the modules this strategy may call (`verifier`, `action_verifier`,
-    #: `advisor`); a store compares only these when an arm is resumed (`etts.eval.binding`).
+    #: `advisor`); a store compares only these when an arm is resumed (`etts.eval.store.binding`).
     calls: ClassVar[tuple[str, ...]] = ("verifier", "action_verifier", "advisor")
     interval: int = knob(10, ge=1, doc="Δ: control steps between verified decisions")
     between: Literal["base", "reuse_reasoning"] = "base"

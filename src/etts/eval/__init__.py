@@ -1,1 +1,1 @@
-"""Evaluation: run specs, the results store, runners, metrics and reports."""
+"""Evaluation: the runners (`runner`, `ray_runner`), the results store (`store`) and the report (`report`)."""

@@ -14,7 +14,7 @@ from collections import Counter
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from etts.eval.store import EpisodeResult
+from etts.eval.store.results import EpisodeResult
 
 if TYPE_CHECKING:
     from etts.spec.plan import RunPlan

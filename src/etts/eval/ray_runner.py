@@ -30,7 +30,7 @@ from typing import Any
 
 from etts.eval.progress import Progress
 from etts.eval.runner import EpisodeWorker, Job, record_result, start_run
-from etts.eval.store import EpisodeResult, ResultsStore
+from etts.eval.store.results import EpisodeResult, ResultsStore
 from etts.spec.plan import RunPlan
 from etts.types import TaskSpec
 

@@ -23,11 +23,11 @@ import numpy as np
 from etts.config import to_dict
 from etts.engine.chunks import Fill, StateModel, chunk_of, fill_chunk, resolve_fill
 from etts.engine.tts_policy import TTSPolicy
-from etts.eval import provenance
-from etts.eval.binding import check_resume, write_config_yaml
 from etts.eval.progress import Progress, size_line
-from etts.eval.records import record_dict
-from etts.eval.store import EpisodeKey, EpisodeResult, ResultsStore
+from etts.eval.store import provenance
+from etts.eval.store.binding import check_resume, write_config_yaml
+from etts.eval.store.records import record_dict
+from etts.eval.store.results import EpisodeKey, EpisodeResult, ResultsStore
 from etts.policies.conventions import env_rollout
 from etts.protocols import Env
 from etts.spec.build import build_policy
@@ -236,10 +236,10 @@ def start_run(
 
     Nothing is written before every check passed: the arms' tasks exist, the store holds no
     episodes unless `resume`, and every arm it holds episodes of was recorded with the same
-    episode config (`etts.eval.binding`). Arms in `reset` lose their episodes first.
+    episode config (`etts.eval.store.binding`). Arms in `reset` lose their episodes first.
 
     Raises:
-        StoreMismatch: see `etts.eval.binding.check_resume`.
+        StoreMismatch: see `etts.eval.store.binding.check_resume`.
         KeyError: an arm names a task its env does not have.
     """
     for arm in plan.arms:

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from etts.eval.rows import StepRow
-from etts.eval.store import EpisodeKey
+from etts.eval.store.results import EpisodeKey
+from etts.eval.store.rows import StepRow
 
 
 def _slug(text: str) -> str:

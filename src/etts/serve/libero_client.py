@@ -200,7 +200,7 @@ def summary(results: list[dict[str, Any]]) -> dict[str, Any]:
 def compare(store: str, runs: dict[str, str], suite: str = "libero_object") -> str:
     """A markdown table: per arm, success of `etts run` (the store) and of the openpi loop (its
     JSON lines) on the same (task, init state) pairs."""
-    from etts.eval.reader import read_run
+    from etts.eval.store.reader import read_run
 
     lines = ["| arm | episodes | `etts run` | openpi loop | difference (points) | both / only run / only loop |",
              "|---|---|---|---|---|---|"]

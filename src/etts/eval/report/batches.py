@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from etts.eval.reader import Run, read_run
-from etts.eval.rows import StepRow
-from etts.eval.tables import Table
+from etts.eval.report.tables import Table
+from etts.eval.store.reader import Run, read_run
+from etts.eval.store.rows import StepRow
 
 HEADERS = ["Step-Batch", "S_c (reasoning)", "best action S_a", "Ŝ_a", "joint S", "passed η", "outcome", "feedback"]
 

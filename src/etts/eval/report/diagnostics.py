@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from etts.eval.rows import StepRow
+from etts.eval.store.rows import StepRow
 
 
 def auroc(scores: np.ndarray, labels: np.ndarray) -> float | None:
@@ -100,8 +100,8 @@ def _diag(arm: str, score: str, target: str, s: list[float], y: list[bool]) -> S
 def verifier_diagnostics(run: Any) -> list[ScoreDiagnostic]:
     """Per arm and pooled (`all`): S_c and Ŝ_a of executed pairs vs episode success, S_c vs labels.
 
-    `run` is a `Run` (`etts.eval.reader.read_run`) or an open results store."""
-    from etts.eval.reader import Run, read_run
+    `run` is a `Run` (`etts.eval.store.reader.read_run`) or an open results store."""
+    from etts.eval.store.reader import Run, read_run
 
     run = run if isinstance(run, Run) else read_run(run)
     series: dict[tuple[str, str, str], tuple[list[float], list[bool]]] = defaultdict(lambda: ([], []))

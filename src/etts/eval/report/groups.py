@@ -10,8 +10,8 @@ from __future__ import annotations
 from collections import defaultdict
 from collections.abc import Sequence
 
-from etts.eval.rows import EpisodeRow
-from etts.eval.tables import Table
+from etts.eval.report.tables import Table
+from etts.eval.store.rows import EpisodeRow
 
 SUITE_LABELS = {"libero_spatial": "Spatial", "libero_object": "Object", "libero_goal": "Goal", "libero_10": "Long"}
 CATEGORY_ORDER = ("camera", "robot", "language", "light", "background", "noise", "layout")

@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from etts.eval.paired import Paired, compare
-from etts.eval.reader import Run, read_run
-from etts.eval.rows import EpisodeRow, StepStat
+from etts.eval.report.paired import Paired, compare
+from etts.eval.store.reader import Run, read_run
+from etts.eval.store.rows import EpisodeRow, StepStat
 
 Z95 = 1.959963984540054
 COMPONENTS = ("policy", "reasoning_verifier", "action_verifier", "feedback", "engine")
@@ -51,7 +51,7 @@ class ArmSummary:
 
     `per_task` maps task -> [successes, ok episodes]; `rel_sr_gain` and `rel_latency_increase`
     are fractions relative to `baseline` (None for the baseline itself or when undefined);
-    `paired` compares the arm with `baseline` episode by episode (`etts.eval.paired`).
+    `paired` compares the arm with `baseline` episode by episode (`etts.eval.report.paired`).
     `modes` counts the verified decisions by how the executed pair was chosen (`greedy` =
     accepted above η, `explore`, `fallback`); `repeat_sr` is the success rate of each repeat
     (episodes grouped by their master seed), in seed order of first appearance. `failures`

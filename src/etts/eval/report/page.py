@@ -18,13 +18,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from etts.eval import groups, plots, provenance, tables
-from etts.eval.diagnostics import critique_stats, verifier_diagnostics
-from etts.eval.files import write_atomic
-from etts.eval.metrics import ArmSummary, summarize_store
-from etts.eval.paired import compare, format_p
-from etts.eval.reader import Run, read_run
-from etts.eval.rows import EpisodeRow
+from etts.eval.report import groups, plots, tables
+from etts.eval.report.diagnostics import critique_stats, verifier_diagnostics
+from etts.eval.report.metrics import ArmSummary, summarize_store
+from etts.eval.report.paired import compare, format_p
+from etts.eval.store import provenance
+from etts.eval.store.files import write_atomic
+from etts.eval.store.reader import Run, read_run
+from etts.eval.store.rows import EpisodeRow
 
 
 @dataclass
@@ -182,7 +183,7 @@ def _png(frame: Any) -> bytes:
 
 def _batch_blocks(run: Run, run_dir: Path) -> list[Block]:
     """The paper's representative-batches table for picked decisions of every E-TTS arm."""
-    from etts.eval.batches import representative_batches
+    from etts.eval.report.batches import representative_batches
 
     picked = representative_batches(run, run_dir)
     if not picked:

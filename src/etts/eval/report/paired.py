@@ -13,7 +13,7 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from etts.eval.rows import EpisodeRow
+from etts.eval.store.rows import EpisodeRow
 
 EpisodeKey = tuple[str, int, int]
 

@@ -16,9 +16,9 @@ from __future__ import annotations
 from collections import Counter
 from pathlib import Path
 
-from etts.eval.diagnostics import auroc
 from etts.eval.labels import expert_plan
-from etts.eval.reader import read_run
+from etts.eval.report.diagnostics import auroc
+from etts.eval.store.reader import read_run
 from etts.models.critique import same_plan
 from etts.reasoning.ecot import ECOT
 

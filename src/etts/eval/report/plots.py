@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from etts.eval.diagnostics import ScoreDiagnostic
-from etts.eval.metrics import ArmSummary
+from etts.eval.report.diagnostics import ScoreDiagnostic
+from etts.eval.report.metrics import ArmSummary
 
 GROUP_COLOURS = {"method": "#1f77b4", "ablation": "#7f7f7f", "sweep": "#2ca02c"}
 

@@ -8,9 +8,9 @@ import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
-from etts.eval.diagnostics import CritiqueStat, ScoreDiagnostic
-from etts.eval.metrics import COMPONENTS, ArmSummary, failure_cell, mode_cell, repeat_cell
-from etts.eval.paired import Paired
+from etts.eval.report.diagnostics import CritiqueStat, ScoreDiagnostic
+from etts.eval.report.metrics import COMPONENTS, ArmSummary, failure_cell, mode_cell, repeat_cell
+from etts.eval.report.paired import Paired
 
 
 @dataclass

@@ -1,10 +1,10 @@
-"""`read_run(DIR)`: the one reader of a results store, returning typed rows (`etts.eval.rows`).
+"""`read_run(DIR)`: the one reader of a results store, returning typed rows (`etts.eval.store.rows`).
 
 Metrics, report, diagnostics, tables, batch tables, paired comparisons and videos read a run
 only through `Run`; the SQL and the JSON layout of the store stay here and in `rows.py`. A store
 of schema version 1 (written before the store carried a version) reads as is: the fields it
 lacks are their defaults. A store newer than this code is refused with a message naming both
-versions (`etts.eval.store.check_schema`).
+versions (`etts.eval.store.results.ResultsStore`).
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from etts.eval.rows import ArmRow, EpisodeRow, ExecutedScore, LabelledScore, StepRow, StepStat
-from etts.eval.store import EpisodeKey, ResultsStore
+from etts.eval.store.results import EpisodeKey, ResultsStore
+from etts.eval.store.rows import ArmRow, EpisodeRow, ExecutedScore, LabelledScore, StepRow, StepStat
 
 COMPONENTS_CHECKED = ("reasoning_verifier", "action_verifier", "feedback")
 

@@ -2,7 +2,7 @@
 
 An episode's rows are written in one transaction when it ends, so a run killed at any moment
 holds only whole episodes, and `--resume` redoes exactly the unfinished ones. The store carries a
-schema version (`SCHEMA_VERSION`; read it with `etts.eval.reader.read_run`). A file that is not
+schema version (`SCHEMA_VERSION`; read it with `etts.eval.store.reader.read_run`). A file that is not
 a readable SQLite database (truncated, overwritten) raises `StoreError` with what is wrong and
 how to go on, never a bare `sqlite3` error.
 """
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from etts.eval.damage import (
+from etts.eval.store.damage import (
     StoreError,
     damage_message,
     integrity_message,
@@ -24,6 +24,7 @@ from etts.eval.damage import (
     is_damage,
     read_only_place,
 )
+from etts.eval.store.episode_config import config_hash
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS episodes (
@@ -115,7 +116,7 @@ class ResultsStore:
         path: the database file.
         readonly: open an existing store without writing to it (no schema, no migration, and
             SQLite's `query_only`) after SQLite's full integrity check and a parse of every JSON
-            column (`etts.eval.damage.integrity_problems`), to check it before a run touches it.
+            column (`etts.eval.store.damage.integrity_problems`), to check it before a run touches it.
 
     Raises:
         StoreError: the file is not a readable SQLite database, or (read-only) it is damaged.
@@ -194,8 +195,6 @@ class ResultsStore:
     def save_arm(self, name: str, config: dict[str, Any], meta: dict[str, Any] | None = None,
                  position: int | None = None) -> None:
         """Records an arm's resolved config, its hash and report metadata (group, family, sweep values)."""
-        from etts.eval.binding import config_hash
-
         with self.conn:
             self.conn.execute(
                 "INSERT OR REPLACE INTO arms (name, config, meta, position, config_hash) VALUES (?, ?, ?, ?, ?)",

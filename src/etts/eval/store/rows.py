@@ -1,9 +1,9 @@
-"""Typed rows of a run record: what `etts.eval.reader.read_run` returns for the results store.
+"""Typed rows of a run record: what `etts.eval.store.reader.read_run` returns for the results store.
 
 One type per thing the store holds: an arm (`ArmRow`), an episode (`EpisodeRow`), a control step
 with its decision (`StepRow`), and within a step its reasoning traces (`ReasoningRow`), scored
 candidates (`CandidateRow`) and feedback (`FeedbackRow`). `StepRow.from_record` is the one place
-that knows the JSON layout of a step record (`etts.eval.records.record_dict`), including the
+that knows the JSON layout of a step record (`etts.eval.store.records.record_dict`), including the
 fields older stores lack (they read as their defaults: an old store's scores are all ok).
 """
 
@@ -13,7 +13,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from etts.eval.store import EpisodeKey
+from etts.eval.store.results import EpisodeKey
 
 
 @dataclass(frozen=True)
@@ -145,7 +145,7 @@ class StepRow:
     @classmethod
     def from_record(cls, record: Mapping[str, Any], arm: str = "", task: str = "", episode: int = 0,
                     seed: int = 0) -> StepRow:
-        """A row from a step record's JSON data (`etts.eval.records.record_dict`)."""
+        """A row from a step record's JSON data (`etts.eval.store.records.record_dict`)."""
         return cls(
             arm=arm, task=task, episode=int(episode), seed=int(seed), step=int(record.get("step", 0)),
             is_decision=bool(record.get("is_decision_step", False)), mode=str(record.get("mode", "base")),
