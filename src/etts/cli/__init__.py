@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench runner": ("etts.bench.runner:main", "episodes/s of the local vs ray runner (JSON last line)"),
     "bench engine": ("etts.bench.engine:main", "engine overhead per decision on tabletop (JSON)"),
     "bench env": ("etts.bench.env:main", "env steps/s (JSON last line)"),
+    "bench step": ("etts.bench.step:main", "where a control step's time goes, per component, for one arm (JSON last line)"),
     "expert": ("etts.cli.libero:expert_main", "scripted LIBERO expert success counts (JSON)"),
     "data demos": ("etts.cli.libero:demos_main", "write LIBERO expert demos (HDF5 + reasoning labels)"),
     "data spatial-examples": ("etts.train.spatial_examples:main", "render the spatial verifier prompt's few-shot examples"),

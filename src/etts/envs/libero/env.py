@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import re
+import time
 from typing import Any
 
 import numpy as np
@@ -121,6 +122,8 @@ class LiberoEnv:
         self._task: str | None = None
         self._env: Any = None
         self._renderer: SceneRenderer | None = None
+        #: seconds the latest step spent in physics and in each camera's render (`etts bench step`)
+        self.last_timings: dict[str, float] = {}
         self.scene: Scene | None = None
         self._step = 0
         self._max_steps = 0
@@ -169,7 +172,9 @@ class LiberoEnv:
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (7,):
             raise ValueError(f"LIBERO actions are 7-D (xyz, rotation, gripper), got shape {a.shape}")
+        t0 = time.perf_counter()
         _, reward, success, _ = self._env.step(np.clip(a, -1.0, 1.0))
+        self.last_timings = {"physics": time.perf_counter() - t0}
         self._step += 1
         success = bool(success)
         self._done = self._done or success or self._step >= self._max_steps
@@ -229,10 +234,13 @@ class LiberoEnv:
         env, renderer, scene = self._env.env, self._renderer, self.scene
         assert scene is not None
         images, cameras = {}, {}
+        timings = self.last_timings
         for name in self.config.cameras:
             assert renderer is not None
+            t0 = time.perf_counter()
             cid = renderer.camera_id(CAMERAS[name])
             rgb, depth = renderer.render(cid, depth=self.config.depth)
+            timings[f"render/{name}"] = time.perf_counter() - t0
             images[name] = rgb
             cameras[name] = renderer.camera_model(cid, depth)
         robot = env.robots[0]
