@@ -142,7 +142,7 @@ class Worker:
         try:
             return wire.recv(self._out, timeout)
         except wire.WireTimeout:
-            self.stop()
+            self.stop(grace_s=1.0)  # it missed a deadline: do not wait long for it to exit
             raise SimplerWorkerError(f"SimplerEnv's worker gave no reply to {cmd} within {timeout:g} s; "
                                      f"stopped it (last stderr: {_last_line(self.stderr_tail()) or 'none'})") from None
         except (wire.WireClosed, OSError, ValueError) as e:
