@@ -236,10 +236,10 @@ def parse(cls: type[C], data: Any, key: str = "") -> C:
         if k == "type" and issubclass(cls, ComponentConfig):
             continue
         if k not in fields:
-            close = difflib.get_close_matches(show(k, 80), list(fields), n=1, cutoff=0.6)
+            shown = k if isinstance(k, str) and len(k) <= 80 else show(k, 80)
+            close = difflib.get_close_matches(shown, list(fields), n=1, cutoff=0.6)
             hint = f"; did you mean '{prefix}{close[0]}'?" if close else ""
             allowed = ", ".join(sorted(fields)) or "none"
-            shown = k if isinstance(k, str) and len(k) <= 80 else show(k, 80)
             raise ConfigError(f"unknown key '{prefix}{shown}'{hint} (allowed: {allowed})")
     kwargs = {}
     for name, f in fields.items():
