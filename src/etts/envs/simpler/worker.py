@@ -122,7 +122,11 @@ class Server:
             while len(self.envs) >= self.max_envs:
                 _, old = self.envs.popitem()  # the most recently made; the layouts cycle tasks in order
                 old.close()
-            self.envs[task] = self.simpler_env.make(task)
+            env = self.simpler_env.make(task)
+            cameras = env.unwrapped._cameras
+            for uid in [u for u in cameras if u != CAMERA]:
+                del cameras[uid]  # rendered every step and never read: the policy sees the third-person view only
+            self.envs[task] = env
         self.env, self.task = self.envs[task], task
 
     def _observe(self, obs: dict[str, Any]) -> dict[str, Any]:
