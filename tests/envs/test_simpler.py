@@ -195,12 +195,13 @@ def test_a_worker_that_dies_mid_request_is_an_error_and_the_next_reset_restarts_
 def test_a_worker_that_stops_answering_is_stopped_at_the_deadline(tmp_path):
     replies = """
         wire.recv(0)
+        print("stuck in vkQueueSubmit", file=sys.stderr, flush=True)
         time.sleep(60)
     """
     python = _scripted_worker(tmp_path, replies)
     env = SimplerConfig(python=python, home=str(tmp_path), vulkan="system", start_timeout_s=1.0).build()
     try:
-        with pytest.raises(RuntimeError, match=r"no reply to tasks within 1 s; stopped it"):
+        with pytest.raises(RuntimeError, match=r"no reply to tasks within 1 s; stopped it \(last stderr: stuck in vkQueueSubmit\)"):
             env.tasks()
         assert not env._worker.alive()
     finally:

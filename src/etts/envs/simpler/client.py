@@ -142,20 +142,23 @@ class Worker:
         try:
             return wire.recv(self._out, timeout)
         except wire.WireTimeout:
+            last = _last_line(self.stderr_tail()) or "none"
             self.stop(grace_s=1.0)  # it missed a deadline: do not wait long for it to exit
             raise SimplerWorkerError(f"SimplerEnv's worker gave no reply to {cmd} within {timeout:g} s; "
-                                     f"stopped it (last stderr: {_last_line(self.stderr_tail()) or 'none'})") from None
+                                     f"stopped it (last stderr: {last})") from None
         except (wire.WireClosed, OSError, ValueError) as e:
             raise SimplerWorkerError(self._died(cmd, e)) from None
 
     def _died(self, cmd: str, e: BaseException) -> str:
         try:
             code = self.proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            self.stop()
+        except subprocess.TimeoutExpired:  # the pipe broke but the process lives on: stop it
+            code = None
+        last = _last_line(self.stderr_tail()) or "none"
+        if code is None:
+            self.stop(grace_s=1.0)
             code = self.proc.returncode
-        return (f"SimplerEnv's worker exited (code {code}) during {cmd} ({type(e).__name__}); "
-                f"last stderr: {_last_line(self.stderr_tail()) or 'none'}")
+        return f"SimplerEnv's worker exited (code {code}) during {cmd} ({type(e).__name__}); last stderr: {last}"
 
     def stop(self, grace_s: float = 5.0) -> None:
         """Closes the worker's stdin (it exits on end of input), then kills it after `grace_s`."""
