@@ -73,6 +73,16 @@ def _grounded(ctx: dict[str, Any]) -> tuple[Any, Observation]:
     return InstructionGroundedConfig(base=base, model=str(folder)), obs
 
 
+def _simpler_expert(ctx: dict[str, Any]) -> tuple[Any, Observation]:
+    from etts.policies.simpler_expert import SimplerExpertConfig
+
+    privileged = {"task": "widowx_carrot_on_plate", "tcp_pose": [-0.15, 0.03, 1.0, 0, 0, 0, 1],
+                  "source_obj_pose": [-0.24, -0.08, 0.89, 0, 0, 0, 1], "target_obj_pose": [-0.24, 0.08, 0.87, 1, 0, 0, 0]}
+    obs = Observation(images={"3rd_view_camera": ctx["image"]}, state=np.zeros(9, np.float32),
+                      instruction="put carrot on plate", privileged=privileged)
+    return SimplerExpertConfig(action_noise=0.005), obs
+
+
 BUILDERS: dict[str, Callable[[dict[str, Any]], tuple[Any, Observation]]] = {
     "ecot": lambda c: (ECoTConfig(checkpoint=c["ckpt"], image_placeholder="<image>", max_reasoning_tokens=24, **HF),
                        _hf_obs(c)),
@@ -87,6 +97,7 @@ BUILDERS: dict[str, Callable[[dict[str, Any]], tuple[Any, Observation]]] = {
     "tabletop_buttons_scripted": _buttons,
     "embedded_ecot": _embedded,
     "instruction_grounded": _grounded,
+    "simpler_expert": _simpler_expert,
 }
 
 
