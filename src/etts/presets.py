@@ -23,6 +23,7 @@ GROUPS: dict[str, str] = {
     "policies": "policy and judge presets, merged into an arm (`include: [policies/NAME]`)",
     "sweeps": "the paper's parameter analyses (tabletop)",
     "experiments": "studies behind docs/experiments/ (run as `etts run experiments/NAME`)",
+    "gpu": "the paper's models from a model hub, for a GPU machine (run as `etts run gpu/NAME`)",
 }
 
 

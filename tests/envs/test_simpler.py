@@ -383,7 +383,7 @@ def test_the_layout_is_simplerenvs_bridge_evaluation():
 def test_the_preset_runs_the_layout():
     from etts.spec.plan import load_plan
 
-    plan = load_plan("simpler_widowx")
+    plan = load_plan("gpu/simpler_widowx")
     for arm in plan.arms.values():
         assert arm.env.type == "simpler" and arm.episodes == 24 and arm.first_episode == 0
         assert arm.tasks in ([], list(TASKS)) and arm.max_steps is None

@@ -243,7 +243,7 @@ def test_the_paper_preset_runs_its_four_arms_at_the_papers_budgets_on_tiny_model
         f"action_verifier.path={tiny_reward_model}", "action_verifier.device=cpu",
         "tasks=[widowx_carrot_on_plate]", "episodes=1", "max_steps=11", f"env.image_size={SIZE}",
     ]
-    code = main(["run", "simpler_widowx", "--out", str(out), "--no-progress", *[a for s in sets for a in ("--set", s)]])
+    code = main(["run", "gpu/simpler_widowx", "--out", str(out), "--no-progress", *[a for s in sets for a in ("--set", s)]])
     assert code == 0, capsys.readouterr().err
     con = sqlite3.connect(out / "results.sqlite")
     rows = con.execute("SELECT arm, status, steps, calls FROM episodes").fetchall()

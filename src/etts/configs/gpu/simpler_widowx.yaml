@@ -3,7 +3,7 @@
 # tasks' own step limits (60; 120 for the eggplant) and SimplerEnv's success (at the last step), with
 # E-CoT's Bridge checkpoint, the Qwen2.5-VL-7B verifier and advisor, and E-TTS at the paper's budget
 # against the base policy, naive best-of-N and RoboMonkey. A GPU machine: `etts setup simpler`, then
-# `etts run simpler_widowx`. Every stand-in for an asset the install lacks is recorded with each
+# `etts run gpu/simpler_widowx`. Every stand-in for an asset the install lacks is recorded with each
 # episode (docs/simplerenv.md).
 name: simpler_widowx
 env:
@@ -27,7 +27,7 @@ action_verifier:
   path: runs/action_verifier_bridge
 tasks: []  # all four
 episodes: 24
-include: strategies/etts.yaml
+include: ../strategies/etts.yaml
 baseline: base
 arms:
   - {name: base, include: [strategies/base.yaml]}
