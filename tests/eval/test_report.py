@@ -229,3 +229,16 @@ def test_a_full_disk_while_writing_the_report_is_a_message_and_leaves_no_partial
     assert f"the disk holding {out / 'report.html'} is full (No space left on device" in err
     assert (out / "report.html").read_text() == "the previous report\n"  # the old page, whole
     assert not [p for p in out.iterdir() if p.name.endswith(".part")]
+
+
+def test_stand_in_assets_and_partial_success_are_stated_in_the_report():
+    from etts.eval.report.page import render_markdown, stand_in_blocks
+    from etts.eval.store.rows import EpisodeRow
+
+    table = {"asset": "scene:bridge_table_1_v1", "stand_in": "a box table, top at 0.87 m"}
+    eps = [EpisodeRow("etts", "widowx_spoon_on_towel", k, 0, k == 0, info={"stand_ins": [table], "partial_success": k < 2})
+           for k in range(3)]
+    md = render_markdown(stand_in_blocks(eps))
+    assert "## Stand-in assets" in md and "| scene:bridge_table_1_v1 | a box table, top at 0.87 m | 3 |" in md
+    assert "| etts | 2/3 |" in md
+    assert stand_in_blocks([EpisodeRow("base", "t", 0, 0, True)]) == []

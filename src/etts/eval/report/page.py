@@ -199,6 +199,32 @@ def _batch_blocks(run: Run, run_dir: Path) -> list[Block]:
     return b
 
 
+def stand_in_blocks(episodes: list[EpisodeRow]) -> list[Block]:
+    """What the env stood in for assets its install lacks (an episode's `stand_ins` info: SimplerEnv's
+    missing table, overlay photo or visual mesh), with how many episodes ran with each, and the
+    per-arm rate of partial success where the env reports one: stated beside every number above."""
+    used: dict[tuple[str, str], int] = {}
+    partial: dict[str, list[bool]] = {}
+    for e in episodes:
+        for s in e.info.get("stand_ins") or []:
+            if isinstance(s, dict):
+                key = (str(s.get("asset", "")), str(s.get("stand_in", "")))
+                used[key] = used.get(key, 0) + 1
+        if isinstance(e.info.get("partial_success"), bool) and e.ok:
+            partial.setdefault(e.arm, []).append(e.info["partial_success"])
+    b: list[Block] = []
+    if used:
+        rows = [[asset, text, str(n)] for (asset, text), n in sorted(used.items())]
+        b += [Block("h2", "Stand-in assets"),
+              Block("p", "The env's install lacks these assets; every episode below ran with the stand-in named, "
+                         "so its numbers are not those of the original assets."),
+              Block("table", table=tables.Table(["Asset", "Stand-in", "Episodes"], rows))]
+    if partial:
+        rows = [[arm, f"{sum(v)}/{len(v)}"] for arm, v in partial.items()]
+        b += [Block("h3", "Partial success"), Block("table", table=tables.Table(["Arm", "Partial success"], rows))]
+    return b
+
+
 def _error_blocks(episodes: list[EpisodeRow]) -> list[Block]:
     errors = [e for e in episodes if not e.ok]
     if not errors:
@@ -249,6 +275,7 @@ def build_blocks(run: Any, run_dir: Path, max_videos: int = 12) -> list[Block]:
         b += [Block("h2", "Parameter sweeps"), *sweeps]
     b += _diagnostic_blocks(run, summaries)
     b += _batch_blocks(run, run_dir)
+    b += stand_in_blocks(episodes)
     b += _error_blocks(episodes)
     if videos := _video_blocks(run, run_dir, max_videos):
         b.append(Block("h2", "Rollouts"))
