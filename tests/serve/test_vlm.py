@@ -81,8 +81,12 @@ def test_a_slow_request_body_is_cut_off_at_the_body_timeout(server):
                 pass
             if reply:
                 break
+        elapsed = time.monotonic() - t0
+        s.settimeout(2.0)
+        while chunk := s.recv(4096):  # the body may come after the status line: read to the close
+            reply += chunk
         assert reply.startswith(b"HTTP/1.0 408") and b"did not arrive within 0.5 s" in reply
-        assert time.monotonic() - t0 < 3.0  # cut off near 0.5 s, with room for a loaded machine
+        assert elapsed < 3.0  # cut off near 0.5 s, with room for a loaded machine
 
 
 def test_a_body_past_the_size_cap_is_413(server):
