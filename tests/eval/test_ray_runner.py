@@ -170,6 +170,24 @@ def test_an_actor_that_died_with_its_cluster_is_not_blamed_on_the_episode():
     assert pool.strikes == {}
 
 
+class _BrokenWait(_FakeRay):
+    """A `ray.wait` whose connection to the raylet breaks (what a killed raylet can do mid-wait)."""
+
+    def wait(self, refs, num_returns=1, timeout=None):
+        raise OSError("Connection reset by peer")
+
+
+@pytest.mark.faults
+@pytest.mark.parametrize("fake", [_BrokenWait(), _FakeRay(raises=OSError("Connection reset by peer"))])
+def test_a_broken_connection_to_the_raylet_is_an_infrastructure_error_not_a_traceback(fake):
+    """A wait or get whose connection breaks ends the run as the cluster's failure (exit 3), even
+    when the health check does not see it yet, and records nothing for the job in flight."""
+    pool, jobs = _pool(fake, _FakeHealth(None))
+    with pytest.raises(InfrastructureError, match="Connection reset by peer"):
+        pool.next(jobs)
+    assert len(pool.pending) == 1
+
+
 def _count(db) -> int:
     import sqlite3
 

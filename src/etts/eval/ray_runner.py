@@ -205,7 +205,11 @@ class _Pool:
             InfrastructureError: the cluster went down meanwhile.
         """
         while True:
-            done, _ = self.ray.wait(refs, num_returns=1, timeout=POLL_S)
+            try:
+                done, _ = self.ray.wait(refs, num_returns=1, timeout=POLL_S)
+            except OSError as e:  # the connection to a dying raylet broke mid-wait
+                self.health.check()
+                raise InfrastructureError(f"Ray's wait failed ({type(e).__name__}: {e})") from e
             if done:
                 return done[0]
             self.health.check()
@@ -230,6 +234,10 @@ class _Pool:
         slot, job, actor, seq = self.pending.pop(ref)
         try:
             return ray.get(ref, timeout=CONTROL_S)
+        except OSError as e:  # the connection to the raylet broke: the cluster's fault, not the episode's
+            self.pending[ref] = (slot, job, actor, seq)
+            self.health.check()
+            raise InfrastructureError(f"Ray's get failed ({type(e).__name__}: {e})") from e
         except ray.exceptions.RayTaskError as e:
             return _error(job, e)
         except ray.exceptions.RayError as e:  # a dead actor or a lost object: the job is not to blame yet
