@@ -66,8 +66,23 @@ class PlanChoice:
     plans: list[str]
     instructions: list[str]
 
-    def probs(self, instruction: str) -> np.ndarray:  # pragma: no cover - abstract
+    _probs: dict[str, np.ndarray]
+
+    def logits(self, instruction: str) -> np.ndarray:  # pragma: no cover - abstract
+        """(C,) unnormalised log-probabilities of the plans for `instruction`."""
         raise NotImplementedError
+
+    def probs(self, instruction: str) -> np.ndarray:
+        """(C,) P(plan | instruction), the softmax of `logits`, in the order of `plans` (kept per
+        instruction: an episode asks about the same one at every step; the array is read-only)."""
+        p = self._probs.get(instruction)
+        if p is None:
+            z = self.logits(instruction)
+            e = np.exp(z - z.max())
+            p = e / e.sum()
+            p.flags.writeable = False
+            self._probs[instruction] = p
+        return p
 
     def prob_of(self, instruction: str, plan: str) -> float | None:
         """P(`plan` | instruction) (plans compared by `same_plan`); None for a plan not among `plans`."""
@@ -125,17 +140,9 @@ class PlanGrounding(PlanChoice):
         n = float(np.linalg.norm(v))
         return v / n if n else v
 
-    def probs(self, instruction: str) -> np.ndarray:
-        """(C,) P(plan | instruction), in the order of `plans` (kept per instruction: an episode
-        asks about the same one at every step; the array is read-only)."""
-        p = self._probs.get(instruction)
-        if p is None:
-            z = self.vector(instruction) @ self.weights + self.bias
-            e = np.exp(z - z.max())
-            p = e / e.sum()
-            p.flags.writeable = False
-            self._probs[instruction] = p
-        return p
+    def logits(self, instruction: str) -> np.ndarray:
+        """(C,) the classifier's scores of the plans for `instruction`."""
+        return np.asarray(self.vector(instruction) @ self.weights + self.bias)
 
     def save(self, folder: str | Path) -> Path:
         """Writes `folder/plan_grounding.json`; returns its path."""
