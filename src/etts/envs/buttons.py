@@ -107,14 +107,8 @@ class TabletopButtonsEnv(TabletopEnv):
         return super().reset(task, episode, seed)
 
     def step(self, action: np.ndarray) -> StepResult:
-        if self._layout is None or self._done:
-            raise RuntimeError("step() called before reset() or after the episode ended")
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape[0] != 3 or not np.all(np.isfinite(a)):
-            raise ValueError(f"tabletop_buttons actions are finite (dx, dy, grip), got {action!r}")
-        d = self.config.max_delta
-        self.gripper = np.clip(self.gripper + np.clip(a[:2], -d, d), 0.0, 1.0)
-        close = bool(a[2] > 0)
+        close = self._move(action)
+        assert self._layout is not None
         if close and not self.closed:
             name = pressed_button(self.gripper, self._layout.bowls)
             if name is not None:

@@ -143,16 +143,21 @@ class TabletopEnv:
                 min_dist *= 0.95
         return pts
 
-    def step(self, action: np.ndarray) -> StepResult:
+    def _move(self, action: np.ndarray) -> bool:
+        """Checks `action` and moves the gripper by its (dx, dy); returns whether it closes."""
         if self._layout is None or self._done:
             raise RuntimeError("step() called before reset() or after the episode ended")
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape[0] != 3 or not np.all(np.isfinite(a)):
-            raise ValueError(f"tabletop actions are finite (dx, dy, grip), got {action!r}")
-        lay = self._layout
+            raise ValueError(f"{self._specs[0].name.split('/')[0]} actions are finite (dx, dy, grip), got {action!r}")
         d = self.config.max_delta
         self.gripper = np.clip(self.gripper + np.clip(a[:2], -d, d), 0.0, 1.0)
-        close = bool(a[2] > 0)
+        return bool(a[2] > 0)
+
+    def step(self, action: np.ndarray) -> StepResult:
+        close = self._move(action)
+        lay = self._layout
+        assert lay is not None
         if close and not self.closed and self.held is None:
             near = [(np.linalg.norm(p - self.gripper), b) for b, p in lay.blocks.items()]
             dist, name = min(near)
