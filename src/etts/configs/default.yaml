@@ -1,15 +1,17 @@
-# The main job (`etts run`): E-TTS against the base policy, best-of-N and RoboMonkey on held-out
-# LIBERO-Plus rewrites of LIBERO-Goal's instructions (components/libero_goal_plus.yaml), which the policy cannot
-# read and a judge trained on other paraphrases can (a scene model judges the rest of the trace).
-# Arms: the in-house reasoning VLA alone (sampled and greedy), naive best-of-N, RoboMonkey and E-TTS
-# at the same sample budget, on the first five `eval` rewrites of each of the eight trained tasks
-# (39 episodes, init state 0), which no model was trained or tuned on. Under 30 minutes on 2 cores
-# with `--runner ray --workers 2` (docs/embedded-default.md); `etts run libero_goal_plus_full` is the
-# larger preset (119 rewrites, every ablation row); `etts run libero_object_default` is the negative
-# control on LIBERO-Object.
+# The main job (`etts run`): E-TTS against the base policy, the knowledge-matched baseline, best-of-N and
+# RoboMonkey on held-out LIBERO-Plus rewrites of LIBERO-Goal's instructions (components/libero_goal_plus.yaml),
+# which the policy cannot read and a zero-shot plan judge can (all-MiniLM-L6-v2 by nearest canonical
+# instruction or plan sentence, nothing learned from any rewrite; a scene model judges the rest of the trace).
+# Arms: the in-house reasoning VLA alone (sampled and greedy); the same policy reading the judge's reading
+# of the instruction (`_grounded_zero_shot`: the knowledge-matched baseline, no extra samples); and over
+# that grounded policy, naive best-of-N, RoboMonkey and E-TTS at the same sample budget. Episodes: the first
+# five `eval` rewrites of each of the eight trained tasks (39 episodes, init state 0), which no model was
+# trained or tuned on. Each arm is the arm of the same name in `libero_goal_plus_full`, the larger preset
+# (119 rewrites, the trained judge's variants and every ablation row); `etts run libero_object_default` is
+# the negative control on LIBERO-Object.
 include: components/libero_goal_plus.yaml
 name: default
-baseline: base
+baseline: base_grounded_zero_shot
 tasks:
   - libero_goal/1109
   - libero_goal/1111
@@ -54,6 +56,8 @@ arms:
   - {name: base, include: [strategies/base.yaml]}
   # the same policy decoded greedily (temperature 0), as VLAs are usually run without TTS
   - {name: base_greedy, include: [strategies/base.yaml], set: {policy.reasoning_temperature: 0.0, policy.action_temperature: 0.0}}
-  - {name: best_of_n, include: [strategies/best_of_n_goal.yaml]}
-  - {name: robomonkey, include: [strategies/robomonkey_goal.yaml]}
-  - {name: etts, include: [strategies/etts_goal.yaml], set: {action_verifier: {type: none}}}
+  # the policy reading the zero-shot judge's reading of the instruction (policies/goal_grounded_zero_shot.yaml)
+  - {name: base_grounded_zero_shot, include: [strategies/base.yaml, policies/goal_grounded_zero_shot.yaml]}
+  - {name: best_of_n_grounded_zero_shot, include: [strategies/best_of_n_goal.yaml, policies/goal_grounded_zero_shot.yaml]}
+  - {name: robomonkey_grounded_zero_shot, include: [strategies/robomonkey_goal.yaml, policies/goal_grounded_zero_shot.yaml]}
+  - {name: etts_grounded_zero_shot, include: [strategies/etts_goal.yaml, policies/goal_grounded_zero_shot.yaml], set: {action_verifier: {type: none}}}

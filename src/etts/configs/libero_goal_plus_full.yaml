@@ -134,12 +134,15 @@ arms:
   - {name: robomonkey, include: [strategies/robomonkey_goal.yaml]}
   - {name: etts, include: [strategies/etts_goal.yaml], set: {action_verifier: {type: none}}}
   # the knowledge-matched arms: the same policy reading the plan judge's reading of the instruction
-  # (policies/goal_grounded.yaml), alone, under each strategy, and with the zero-shot judge
+  # (policies/goal_grounded.yaml), alone and under each strategy, with the trained judge and with the
+  # zero-shot judge (policies/goal_grounded_zero_shot.yaml: grounding, verifier and advisor; the default's arms)
   - {name: base_grounded, include: [strategies/base.yaml, policies/goal_grounded.yaml]}
   - {name: best_of_n_grounded, include: [strategies/best_of_n_goal.yaml, policies/goal_grounded.yaml]}
   - {name: robomonkey_grounded, include: [strategies/robomonkey_goal.yaml, policies/goal_grounded.yaml]}
   - {name: etts_grounded, include: [strategies/etts_goal.yaml, policies/goal_grounded.yaml], set: {action_verifier: {type: none}}}
   - {name: base_grounded_zero_shot, include: [strategies/base.yaml, policies/goal_grounded_zero_shot.yaml]}
+  - {name: best_of_n_grounded_zero_shot, include: [strategies/best_of_n_goal.yaml, policies/goal_grounded_zero_shot.yaml]}
+  - {name: robomonkey_grounded_zero_shot, include: [strategies/robomonkey_goal.yaml, policies/goal_grounded_zero_shot.yaml]}
   - {name: etts_grounded_zero_shot, include: [strategies/etts_goal.yaml, policies/goal_grounded_zero_shot.yaml], set: {action_verifier: {type: none}}}
   # ablations: each is `etts` with one knob changed (ablations/<row>.yaml where the row is the paper's)
   - {name: wo_feedback, include: [strategies/etts_goal.yaml], set: {action_verifier: {type: none}, strategy.feedback: false}}
