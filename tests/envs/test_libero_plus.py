@@ -276,3 +276,45 @@ def test_rewrite_splits_partition_each_tasks_rewrites():
     table = rewrite_table("libero_goal:eval")
     assert sum(map(len, table.values())) == len(ev) and "put the bowl on the stove" in table
     assert not set(table["put the bowl on the stove"]) & set(rewrite_table("libero_goal:tune,train")["put the bowl on the stove"])
+
+
+def _rollout(env, task, actions):
+    obs = env.reset(task, 0, 7)
+    out = [np.concatenate([obs.images["agentview"].ravel(), obs.images["wrist"].ravel()]).astype(np.float64),
+           np.asarray(obs.state, dtype=np.float64)]
+    for a in actions:
+        res = env.step(a)
+        out.append(np.asarray(res.observation.state, dtype=np.float64))
+        out.append(np.asarray([res.reward, float(res.done)]))
+    out.append(np.asarray(res.observation.images["agentview"], dtype=np.float64).ravel())
+    return obs.instruction, np.concatenate([o.ravel() for o in out])
+
+
+@pytest.mark.sim
+def test_rewrites_of_one_task_share_the_built_env_and_run_as_in_a_fresh_one():
+    from etts.envs.libero import plus_sim, plus_tasks
+
+    first, second, other = "libero_goal/1109", "libero_goal/1111", "libero_goal/1155"  # 1109, 1111: one base task
+    assert plus_tasks.scene_key(plus_tasks.lookup(first)) == plus_tasks.scene_key(plus_tasks.lookup(second))
+    assert plus_tasks.scene_key(plus_tasks.lookup(first)) != plus_tasks.scene_key(plus_tasks.lookup(other))
+    actions = np.random.default_rng(0).uniform(-0.6, 0.6, size=(12, 7))
+    actions[:, 6] = np.sign(actions[:, 6])
+    cfg = LiberoPlusConfig(suite="libero_goal", category="language", settle_steps=2, max_steps=40)
+    fresh = cfg.build()
+    try:
+        want_instruction, want = _rollout(fresh, second, actions)
+    finally:
+        fresh.close()
+    reused = cfg.build()
+    try:
+        _rollout(reused, first, actions[::-1])
+        built = reused.raw
+        got_instruction, got = _rollout(reused, second, actions)
+        assert reused.raw is built  # not rebuilt for the other rewrite
+        assert got_instruction == want_instruction != plus_tasks.clean_instruction(plus_tasks.lookup(first))
+        np.testing.assert_array_equal(got, want)
+        _rollout(reused, other, actions[:2])
+        assert reused.raw is not built  # another scene is built anew
+    finally:
+        reused.close()
+    assert plus_sim.missing_files(plus_tasks.lookup(second)) == []  # from the memo of complete scenes

@@ -46,6 +46,7 @@ class LiberoPlusEnv(LiberoEnv):
         self._plus: pt.PlusTask | None = None
         self._noise_renderer: SceneRenderer | None = None
         self._init_qpos: np.ndarray | None = None
+        self._scene: tuple[str, ...] | None = None  # pt.scene_key of the built env's task
 
     def tasks(self) -> list[TaskSpec]:
         """The selected tasks. With `missing_assets: exclude`, tasks lacking files are dropped before
@@ -116,6 +117,7 @@ class LiberoPlusEnv(LiberoEnv):
         if self._noise_renderer is not None:
             self._noise_renderer.close()
             self._noise_renderer = None
+        self._scene = None
         super().close()
 
     # ------------------------------------------------------------------ internals
@@ -130,6 +132,13 @@ class LiberoPlusEnv(LiberoEnv):
     def _load_plus(self, t: pt.PlusTask) -> None:
         from liberoplus.liberoplus.envs import bddl_utils
 
+        scene = pt.scene_key(t)
+        if self._env is not None and scene == self._scene:
+            # the same model (another rewrite of the loaded task): only the instruction differs, and
+            # a reset restores everything else, so the episode runs as in a freshly built env
+            self._instruction = pt.clean_instruction(t)
+            self._plus, self._task = t, t.task_name
+            return
         self.close()
         missing = sim.missing_files(t)
         if missing:
@@ -154,7 +163,7 @@ class LiberoPlusEnv(LiberoEnv):
             self._init_qpos = np.asarray(sim.robot_init_qpos(t.params["robot"]["variant"]))
         self.scene = Scene(self._env.env)
         self._instruction = pt.clean_instruction(t)
-        self._plus, self._task = t, t.task_name
+        self._plus, self._task, self._scene = t, t.task_name, scene
 
     def _observe(self) -> Observation:
         obs = super()._observe()

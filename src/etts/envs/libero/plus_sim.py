@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from etts.envs.libero.plus_tasks import NOISE_KERNELS, PlusTask, package_root
+from etts.envs.libero.plus_tasks import NOISE_KERNELS, PlusTask, package_root, scene_key
 
 NOISE_SIZE = 256
 """Image size the sensor-noise kernels are written for (fog adds a 256² map; glass blur walks 224²)."""
@@ -188,13 +188,28 @@ class _Loaded(Exception):
         self.model = model
 
 
+_COMPLETE: set[tuple[str, ...]] = set()  # (asset tree, *scene key) of the scenes found complete
+
+
 def missing_files(task: PlusTask) -> list[str]:
     """Asset files (relative to the tree) that `task`'s model needs and the tree lacks; [] when complete.
 
     Builds the task's MJCF model with LIBERO-Plus's own code up to (not including) compiling it, then
     checks every file the model references. An XML that cannot be opened stops the build: it is
-    reported, with every object XML of the task that is missing too.
+    reported, with every object XML of the task that is missing too. A scene found complete
+    (`plus_tasks.scene_key`: every rewrite of a language task shares its base's) is not checked again
+    in this process; one with missing files is checked every time.
     """
+    key = (asset_root(), *scene_key(task))
+    if key in _COMPLETE:
+        return []
+    missing = _missing_files(task)
+    if not missing:
+        _COMPLETE.add(key)
+    return missing
+
+
+def _missing_files(task: PlusTask) -> list[str]:
     wrapper = load()
     root = asset_root()
     from liberoplus.liberoplus.envs import bddl_utils

@@ -240,6 +240,17 @@ def clean_instruction(t: PlusTask) -> str:
     return base_instruction(t.base)
 
 
+_LANGUAGE_LINE = re.compile(r"\(:language\s+[^)]*\)")
+
+
+def scene_key(t: PlusTask) -> tuple[str, ...]:
+    """What `t`'s simulated scene is built from: its suite, category, name without the rewrite's
+    number, init-state file and BDDL text without the `(:language ...)` line. Two tasks with the same
+    key build the same model; the rewrites of a language task differ only in their instruction."""
+    text = (package_root() / "bddl_files" / t.suite / t.bddl_file).read_text()
+    return (t.suite, t.category, _LANGUAGE.sub("", t.name), "/".join(t.init_file), _LANGUAGE_LINE.sub("", text))
+
+
 def base_instruction(base: str) -> str:
     """The canonical instruction of LIBERO task `base` (what LIBERO's benchmark gives: its name with spaces)."""
     from libero.libero.benchmark import grab_language_from_filename

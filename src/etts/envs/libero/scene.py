@@ -51,6 +51,7 @@ class Scene:
         for i, n in enumerate(self.names):
             self.geom_owner[self.geoms[n]] = i
         self.sites = list(env.object_sites_dict)
+        self._joints: list[tuple[str, str, int, str, np.ndarray]] | None = None
 
     def corners(self, name: str, collision: bool = False) -> np.ndarray:
         """World coordinates (8*G, 3) of the oriented box corners of `name`'s visual (or collision) geoms."""
@@ -107,23 +108,34 @@ class Scene:
         """Hinge/slide joints of objects and fixtures: qpos, world axis and anchor, the moving body's boxes."""
         data, model = self.env.sim.data._data, self.model
         out: dict[str, dict[str, Any]] = {}
-        for n in self.names:
-            for j in getattr(self.env.get_object(n), "joints", None) or []:
-                jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)
-                if jid < 0 or int(model.jnt_type[jid]) not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
-                    continue
-                body = int(model.jnt_bodyid[jid])
-                geoms = np.array([g for g in range(model.ngeom) if model.geom_bodyid[g] == body and model.geom_group[g] == 0], dtype=np.int64)
-                out[j] = {
-                    "object": n,
-                    "qpos": float(data.qpos[model.jnt_qposadr[jid]]),
-                    "range": np.array(model.jnt_range[jid]),
-                    "type": "hinge" if int(model.jnt_type[jid]) == int(mujoco.mjtJoint.mjJNT_HINGE) else "slide",
-                    "axis": np.array(data.xaxis[jid]),
-                    "anchor": np.array(data.xanchor[jid]),
-                    "corners": self._geom_corners(geoms) if len(geoms) else np.zeros((0, 3)),
-                }
+        for n, j, jid, kind, geoms in self._articulated():
+            out[j] = {
+                "object": n,
+                "qpos": float(data.qpos[model.jnt_qposadr[jid]]),
+                "range": np.array(model.jnt_range[jid]),
+                "type": kind,
+                "axis": np.array(data.xaxis[jid]),
+                "anchor": np.array(data.xanchor[jid]),
+                "corners": self._geom_corners(geoms) if len(geoms) else np.zeros((0, 3)),
+            }
         return out
+
+    def _articulated(self) -> list[tuple[str, str, int, str, np.ndarray]]:
+        """(object, joint, joint id, "hinge" | "slide", the moving body's collision geoms) of every
+        hinge or slide joint, found once: the model does not change."""
+        if self._joints is None:
+            model = self.model
+            kinds = {int(mujoco.mjtJoint.mjJNT_HINGE): "hinge", int(mujoco.mjtJoint.mjJNT_SLIDE): "slide"}
+            self._joints = []
+            for n in self.names:
+                for j in getattr(self.env.get_object(n), "joints", None) or []:
+                    jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)
+                    if jid < 0 or int(model.jnt_type[jid]) not in kinds:
+                        continue
+                    body = int(model.jnt_bodyid[jid])
+                    geoms = np.flatnonzero((model.geom_bodyid == body) & (model.geom_group == 0)).astype(np.int64)
+                    self._joints.append((n, j, jid, kinds[int(model.jnt_type[jid])], geoms))
+        return self._joints
 
     def segmentation(self, geom_ids: np.ndarray) -> dict[str, Any]:
         """Maps a geom-id image to object indices into `names` (-1: robot, table, background)."""
