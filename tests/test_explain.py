@@ -86,3 +86,27 @@ def test_explain_says_which_modules_read_the_history():
     blind = explain("tabletop", arm="etts")
     assert "(tabletop_oracle) reads no history" in blind and "K has no effect on this arm." in blind
     assert "K has no effect" not in explain("tabletop_buttons", arm="wo_history")
+
+
+def test_summary_says_what_each_arm_of_the_default_runs(capsys):
+    from etts.explain import summary
+    from etts.spec.plan import load_plan
+
+    plan = load_plan("default")
+    head = summary(plan.arms["etts_grounded_zero_shot"], "etts_grounded_zero_shot")
+    for part in ("`instruction_grounded` (`etts:weights/libero_goal/plan_zero_shot`) over `embedded_ecot`",
+                 "Δ = 1 control step", "M = 4 reasoning batches of N = 1 action each", "η = 0.4", "ε = 0.1 drawn per decision",
+                 "reasoning verifier `plan_grounded` (`etts:weights/libero_goal/plan_zero_shot`) over `scene_consistency`",
+                 "action verifier none", "history: K = 2, read by no module"):
+        assert part in head, part
+    assert summary(plan.arms["base"], "base").endswith("one sample per control step, nothing verified.")
+    assert "strategy `robomonkey`" in summary(plan.arms["robomonkey_grounded_zero_shot"])
+    # an arm whose verifier reads H_t says so; one with feedback off says that
+    buttons = load_plan("tabletop_buttons").arms
+    assert any("read by the verifier" in summary(c) for c in buttons.values())
+    assert "no feedback" in summary(plan.arms["etts_grounded_zero_shot"].__class__(
+        **{**plan.arms["etts_grounded_zero_shot"].__dict__,
+           "strategy": dataclasses.replace(plan.arms["etts_grounded_zero_shot"].strategy, feedback=False)}))
+    assert main(["config", "default", "--summary"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("Arm `") == len(plan.arms) and head in out

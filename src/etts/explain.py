@@ -14,7 +14,7 @@ import types
 import typing
 from typing import Any, Literal, get_args, get_origin, get_type_hints
 
-from etts.config import ComponentConfig, ConfigError, load_yaml, parse_component
+from etts.config import ComponentConfig, ConfigError, load_yaml, parse_component, to_dict
 
 #: what a value column shows for a field without a default
 REQUIRED = "(required)"
@@ -155,6 +155,49 @@ def history_note(cfg: Any) -> str:
     if k > 0 and not any(c.reads_history() for c in readers.values()):
         line += " K has no effect on this arm."
     return f"## history H_t\n\n{line}"
+
+
+def _module(c: Any) -> str:
+    """One component as prose: its type, the folder it loads, what it wraps (`base`)."""
+    if c.type == "none":
+        return "none"
+    text = f"`{c.type}`"
+    for key in ("model", "checkpoint"):
+        if isinstance(getattr(c, key, None), str) and getattr(c, key):
+            text += f" (`{getattr(c, key)}`)"
+            break
+    base = getattr(c, "base", None)
+    if base is not None and getattr(base, "type", "none") != "none":
+        text += f" over {_module(base)}"
+    return text
+
+
+def summary(cfg: Any, name: str = "") -> str:
+    """What one arm runs, in one paragraph made from its resolved config: the policy, the strategy's
+    knobs, each module and which of them read the history window."""
+    st = cfg.strategy
+    head = f"Arm `{name}`: " if name else ""
+    policy = f"the policy {_module(cfg.policy)}"
+    if st.type == "etts":
+        scope = "per decision" if st.epsilon_scope == "decision" else "per batch"
+        norm = "Ŝ_a = 1" if cfg.action_verifier.type == "none" else f"Ŝ_a by `{st.normalizer}`"
+        strategy = (f"E-TTS every Δ = {st.interval} control step{'s' if st.interval != 1 else ''}: up to M = "
+                    f"{st.reasoning_samples} reasoning batches of N = {st.action_samples} action"
+                    f"{'s' if st.action_samples != 1 else ''} each, scored S = S_c · Ŝ_a ({norm}) and "
+                    f"accepted above η = {st.threshold:g}, ε = {st.epsilon:g} drawn {scope}")
+        feedback = f"feedback from {_module(cfg.advisor)}" if st.feedback else "no feedback"
+        readers = [s for s in ("verifier", "advisor") if getattr(cfg, s).reads_history()]
+        history = (f"the last K = {st.history} executed pairs read by the {' and the '.join(readers)}" if readers and st.history
+                   else f"K = {st.history}, read by no module")
+        modules = (f"reasoning verifier {_module(cfg.verifier)}; action verifier {_module(cfg.action_verifier)}; "
+                   f"{feedback}; history: {history}")
+        return f"{head}{policy}; {strategy}; {modules}."
+    if st.type == "base":
+        return f"{head}{policy}, one sample per control step, nothing verified."
+    knobs = ", ".join(f"{k} = {_show(v)}" for k, v in to_dict(st).items() if k != "type")
+    used = {"base": (), "best_of_n": ("verifier",), "robomonkey": ("action_verifier",)}.get(st.type, ("verifier", "action_verifier"))
+    modules = "".join(f"; {s.replace('_', ' ')} {_module(getattr(cfg, s))}" for s in used)
+    return f"{head}{policy}; strategy `{st.type}` ({knobs}){modules}."
 
 
 def explain(name: str, arm: str | None = None) -> str:

@@ -106,13 +106,16 @@ def run_main(argv: list[str]) -> int:
 
 
 def config_main(argv: list[str]) -> int:
-    """`etts config CONFIG [--set K=V]... [--explain]`: print the resolved, validated config as YAML,
-    or with `--explain` every knob's type, range, default, value and doc."""
+    """`etts config CONFIG [--set K=V]... [--explain | --summary]`: print the resolved, validated config as
+    YAML, or with `--explain` every knob's type, range, default, value and doc, or with `--summary`
+    one paragraph per arm saying what it runs."""
     p = argparse.ArgumentParser(prog="etts config", description="Print the resolved, validated config.")
     _plan_args(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of YAML")
     p.add_argument("--explain", action="store_true",
                    help="print every knob with its type, range, default, value and doc instead")
+    p.add_argument("--summary", action="store_true",
+                   help="print one paragraph per arm saying what it runs (policy, strategy, modules, history)")
     args = p.parse_args(argv)
     if args.explain:
         from etts.explain import explain
@@ -131,6 +134,11 @@ def config_main(argv: list[str]) -> int:
     except (ConfigError, RegistryError) as e:
         return _fail(e)
     _warn_shadowed(plan)
+    if args.summary:
+        from etts.explain import summary
+
+        print("\n\n".join(summary(cfg, arm) for arm, cfg in plan.arms.items()))
+        return 0
     data = resolved_dict(plan)
     print(json.dumps(data, indent=2) if args.json else yaml.safe_dump(data, sort_keys=False), end="")
     return 0
