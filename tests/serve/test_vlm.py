@@ -105,3 +105,24 @@ def test_a_port_in_use_or_out_of_range_is_one_line_and_exit_2(capsys):
     with pytest.raises(SystemExit) as e:
         main(["--port", "99999"])
     assert e.value.code == 2
+
+
+def test_settings_take_set_and_a_bad_one_is_one_line_and_exit_2(capsys, monkeypatch):
+    from etts.serve.vlm import serve_args
+
+    monkeypatch.delenv("ETTS_API_KEY", raising=False)
+    cfg = serve_args(["--model", "tiny:32", "--set", "port=0", "--set", "body_timeout=2.5", "--api-key", ""])
+    assert (cfg.model, cfg.port, cfg.body_timeout, cfg.api_key, cfg.name) == ("tiny:32", 0, 2.5, "", "")
+    assert serve_args([]).api_key is None  # None: $ETTS_API_KEY at start
+    for argv, message in [(["--set", "body_timeout=0"], "body_timeout must be in (0, inf), got 0"),
+                          (["--set", "prot=1"], "unknown key 'prot'; did you mean 'port'?")]:
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and message in err and err.count("\n") == 1, err
+
+
+def test_the_api_key_defaults_to_the_environment(monkeypatch, capsys):
+    monkeypatch.setenv("ETTS_API_KEY", "")
+    assert main(["--host", "0.0.0.0"]) == 2  # an empty key from the environment is none
+    assert "set an API key" in capsys.readouterr().err

@@ -8,37 +8,48 @@ that category); SimplerEnv: `etts bench env --env simpler --size 224 --steps 100
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
+from dataclasses import dataclass, field
+from typing import Literal
+
+from etts.command import parse_command
+from etts.config import knob
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="etts bench env", description=__doc__)
-    p.add_argument("--env", choices=("libero", "libero_plus", "simpler"), default="libero")
-    p.add_argument("--task", action="append", default=None, help="simpler: a task to time (repeatable)")
-    p.add_argument("--suite", default="libero_object")
-    p.add_argument("--category", default="camera", help="libero_plus: the perturbation category to time")
-    p.add_argument("--size", type=int, default=128, help="image height and width (px)")
-    p.add_argument("--steps", type=int, default=200, help="control steps per worker")
-    p.add_argument("--workers", type=int, default=None,
-                   help="env processes (default: one per core; simpler: 1)")
-    p.add_argument("--cameras", default="agentview,wrist", help="comma-separated; empty = no images")
-    p.add_argument("--mode", choices=("lockstep", "free"), default="lockstep")
-    p.add_argument("--msaa", type=int, default=0)
-    p.add_argument("--shadow-size", type=int, default=0)
-    p.add_argument("--shadows", action="store_true")
-    p.add_argument("--reflections", action="store_true")
-    p.add_argument("--skybox", action="store_true")
-    p.add_argument("--mesh-detail", type=float, default=None, help="visual-mesh vertex fraction (1 = original)")
-    p.add_argument("--seed", type=int, default=0)
-    return p
+@dataclass
+class EnvBenchConfig:
+    """`etts bench env` (flags, `--config FILE.yaml` or `--set`)."""
+
+    env: Literal["libero", "libero_plus", "simpler"] = knob("libero", doc="the simulator to time")
+    task: list[str] = field(default_factory=list, metadata={"doc": "simpler: a task to time (repeatable; default all four)"})
+    suite: str = knob("libero_object", doc="LIBERO suite")
+    category: str = knob("camera", doc="libero_plus: the perturbation category to time")
+    size: int = knob(128, ge=16, le=1024, doc="image height and width (px)")
+    steps: int = knob(200, ge=1, doc="control steps per worker")
+    workers: int = knob(0, ge=0, doc="env processes (0: one per core; simpler: 1)")
+    cameras: str = knob("agentview,wrist", doc="comma-separated; empty = no images")
+    mode: Literal["lockstep", "free"] = knob("lockstep", doc="lockstep: one action to every worker per step; "
+                                                          "free: each worker loops on its own")
+    msaa: int = knob(0, ge=0, le=16, doc="offscreen MSAA samples")
+    shadow_size: int = knob(0, ge=0, le=8192, doc="shadow map size; 0 = off")
+    shadows: bool = knob(False, doc="MuJoCo shadow render flag")
+    reflections: bool = knob(False, doc="MuJoCo reflection render flag")
+    skybox: bool = knob(False, doc="MuJoCo skybox render flag")
+    mesh_detail: float | None = knob(None, gt=0.0, le=1.0, doc="visual-mesh vertex fraction (1 = original; "
+                                                               "default: the env's)")
+    seed: int = knob(0, doc="seeds the random actions")
+
+
+def bench_args(argv: list[str]) -> EnvBenchConfig:
+    """`etts bench env`'s settings from its arguments; exits 2 naming a bad key or value."""
+    return parse_command("etts bench env", __doc__ or "", EnvBenchConfig, argv)
 
 
 def main(argv: list[str]) -> int:
     """Runs the benchmark; returns the exit code."""
-    args = _parser().parse_args(argv)
+    args = bench_args(argv)
     if args.env == "simpler":
         return _simpler(args)
     from etts.bench.libero_env import run_bench
@@ -70,7 +81,7 @@ def main(argv: list[str]) -> int:
     return 0
 
 
-def _simpler(args: argparse.Namespace) -> int:
+def _simpler(args: EnvBenchConfig) -> int:
     from etts.bench.simpler_env import run_bench
     from etts.envs.simpler import SimplerConfig
     from etts.envs.simpler.layout import TASKS

@@ -1,7 +1,7 @@
 """The `etts` command line.
 
 The dispatcher, and the argument parsing of `run`, `config`, `list` (`cli.eval`, `cli.run`), `report` (`cli.report`),
-`serve` (`cli.serve`), `expert` and `data demos` (`cli.libero`) and `reasoning parse`
+`serve` (`cli.serve`), `expert`, `data demos` and `eval oracle` (`cli.libero`) and `reasoning parse`
 (`cli.reasoning`). Trainers, benchmarks (`etts.bench`) and data tools keep their `main` next to
 their code, in the layer they belong to (docs/architecture.md). Subcommands are looked up in `COMMANDS` (name -> "module:function") and imported only when used,
 so `etts list ...` stays light. Each target is `main(argv: list[str]) -> int`. Multi-word commands
@@ -46,6 +46,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval action-verifier": ("etts.train.held_out:action_verifier_main", "held-out pair accuracy and best-of-N of an action verifier (JSON)"),
     "eval action-verifiers": ("etts.train.held_out:action_verifiers_main", "several action verifiers on every state of a pairs file (JSON rows)"),
     "eval calibration": ("etts.train.held_out:calibration_main", "Markdown table of action-verifier calibrations"),
+    "eval oracle": ("etts.cli.libero:oracle_main", "which LIBERO init states the oracles' expert takeover finishes: where they can judge (JSON)"),
     "bench verifier": ("etts.bench.verifier:main", "VLM verifier candidates/s: single, batched, prefix (JSON)"),
     "serve-vlm": ("etts.serve.vlm:main", "OpenAI-compatible chat-completions server for a local VLM (loopback)"),
 }

@@ -16,11 +16,13 @@ can be compared on the same tasks and init states; the one difference is that th
 
     etts serve default --arm base --port 8000 &
     python -m etts.serve.libero_client --port 8000 --suite libero_object --trials 2
+
+Its settings are `ClientConfig` (a flag per setting, `--config FILE.yaml`, `--set key=value`);
+`--compare STORE ARM=EPISODES.jsonl ...` prints the table of `compare` instead.
 """
 
 from __future__ import annotations
 
-import argparse
 import collections
 import json
 import logging
@@ -31,6 +33,9 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
+
+from etts.command import Indices, index_list, parse_command
+from etts.config import knob
 
 log = logging.getLogger("etts.libero_client")
 DUMMY_ACTION = [0.0] * 6 + [-1.0]  # openpi's LIBERO_DUMMY_ACTION: no motion, gripper open
@@ -63,6 +68,34 @@ class LoopArgs:
     seed: int = 7
     resolution: int = 256
     tasks: list[int] = field(default_factory=list)
+
+
+@dataclass
+class ClientConfig:
+    """`python -m etts.serve.libero_client` (flags, `--config FILE.yaml` or `--set`); the defaults
+    are `LoopArgs`' (openpi's)."""
+
+    host: str = knob(LoopArgs.host, doc="server host")
+    port: int = knob(LoopArgs.port, ge=1, le=65535, doc="server port")
+    suite: str = knob(LoopArgs.task_suite_name, doc="LIBERO suite")
+    trials: int = knob(LoopArgs.num_trials_per_task, ge=1, doc="init states per task")
+    tasks: Indices = field(default="", metadata={"doc": "comma-separated task indices (default: all)"})
+    replan_steps: int = knob(LoopArgs.replan_steps, ge=1, doc="actions executed from each chunk before asking again")
+    out: str = knob("", doc="write one JSON line per episode here")
+    resize_size: int = knob(LoopArgs.resize_size, ge=1, doc="images are resized with padding to this square size")
+    num_steps_wait: int = knob(LoopArgs.num_steps_wait, ge=0, doc="no-op steps at the start of each episode")
+    seed: int = knob(LoopArgs.seed, doc="env seed")
+    resolution: int = knob(LoopArgs.resolution, ge=16, le=1024, doc="render size")
+
+    def __post_init__(self) -> None:
+        index_list(self.tasks, "tasks")
+
+    def loop_args(self) -> LoopArgs:
+        """The loop's arguments."""
+        return LoopArgs(host=self.host, port=self.port, resize_size=self.resize_size, replan_steps=self.replan_steps,
+                        task_suite_name=self.suite, num_steps_wait=self.num_steps_wait,
+                        num_trials_per_task=self.trials, seed=self.seed, resolution=self.resolution,
+                        tasks=index_list(self.tasks, "tasks"))
 
 
 class RawLiberoView:
@@ -218,6 +251,15 @@ def compare(store: str, runs: dict[str, str], suite: str = "libero_object") -> s
     return "\n".join(lines)
 
 
+PROG = "python -m etts.serve.libero_client"
+
+
+def client_args(argv: list[str]) -> ClientConfig:
+    """The client's settings from its arguments; exits 2 naming a bad key or value."""
+    return parse_command(PROG, (__doc__ or "").split("\n")[0] + " `--compare STORE ARM=EPISODES.jsonl ...` "
+                         "prints the table against an `etts run` store instead.", ClientConfig, argv)
+
+
 def main(argv: list[str] | None = None) -> int:
     """`python -m etts.serve.libero_client [--port P] [--suite S] [--trials N] [--tasks 0,1] [--out F]`,
     or `--compare STORE ARM=EPISODES.jsonl ...` to print the table against an `etts run` store."""
@@ -227,19 +269,9 @@ def main(argv: list[str] | None = None) -> int:
         store, *pairs = argv[1:]
         print(compare(store, dict(p.split("=", 1) for p in pairs)))
         return 0
-    d = LoopArgs()
-    p = argparse.ArgumentParser(prog="python -m etts.serve.libero_client", description=__doc__.split("\n")[0])
-    p.add_argument("--host", default=d.host)
-    p.add_argument("--port", type=int, default=d.port)
-    p.add_argument("--suite", default=d.task_suite_name)
-    p.add_argument("--trials", type=int, default=d.num_trials_per_task, help="init states per task")
-    p.add_argument("--tasks", default="", help="comma-separated task indices (default: all)")
-    p.add_argument("--replan-steps", type=int, default=d.replan_steps)
-    p.add_argument("--out", help="write one JSON line per episode here")
-    a = p.parse_args(argv)
+    a = client_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
-    args = LoopArgs(host=a.host, port=a.port, task_suite_name=a.suite, num_trials_per_task=a.trials,
-                    replan_steps=a.replan_steps, tasks=[int(x) for x in a.tasks.split(",") if x.strip()])
+    args = a.loop_args()
     out = open(a.out, "w") if a.out else None  # noqa: SIM115 - written episode by episode
 
     def write(res: dict[str, Any]) -> None:

@@ -16,7 +16,6 @@ numbers (no `NaN` or `Infinity`).
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -24,16 +23,32 @@ import sys
 import threading
 import time
 import uuid
+from dataclasses import dataclass
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
 from etts.backends.base import Conversation, ImageTypeError, Message, data_url_to_image
-from etts.serve.access import bind_error, check_exposure, key_matches, port_number
+from etts.command import parse_command
+from etts.config import knob
+from etts.serve.access import bind_error, check_exposure, key_matches
 
 #: The largest request body accepted (HTTP 413 beyond it).
 MAX_BODY_BYTES = 64 * 2**20
 #: Seconds a request body may take to arrive whole (HTTP 408 beyond it).
 BODY_TIMEOUT_S = 30.0
+
+
+@dataclass
+class VLMServeConfig:
+    """`etts serve-vlm` (flags, `--config FILE.yaml` or `--set`)."""
+
+    model: str = knob("tiny:64", doc="model folder, hub name or tiny:<hidden>")
+    name: str = knob("", doc="model name reported to clients (default: --model)")
+    host: str = knob("127.0.0.1", doc="bind address (default loopback; others need an API key)")
+    port: int = knob(8000, ge=0, le=65535, doc="TCP port, 0-65535 (0 picks a free port; default 8000)")
+    api_key: str | None = knob(None, doc="required 'Authorization: Bearer <key>' (default $ETTS_API_KEY)")
+    body_timeout: float = knob(BODY_TIMEOUT_S, gt=0, doc=f"seconds a request body may take to arrive (default {BODY_TIMEOUT_S:g})")
+    device: str = knob("cpu", doc="torch device of the model")
 
 
 class RequestError(ValueError):
@@ -255,32 +270,26 @@ def serve(backend: Any, model_name: str, host: str = "127.0.0.1", port: int = 0,
     return httpd
 
 
+def serve_args(argv: list[str]) -> VLMServeConfig:
+    """`etts serve-vlm`'s settings from its arguments; exits 2 naming a bad key or value."""
+    return parse_command("etts serve-vlm", (__doc__ or "").split("\n\n")[0], VLMServeConfig, argv)
+
+
 def main(argv: list[str]) -> int:
     """`etts serve-vlm`: serve a model until interrupted."""
-    ap = argparse.ArgumentParser(prog="etts serve-vlm", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--model", default="tiny:64", help="model folder, hub name or tiny:<hidden>")
-    ap.add_argument("--name", default=None, help="model name reported to clients (default: --model)")
-    ap.add_argument("--host", default="127.0.0.1", help="bind address (default loopback; others need an API key)")
-    ap.add_argument("--port", type=port_number, default=8000, help="TCP port, 0-65535 (0 picks a free port)")
-    ap.add_argument("--api-key", default=os.environ.get("ETTS_API_KEY"),
-                    help="required 'Authorization: Bearer <key>' (default $ETTS_API_KEY)")
-    ap.add_argument("--body-timeout", type=float, default=BODY_TIMEOUT_S, metavar="S",
-                    help="seconds a request body may take to arrive (default %(default)g)")
-    ap.add_argument("--device", default="cpu")
-    args = ap.parse_args(argv)
+    args = serve_args(argv)
+    api_key = os.environ.get("ETTS_API_KEY") if args.api_key is None else args.api_key
     try:
-        check_exposure(args.host, args.api_key, "the model server")
+        check_exposure(args.host, api_key, "the model server")
         if msg := bind_error(args.host, args.port):
             raise ValueError(msg)
-        if not (math.isfinite(args.body_timeout) and args.body_timeout > 0):
-            raise ValueError(f"--body-timeout must be a finite number of seconds > 0, got {args.body_timeout}")
     except ValueError as e:
         print(f"etts serve-vlm: error: {e}", file=sys.stderr)
         return 2
     from etts.backends.transformers import TransformersBackend
 
     backend = TransformersBackend.from_pretrained(args.model, device=args.device)
-    httpd = serve(backend, args.name or args.model, args.host, args.port, args.api_key or None, args.body_timeout)
+    httpd = serve(backend, args.name or args.model, args.host, args.port, api_key or None, args.body_timeout)
     host, port = str(httpd.server_address[0]), int(httpd.server_address[1])
     print(f"etts serve-vlm: listening on http://{host}:{port}/v1 (model {args.name or args.model})", flush=True)
     try:
