@@ -171,18 +171,27 @@ def test_default_is_the_libero_goal_rewrite_run_on_eval_rewrites_only():
     from etts.envs.libero.plus_tasks import rewrites
 
     p = load_plan("default")
-    assert list(p.arms) == ["base", "base_greedy", "best_of_n", "robomonkey", "etts"]
+    g = "_grounded_zero_shot"
+    assert list(p.arms) == ["base", "base_greedy", f"base{g}", f"best_of_n{g}", f"robomonkey{g}", f"etts{g}"]
+    assert p.baseline == f"base{g}" and p.reference == f"etts{g}"
     assert p.arms["base_greedy"].policy.reasoning_temperature == 0.0 and p.arms["base"].policy.reasoning_temperature == 1.0
-    arm = p.arms["etts"]
+    arm = p.arms[f"etts{g}"]
     assert (arm.env.type, arm.env.suite, arm.env.category, arm.env.init) == ("libero_plus", "libero_goal", "language", "bundled")
     assert (p.base.first_episode, p.base.episodes) == (0, 1)  # init state 0, as LIBERO-Plus evaluates
-    assert arm.policy.checkpoint == "etts:weights/libero_goal/policy" and arm.policy.feedback_steering == "constrain"
+    # every arm but the plain base reads the grounded policy, and every judge is the zero-shot one
+    zero_shot = "etts:weights/libero_goal/plan_zero_shot"
+    for name, a in p.arms.items():
+        policy = a.policy.base if name.endswith(g) else a.policy
+        assert (a.policy.type == "instruction_grounded") == name.endswith(g), name
+        assert policy.checkpoint == "etts:weights/libero_goal/policy" and policy.feedback_steering == "constrain", name
+        if name.endswith(g):
+            assert a.policy.model == zero_shot and a.verifier.model == zero_shot and a.advisor.model == zero_shot, name
     assert (arm.verifier.type, arm.advisor.type, arm.action_verifier.type) == ("plan_grounded", "plan_grounded", "none")
     s = arm.strategy
     assert (s.interval, s.reasoning_samples, s.action_samples, s.epsilon_scope) == (1, 4, 1, "decision")
     # the same sample budget: best-of-N draws M x N pairs, RoboMonkey M x N policy samples, every step
-    assert p.arms["best_of_n"].strategy.samples == s.reasoning_samples * s.action_samples
-    assert p.arms["robomonkey"].strategy.initial_samples == s.reasoning_samples * s.action_samples
+    assert p.arms[f"best_of_n{g}"].strategy.samples == s.reasoning_samples * s.action_samples
+    assert p.arms[f"robomonkey{g}"].strategy.initial_samples == s.reasoning_samples * s.action_samples
     assert {a.strategy.interval for a in p.arms.values() if a.strategy.type != "base"} == {1}
     # held out: the first five `eval` rewrites of each trained task, never a `tune` or `train` one
     bases = _trained_goal_bases()
@@ -199,7 +208,7 @@ def test_libero_goal_full_preset_is_every_eval_rewrite_with_the_defaults_arms_an
     assert full.base.tasks == [t.task_name for t in rewrites("libero_goal", ("eval",), tuple(sorted(_trained_goal_bases())))]
     assert len(full.base.tasks) == 119 and set(default.base.tasks) <= set(full.base.tasks)
     for name in default.arms:
-        assert _changed(full.arms[name], default.arms[name]) <= {"name", "out", "tasks"}, name
+        assert _changed(full.arms[name], default.arms[name]) <= {"name", "out", "tasks", "baseline"}, name
     etts = to_dict(full.arms["etts"].strategy)
     rows = {n: a for n, a in full.arms.items() if n.startswith(("wo_", "with_"))}
     assert len(rows) == 6

@@ -65,7 +65,7 @@ def test_the_shipped_chunk_head_matches_the_shipped_policy_and_leaves_its_action
 
 
 def test_default_libero_goal_arm_builds_from_shipped_weights_and_steers_a_rejected_plan():
-    arm = load_plan("default").arms["etts"]
+    arm = load_plan("default").arms["etts_grounded_zero_shot"]
     arm = replace(arm, strategy=replace(arm.strategy, threshold=1.01, epsilon=0.0))  # every batch rejected
     tts = build_policy(arm)
     tts.reset(seed=0)

@@ -102,14 +102,16 @@ def test_the_default_does_not_resolve_through_its_negative_control(monkeypatch):
 #: each arm's store binding (`etts.eval.store.episode_config.config_hash`): a store written before a preset's files
 #: were reorganised must stay resumable, so moving a block between files may not change these
 BINDINGS = {
-    "default": {"base": "baa5494ceeb7a2f1", "base_greedy": "6797b78c90ed1b16", "best_of_n": "a8a5ca384a02b693",
-                "etts": "6fef129bf6bc6ab3", "robomonkey": "6e675809c50dccfd"},
+    "default": {"base": "baa5494ceeb7a2f1", "base_greedy": "6797b78c90ed1b16", "base_grounded_zero_shot": "ab34f1e7a92e9174",
+                "best_of_n_grounded_zero_shot": "0680121149fc3fef", "robomonkey_grounded_zero_shot": "4d9f30b63a81a27c",
+                "etts_grounded_zero_shot": "8949bb432a25dfe4"},
     "libero_goal_plus_full": {
         "base": "baa5494ceeb7a2f1", "base_greedy": "6797b78c90ed1b16", "best_of_n": "a8a5ca384a02b693",
         "robomonkey": "6e675809c50dccfd", "etts": "6fef129bf6bc6ab3", "base_grounded": "eb9bf3888f37d159",
         "best_of_n_grounded": "220735ae29828cb7", "robomonkey_grounded": "dca6f67bf45332c2",
         "etts_grounded": "ab9119336f7ffb4d", "base_grounded_zero_shot": "ab34f1e7a92e9174",
-        "etts_grounded_zero_shot": "8949bb432a25dfe4", "wo_feedback": "7dfb00050d739374",
+        "etts_grounded_zero_shot": "8949bb432a25dfe4",
+        "best_of_n_grounded_zero_shot": "0680121149fc3fef", "robomonkey_grounded_zero_shot": "4d9f30b63a81a27c", "wo_feedback": "7dfb00050d739374",
         "wo_reasoning_scaling": "a947981a74b380f7", "wo_epsilon_greedy": "279175c03608ebf6",
         "wo_history": "9c8858ea8405ba88", "with_action_scaling": "bb8f16b257cf5c0f",
         "with_action_scaling_wo_joint_scoring": "60084ee743e49611"},

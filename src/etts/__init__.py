@@ -4,7 +4,7 @@ Importing this package is cheap: it never imports torch, transformers, vllm, muj
 records below are imported eagerly; the policy, the E-TTS config and the protocols on first use::
 
     import etts
-    policy = etts.load_policy("default", arm="etts")  # a preset's arm, built (etts.spec.build)
+    policy = etts.load_policy("default", arm="etts_grounded_zero_shot")  # a preset's arm, built (etts.spec.build)
     policy = etts.TTSPolicy(...)            # etts.engine.tts_policy
     etts.EttsConfig(reasoning_samples=4)    # etts.engine.strategies
     isinstance(my_vla, etts.ReasoningPolicy)  # etts.protocols

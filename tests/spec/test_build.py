@@ -31,5 +31,5 @@ def test_load_policy_takes_overrides_and_defaults_to_the_last_arm():
 
 def test_load_policy_builds_the_default():
     start = time.perf_counter()
-    policy = etts.load_policy("default", arm="etts")
+    policy = etts.load_policy("default", arm="etts_grounded_zero_shot")
     assert isinstance(policy, etts.TTSPolicy) and time.perf_counter() - start < 60

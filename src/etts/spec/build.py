@@ -35,7 +35,7 @@ def build_policy(cfg: RunConfig, build: Callable[[str, Any], Any] | None = None)
 def load_policy(preset_or_path: str | Path, arm: str | None = None, overrides: Sequence[str] = ()) -> TTSPolicy:
     """The TTSPolicy of one arm of a bundled preset (`"default"`, `"tabletop"`) or a YAML file:
 
-        policy = etts.load_policy("default", arm="etts")
+        policy = etts.load_policy("default", arm="etts_grounded_zero_shot")
         policy.reset(seed=0)
         record = policy.step(observation)      # record.decision.action
 
