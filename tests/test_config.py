@@ -209,13 +209,15 @@ def test_libero_goal_full_preset_is_every_eval_rewrite_with_the_defaults_arms_an
     assert len(full.base.tasks) == 119 and set(default.base.tasks) <= set(full.base.tasks)
     for name in default.arms:
         assert _changed(full.arms[name], default.arms[name]) <= {"name", "out", "tasks", "baseline"}, name
-    etts = to_dict(full.arms["etts"].strategy)
     rows = {n: a for n, a in full.arms.items() if n.startswith(("wo_", "with_"))}
-    assert len(rows) == 6
+    assert len(rows) == 9
     for name, arm in rows.items():
+        # each row is its method arm with one knob changed: `etts`, or the composed `etts_grounded_zero_shot`
+        of = "etts_grounded_zero_shot" if name.endswith("_grounded_zero_shot") else "etts"
+        etts = to_dict(full.arms[of].strategy)
         diff = {k: v for k, v in to_dict(arm.strategy).items() if etts.get(k) != v}
         if name.startswith("wo_"):
-            assert len(diff) == 1 and _changed(arm, full.arms["etts"]) == {"strategy"}, name
+            assert len(diff) == 1 and _changed(arm, full.arms[of]) == {"strategy"}, name
         else:  # scaling actions again needs the action verifier back
             assert diff.get("action_samples") == 4 and arm.action_verifier.type == "scene_action", name
 

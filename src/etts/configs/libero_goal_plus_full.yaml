@@ -152,3 +152,7 @@ arms:
   # `etts` samples one action per trace; these rows scale actions too (N = 4, the action verifier on)
   - {name: with_action_scaling, include: [strategies/etts_goal.yaml], set: {strategy.action_samples: 4}}
   - {name: with_action_scaling_wo_joint_scoring, include: [strategies/etts_goal.yaml], set: {strategy.action_samples: 4, strategy.joint_scoring: false}}
+  # the composed strategy's rows: `etts_grounded_zero_shot` (the default's headline arm) with one knob changed
+  - {name: wo_feedback_grounded_zero_shot, include: [strategies/etts_goal.yaml, policies/goal_grounded_zero_shot.yaml], set: {action_verifier: {type: none}, strategy.feedback: false}}
+  - {name: wo_reasoning_scaling_grounded_zero_shot, include: [strategies/etts_goal.yaml, policies/goal_grounded_zero_shot.yaml], set: {action_verifier: {type: none}, strategy.reasoning_samples: 1}}
+  - {name: with_action_scaling_grounded_zero_shot, include: [strategies/etts_goal.yaml, policies/goal_grounded_zero_shot.yaml], set: {strategy.action_samples: 4}}
