@@ -44,3 +44,77 @@ def test_the_help_lists_the_old_flags_and_compare(capsys):
     out = capsys.readouterr().out
     assert all(f in out for f in ("--host", "--port", "--suite", "--trials", "--tasks", "--replan-steps", "--out",
                                   "--set", "--config", "--compare"))
+
+
+# ------------------------------------------------------------------ LIBERO-Plus tasks
+
+
+def test_plus_tasks_are_a_comma_list_or_a_list_and_the_rest_keeps_openpis_defaults():
+    args = client_args(["--plus-tasks", "libero_goal/1109, libero_goal/1111"]).loop_args()
+    assert args.plus_tasks == ["libero_goal/1109", "libero_goal/1111"] and args.tasks == []
+    assert args.task_suite_name == "libero_goal"  # theirs, not the --suite default
+    assert (args.num_trials_per_task, args.first_trial, args.max_steps) == (50, 0, 0)  # 0: the suite's
+    assert (args.resize_size, args.replan_steps, args.num_steps_wait, args.seed, args.resolution) == (224, 5, 10, 7, 256)
+    args = client_args(["--set", "plus_tasks=[libero_goal/1109]", "--trials", "1", "--first-trial", "3",
+                        "--max-steps", "20"]).loop_args()
+    assert (args.plus_tasks, args.num_trials_per_task, args.first_trial, args.max_steps) == (
+        ["libero_goal/1109"], 1, 3, 20)
+
+
+def test_from_config_takes_the_defaults_rewrites_and_init_states():
+    from etts.spec.plan import load_plan
+
+    base = load_plan("default").base
+    args = client_args(["--from-config", "default"]).loop_args()
+    assert args.plus_tasks == base.tasks and args.plus_tasks[0] == "libero_goal/1109" and len(args.plus_tasks) == 39
+    assert (args.first_trial, args.num_trials_per_task, args.max_steps) == (base.first_episode, base.episodes, 0) == (0, 1, 0)
+    assert (args.replan_steps, args.num_steps_wait, args.resize_size) == (5, 10, 224)  # openpi's, not the config's
+    args = client_args(["--from-config", "default", "--trials", "2", "--first-trial", "1"]).loop_args()
+    assert (args.num_trials_per_task, args.first_trial) == (2, 1)  # the flags win
+    lib = client_args(["--from-config", "libero_object_default"]).loop_args()  # a LIBERO config: its suite, all tasks
+    assert (lib.task_suite_name, lib.tasks, lib.plus_tasks) == ("libero_object", [], [])
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--plus-tasks", "libero_goal/x"], "plus_tasks: 'libero_goal/x' is not a LIBERO-Plus task <suite>/<index>"),
+    (["--plus-tasks", "goal/1109"], "plus_tasks: 'goal/1109' is not a LIBERO-Plus task"),
+    (["--tasks", "1", "--plus-tasks", "libero_goal/1109"], "tasks (LIBERO task indices) and plus_tasks"),
+    (["--from-config", "default", "--plus-tasks", "libero_goal/1109"], "from_config takes the config's tasks"),
+    (["--from-config", "tabletop"], "from_config: tabletop runs env 'tabletop'"),
+    (["--max-steps", "0"], "max_steps must be in [1, inf), got 0"),
+])
+def test_a_bad_plus_task_or_config_is_one_line_and_exit_2(argv, message, capsys):
+    try:
+        code = main(argv)
+    except SystemExit as e:
+        code = e.code
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and err.count("\n") == 1, err
+
+
+def test_a_task_past_the_suites_is_one_line_and_exit_2(capsys):
+    pytest.importorskip("liberoplus")  # the task index is the package's
+    assert main(["--plus-tasks", "libero_goal/99999"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown task 'libero_goal/99999'; valid tasks: libero_goal/0 ..." in err and err.count("\n") == 1, err
+
+
+def test_compare_pairs_full_task_names_and_old_index_lines(tmp_path, capsys):
+    import json
+
+    from etts.eval.store.results import EpisodeKey, EpisodeResult, ResultsStore
+
+    with ResultsStore(tmp_path / "results.sqlite") as store:
+        store.save_arm("base", {})
+        for task, ep, ok in (("libero_goal/1109", 0, True), ("libero_goal/1111", 0, False), ("libero_object/3", 1, True)):
+            store.write(EpisodeResult(EpisodeKey("base", task, ep, 42), success=ok, steps=9, status="ok", wall_s=1.0,
+                                      calls={}))
+    loop = tmp_path / "loop.jsonl"
+    lines = [{"success": True, "task": "libero_goal/1109", "episode": 0},  # LIBERO-Plus: the full name
+             {"success": True, "task": "libero_goal/1111", "episode": 0},
+             {"success": False, "task": 3, "episode": 1},  # an old line: an index of the default suite
+             {"success": True, "task": 4, "episode": 0, "suite": "libero_object"}]  # not in the store
+    loop.write_text("".join(json.dumps(r) + "\n" for r in lines))
+    assert main(["--compare", str(tmp_path), f"base={loop}"]) == 0
+    row = capsys.readouterr().out.splitlines()[-1]
+    assert row == "| base | 3 | 2/3 (67 %) | 2/3 (67 %) | +0 | 1 / 1 / 1 |", row
