@@ -5,7 +5,9 @@ Usage: python scripts/readme_results.py [--config default] [--arms A,B] [--episo
 
 Runs (or, with the store already there, resumes) the config and pastes its `summary.md` into
 the README between the `<marker>:start` / `<marker>:end` comments, with the command that
-produced it (`--config libero_object_ablations --marker ablations` fills the ablation table).
+produced it (`--config libero_object_ablations --marker ablations` fills the ablation table), and
+fills the `method` block, where the README has one, with what the config's headline (reference)
+arm runs (`etts config CONFIG --summary`).
 """
 
 from __future__ import annotations
@@ -55,9 +57,26 @@ def main(argv: list[str] | None = None, root: Path = ROOT, run: Callable[..., An
     if not re.search(pattern, text, flags=re.S):
         print(f"README.md has no <!-- {m}:start --> ... <!-- {m}:end --> block", file=sys.stderr)
         return 2
-    readme.write_text(re.sub(pattern, lambda _: block, text, flags=re.S))
+    text = re.sub(pattern, lambda _: block, text, flags=re.S)
+    if re.search(METHOD, text, flags=re.S):  # what the headline arm runs, from its resolved config
+        text = re.sub(METHOD, lambda _: method_block(args.config), text, flags=re.S)
+    readme.write_text(text)
     print(table)
     return 0
+
+
+METHOD = r"<!-- method:start -->.*?<!-- method:end -->"
+
+
+def method_block(config: str) -> str:
+    """The README's `method` block: `etts config CONFIG --summary` of the config's reference arm."""
+    from etts.explain import summary
+    from etts.spec.plan import load_plan
+
+    plan = load_plan(config)
+    arm = plan.reference or next(reversed(plan.arms))
+    return (f"<!-- method:start -->\n{summary(plan.arms[arm], arm)}\n"
+            f"(`etts config {config} --summary --arms {arm}`)\n<!-- method:end -->")
 
 
 if __name__ == "__main__":

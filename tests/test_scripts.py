@@ -41,3 +41,21 @@ def test_readme_results_pastes_the_runs_summary_with_its_command_between_the_mar
     assert mod.main(argv, root=tmp_path, run=run) == 0 and calls[-1][-1] == "--resume"  # the store is there: resume
     assert mod.main([*argv, "--marker", "ablations"], root=tmp_path, run=run) == 2
     assert "README.md has no <!-- ablations:start -->" in capsys.readouterr().err
+
+
+def test_readme_results_fills_the_method_block_with_what_the_headline_arm_runs(tmp_path):
+    from etts.explain import summary
+    from etts.spec.plan import load_plan
+
+    (tmp_path / "README.md").write_text("<!-- method:start -->\nold\n<!-- method:end -->\n"
+                                        "<!-- results:start -->\n<!-- results:end -->\n")
+
+    def run(cmd, check, cwd):
+        (Path(cwd) / "runs/r").mkdir(parents=True, exist_ok=True)
+        (Path(cwd) / "runs/r/summary.md").write_text("| arm |\n")
+
+    assert _script("readme_results").main(["--config", "tabletop_table", "--out", "runs/r"], root=tmp_path, run=run) == 0
+    plan = load_plan("tabletop_table")
+    text = (tmp_path / "README.md").read_text()
+    assert f"<!-- method:start -->\n{summary(plan.arms[plan.reference], plan.reference)}\n" in text
+    assert f"(`etts config tabletop_table --summary --arms {plan.reference}`)\n<!-- method:end -->" in text
