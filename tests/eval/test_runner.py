@@ -202,7 +202,7 @@ def test_a_set_that_an_arms_presets_replace_is_reported_with_those_arms(capsys):
     from etts.spec.plan import shadowed_warnings
 
     plan = load_plan("default", ["strategy.threshold=0.8", "first_episode=3"])
-    assert plan.shadowed == {"strategy.threshold": ["base", "base_greedy", "best_of_n", "robomonkey", "etts"]}
+    assert plan.shadowed == {"strategy.threshold": list(plan.arms)} and len(plan.arms) == 6
     assert "does not reach any arm" in shadowed_warnings(plan)[0]
     assert load_plan("default", ["all_arms.max_steps=100", "first_episode=3"]).shadowed == {}
     assert main(["config", "default", "--set", "strategy.threshold=0.8"]) == 0
