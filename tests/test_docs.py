@@ -323,3 +323,23 @@ def test_the_notebook_checker_flags_what_it_should_and_not_product_text():
         "the 1-minute load average (reported); `--target` names the goal; the default's targets list\n"
         "## Tasks, episodes, protocol\n## Action targets\n| arm | success |\nresume this run's store\n"
     ) == []
+
+
+def test_the_readme_says_what_the_default_runs_as_its_resolved_config_says():
+    """The README's `method` block is `etts config default --summary` of the default's headline arm,
+    so the description of what runs cannot drift from the config (scripts/readme_results.py fills it)."""
+    from etts.explain import summary
+    from etts.spec.plan import load_plan
+
+    plan = load_plan("default")
+    arm = plan.reference
+    block = re.search(r"<!-- method:start -->\n(.*?)\n<!-- method:end -->", (ROOT / "README.md").read_text(), re.S)
+    assert block is not None, "README.md has no <!-- method:start --> ... <!-- method:end --> block"
+    assert block.group(1) == f"{summary(plan.arms[arm], arm)}\n(`etts config default --summary --arms {arm}`)"
+
+
+def test_the_readme_is_a_product_page_of_at_most_150_lines():
+    """What it is, the two commands, quick start, what the default runs, the results and what they
+    show; the rest lives in docs/."""
+    lines = (ROOT / "README.md").read_text().splitlines()
+    assert len(lines) <= 150, len(lines)
