@@ -21,4 +21,4 @@ def test_bench_serve_prints_json_with_matching_actions(capsys: pytest.CaptureFix
 
 def test_bench_serve_reports_config_errors(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bench", "serve", "tabletop", "--arm", "nope"]) == 2
-    assert "unknown arm 'nope'" in capsys.readouterr().err
+    assert "tabletop: no arm named 'nope' (arms: " in capsys.readouterr().err

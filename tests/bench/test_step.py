@@ -33,7 +33,7 @@ def test_a_base_arm_calls_no_verifier_and_bad_input_is_one_line(capsys):
     out = _run(capsys, ["tabletop_table", "--arm", "base", "--episodes", "1", "--set", "env.max_steps=10"])
     assert out["per_step_ms"]["reasoning_verifier"] == 0 and out["per_step_ms"]["action_verifier"] == 0
     assert main(["tabletop", "--arm", "nope"]) == 2
-    assert "nope" in capsys.readouterr().err
+    assert "tabletop: no arm named 'nope' (arms: " in capsys.readouterr().err
     assert main(["tabletop", "--episodes", "0"]) == 2
 
 
@@ -45,3 +45,11 @@ def test_on_libero_the_env_step_splits_into_physics_and_each_cameras_render(caps
     assert out["steps"] == 4 and per["env/physics"] > 0
     assert per["env/render/agentview"] > 0 and per["env/render/wrist"] > 0
     assert per["env/physics"] + per["env/render/agentview"] + per["env/render/wrist"] <= per["env_step"] * 1.01
+
+
+def test_an_arm_is_profiled_without_the_configs_baseline_beside_it(capsys):
+    from etts.spec.plan import load_plan
+
+    assert load_plan("tabletop_table").baseline == "base"
+    out = _run(capsys, ["tabletop_table", "--arm", "etts", "--episodes", "1", "--set", "env.max_steps=10"])
+    assert out["arm"] == "etts" and out["per_step_ms"]["reasoning_verifier"] > 0

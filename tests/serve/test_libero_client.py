@@ -13,10 +13,9 @@ from openpi_client.websocket_client_policy import WebsocketClientPolicy
 
 from etts.eval.runner import run_episode
 from etts.eval.store.results import EpisodeKey
-from etts.serve.build import select_arm
 from etts.serve.libero_client import LoopArgs, run_loop, summary
 from etts.spec.build import build_policy
-from etts.spec.plan import load_plan
+from etts.spec.plan import load_plan, select_arm
 from tests.serve.util import free_port, start_server
 
 pytestmark = [

@@ -21,11 +21,11 @@ from websockets.sync.client import connect
 
 from etts.engine.strategies import BaseConfig
 from etts.engine.tts_policy import TTSPolicy
-from etts.serve.build import build_server, default_mapping, select_arm
+from etts.serve.build import build_server, default_mapping
 from etts.serve.mapping import PRESETS, ObsMapping, to_frame
 from etts.serve.server import PolicyServer, ServerOptions, ServerThread
 from etts.spec.build import build_policy
-from etts.spec.plan import RunConfig, episode_seeds, load_plan
+from etts.spec.plan import RunConfig, episode_seeds, load_plan, select_arm
 from etts.types import Observation, Prompt, Reasoning
 from tests.serve.util import free_port, start_server
 

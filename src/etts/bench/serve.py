@@ -40,14 +40,14 @@ def run(args: argparse.Namespace) -> dict[str, object]:
     """Runs the benchmark; returns the JSON summary."""
     from openpi_client.websocket_client_policy import WebsocketClientPolicy
 
-    from etts.serve.build import build_server, default_mapping, select_arm
+    from etts.serve.build import build_server, default_mapping
     from etts.serve.mapping import to_frame
     from etts.serve.server import ServerOptions, ServerThread
     from etts.spec.build import build_policy
-    from etts.spec.plan import episode_seeds, load_plan
+    from etts.spec.plan import episode_seeds, load_plan, select_arm
 
     plan = load_plan(args.config, args.overrides)
-    arm, cfg = select_arm(plan, args.arm)
+    arm, cfg = select_arm(plan, args.arm, args.config)
     mapping = default_mapping(cfg, args.embodiment)
     local = build_policy(cfg)
     env = cfg.env.build()

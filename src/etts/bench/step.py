@@ -56,17 +56,13 @@ class TimedEnv:
 
 def profile(config: str, arm: str | None, episodes: int, overrides: list[str]) -> dict[str, Any]:
     """Runs `episodes` episodes of the arm (its tasks in turn) and returns the step profile."""
-    from etts.config import ConfigError
     from etts.eval.runner import run_episode
     from etts.eval.store import EpisodeKey, ResultsStore
     from etts.spec.build import build_policy
-    from etts.spec.plan import load_plan
+    from etts.spec.plan import load_plan, select_arm
 
-    plan = load_plan(config, overrides)  # the whole plan: a profiled arm needs no baseline beside it
-    if arm is not None and arm not in plan.arms:
-        raise ConfigError(f"arm: no arm named {arm!r} (arms: {', '.join(plan.arms)})")
-    name = arm or next(reversed(plan.arms))
-    cfg = plan.arms[name]
+    # the whole plan: a profiled arm needs no baseline beside it
+    name, cfg = select_arm(load_plan(config, overrides), arm, config)
     totals: defaultdict[str, float] = defaultdict(float)
     env = TimedEnv(cfg.env.build(), totals)
     tts = build_policy(cfg)

@@ -17,9 +17,10 @@ import sys
 from etts.config import ConfigError
 from etts.registry import RegistryError
 from etts.serve.access import bind_error, bind_message, port_number
-from etts.serve.build import adjust_mapping, build_server, default_mapping, select_arm
+from etts.serve.build import adjust_mapping, build_server, default_mapping
 from etts.serve.mapping import PRESETS
 from etts.serve.server import PolicyServer, ServerOptions
+from etts.spec.plan import select_arm
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -64,7 +65,7 @@ def main(argv: list[str]) -> int:
         if msg := bind_error(args.host, args.port):
             raise ValueError(msg)
         plan = load_plan(args.config, args.overrides)
-        arm, cfg = select_arm(plan, args.arm)
+        arm, cfg = select_arm(plan, args.arm, args.config)
         mapping = adjust_mapping(default_mapping(cfg, args.embodiment), args.chunk, args.auto_episodes, args.chunk_fill)
         server = build_server(cfg, arm, mapping, options)
     except (ConfigError, RegistryError, ValueError) as e:

@@ -10,18 +10,9 @@ from etts.config import ConfigError, to_dict
 from etts.policies.conventions import EpisodeBoundary
 from etts.serve.mapping import PRESETS, ObsMapping, load_mapping
 from etts.serve.server import PolicyServer, ServerOptions
-from etts.spec.plan import RunConfig, RunPlan
+from etts.spec.plan import RunConfig
 
 ENV_EMBODIMENT = {"tabletop": "tabletop", "libero": "libero"}
-
-
-def select_arm(plan: RunPlan, name: str | None) -> tuple[str, RunConfig]:
-    """The arm to serve: `name`, or the config's last arm."""
-    if name is None:
-        name = list(plan.arms)[-1]
-    if name not in plan.arms:
-        raise ConfigError(f"unknown arm {name!r} (arms: {', '.join(plan.arms)})")
-    return name, plan.arms[name]
 
 
 def default_mapping(cfg: RunConfig, embodiment: str | None) -> ObsMapping:

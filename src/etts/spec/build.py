@@ -6,8 +6,6 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from etts.config import ConfigError
-
 if TYPE_CHECKING:
     from etts.engine.tts_policy import TTSPolicy
     from etts.spec.plan import RunConfig
@@ -45,10 +43,7 @@ def load_policy(preset_or_path: str | Path, arm: str | None = None, overrides: S
     Raises:
         ConfigError: no such preset, a bad override, or no arm of that name (the message names the arms).
     """
-    from etts.spec.plan import load_plan
+    from etts.spec.plan import load_plan, select_arm
 
-    plan = load_plan(preset_or_path, list(overrides))
-    name = arm if arm is not None else list(plan.arms)[-1]
-    if name not in plan.arms:
-        raise ConfigError(f"{preset_or_path}: no arm named {name!r} (arms: {', '.join(plan.arms)})")
-    return build_policy(plan.arms[name])
+    _, cfg = select_arm(load_plan(preset_or_path, list(overrides)), arm, str(preset_or_path))
+    return build_policy(cfg)

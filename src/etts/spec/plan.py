@@ -191,6 +191,21 @@ def expand_dotted(data: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def select_arm(plan: RunPlan, name: str | None, config: str = "") -> tuple[str, RunConfig]:
+    """Arm `name` of the plan and its config, or the config's last arm (what `etts serve` serves,
+    `etts.load_policy` builds and `etts bench step` profiles).
+
+    Raises:
+        ConfigError: no arm of that name (the message names the arms, and `config` where given).
+    """
+    if name is None:
+        name = list(plan.arms)[-1]
+    if name not in plan.arms:
+        where = f"{config}: " if config else ""
+        raise ConfigError(f"{where}no arm named {name!r} (arms: {', '.join(plan.arms)})")
+    return name, plan.arms[name]
+
+
 def load_plan(config: str | Path, overrides: list[str] | None = None, episodes: int | None = None,
               out: str | None = None, only: list[str] | None = None) -> RunPlan:
     """Loads a YAML config, applies `--set` overrides, expands sweeps, validates the base and every arm.
