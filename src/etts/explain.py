@@ -145,14 +145,23 @@ def _top_rows(cls: type, values: dict[str, Any]) -> list[tuple[str, str, str, st
             for k, v in values.items()]
 
 
+HISTORY_MODULES = ("verifier", "advisor")
+"""The sections whose modules may read the history window H_t."""
+
+
+def history_readers(cfg: Any) -> list[str]:
+    """The sections of `HISTORY_MODULES` whose module reads H_t."""
+    return [s for s in HISTORY_MODULES if getattr(cfg, s).reads_history()]
+
+
 def history_note(cfg: Any) -> str:
     """Which of an arm's modules read the history window K (`strategy.history`)."""
     k = int(getattr(cfg.strategy, "history", 0))
-    readers = {s: getattr(cfg, s) for s in ("verifier", "advisor")}
-    said = "; ".join(f"the {'reasoning verifier' if s == 'verifier' else s} ({c.type}) "
-                     f"{'reads it' if c.reads_history() else 'reads no history'}" for s, c in readers.items())
+    readers = history_readers(cfg)
+    said = "; ".join(f"the {'reasoning verifier' if s == 'verifier' else s} ({getattr(cfg, s).type}) "
+                     f"{'reads it' if s in readers else 'reads no history'}" for s in HISTORY_MODULES)
     line = f"K = {k} (`strategy.history`): {said}."
-    if k > 0 and not any(c.reads_history() for c in readers.values()):
+    if k > 0 and not readers:
         line += " K has no effect on this arm."
     return f"## history H_t\n\n{line}"
 
@@ -186,7 +195,7 @@ def summary(cfg: Any, name: str = "") -> str:
                     f"{'s' if st.action_samples != 1 else ''} each, scored S = S_c · Ŝ_a ({norm}) and "
                     f"accepted above η = {st.threshold:g}, ε = {st.epsilon:g} drawn {scope}")
         feedback = f"feedback from {_module(cfg.advisor)}" if st.feedback else "no feedback"
-        readers = [s for s in ("verifier", "advisor") if getattr(cfg, s).reads_history()]
+        readers = history_readers(cfg)
         history = (f"the last K = {st.history} executed pairs read by the {' and the '.join(readers)}" if readers and st.history
                    else f"K = {st.history}, read by no module")
         modules = (f"reasoning verifier {_module(cfg.verifier)}; action verifier {_module(cfg.action_verifier)}; "
@@ -195,7 +204,7 @@ def summary(cfg: Any, name: str = "") -> str:
     if st.type == "base":
         return f"{head}{policy}, one sample per control step, nothing verified."
     knobs = ", ".join(f"{k} = {_show(v)}" for k, v in to_dict(st).items() if k != "type")
-    used = {"base": (), "best_of_n": ("verifier",), "robomonkey": ("action_verifier",)}.get(st.type, ("verifier", "action_verifier"))
+    used = {"best_of_n": ("verifier",), "robomonkey": ("action_verifier",)}.get(st.type, ("verifier", "action_verifier"))
     modules = "".join(f"; {s.replace('_', ' ')} {_module(getattr(cfg, s))}" for s in used)
     return f"{head}{policy}; strategy `{st.type}` ({knobs}){modules}."
 
