@@ -130,15 +130,19 @@ class LiberoPlusEnv(LiberoEnv):
         env.sim.forward()
 
     def _load_plus(self, t: pt.PlusTask) -> None:
+        scene = pt.scene_key(t)
+        # The same scene (another rewrite of the loaded task) keeps the built env: only the
+        # instruction differs, and a reset restores everything else, so the episode runs as in a
+        # freshly built env.
+        if self._env is None or scene != self._scene:
+            self._build_plus(t)
+            self._scene = scene
+        self._instruction = pt.clean_instruction(t)
+        self._plus, self._task = t, t.task_name
+
+    def _build_plus(self, t: pt.PlusTask) -> None:
         from liberoplus.liberoplus.envs import bddl_utils
 
-        scene = pt.scene_key(t)
-        if self._env is not None and scene == self._scene:
-            # the same model (another rewrite of the loaded task): only the instruction differs, and
-            # a reset restores everything else, so the episode runs as in a freshly built env
-            self._instruction = pt.clean_instruction(t)
-            self._plus, self._task = t, t.task_name
-            return
         self.close()
         missing = sim.missing_files(t)
         if missing:
@@ -162,8 +166,6 @@ class LiberoPlusEnv(LiberoEnv):
         if t.category == "robot":
             self._init_qpos = np.asarray(sim.robot_init_qpos(t.params["robot"]["variant"]))
         self.scene = Scene(self._env.env)
-        self._instruction = pt.clean_instruction(t)
-        self._plus, self._task, self._scene = t, t.task_name, scene
 
     def _observe(self) -> Observation:
         obs = super()._observe()
