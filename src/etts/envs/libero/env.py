@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from etts.envs.libero import CAMERAS, SUITE_MAX_STEPS, LiberoConfig, suite_max_steps
+from etts.envs.libero import CAMERAS, SUITE_MAX_STEPS, LiberoConfig, lean, suite_max_steps
 from etts.envs.libero.render import RenderOptions, SceneRenderer
 from etts.envs.libero.scene import Scene
 from etts.types import Observation, StepResult, TaskSpec
@@ -221,6 +221,7 @@ class LiberoEnv:
         self._env = ControlEnv(
             bddl_file_name=bddl, has_offscreen_renderer=False, use_camera_obs=False, hard_reset=False
         )
+        lean.install(self._env.env)
         sim = self._env.sim
         if self.config.cameras or self.config.segmentation:
             self._renderer = SceneRenderer(

@@ -20,7 +20,7 @@ import sys
 import cv2
 import numpy as np
 
-from etts.envs.libero import CAMERAS
+from etts.envs.libero import CAMERAS, lean
 from etts.envs.libero import plus_sim as sim
 from etts.envs.libero import plus_tasks as pt
 from etts.envs.libero.env import NOOP, LiberoEnv
@@ -157,6 +157,7 @@ class LiberoPlusEnv(LiberoEnv):
                 use_camera_obs=False, hard_reset=False,
             )
         self._env.noise = 0  # the wrapper would degrade robosuite's camera observations, which we do not use
+        lean.install(self._env.env)
         model, data = self._env.sim.model._model, self._env.sim.data._data
         if self.config.cameras or self.config.segmentation:
             self._renderer = SceneRenderer(model, data, self.config.image_size, self.config.image_size, self.options)
