@@ -14,6 +14,19 @@ def test_the_defaults_are_openpis():
             LoopArgs().resolution, LoopArgs().num_trials_per_task) == (224, 5, 10, 7, 256, 50)
 
 
+def test_the_loop_renders_as_liberos_own_env_unless_told_otherwise():
+    from etts.envs.libero import LIBERO_RENDER, LiberoConfig
+    from etts.serve.libero_client import render_settings
+
+    assert client_args([]).loop_args().render == "libero"
+    assert client_args(["--render", "simplified"]).loop_args().render == "simplified"
+    libero = LiberoConfig(**render_settings("libero"))
+    assert (libero.msaa, libero.shadow_size, libero.shadows, libero.mesh_detail) == (4, 4096, True, 1.0)
+    assert render_settings("libero") == LIBERO_RENDER and render_settings("simplified") == {}
+    simplified = LiberoConfig(**render_settings("simplified"))
+    assert (simplified.msaa, simplified.shadow_size, simplified.mesh_detail) == (0, 0, 0.2)
+
+
 def test_the_old_flags_set_and_a_config_file(tmp_path):
     args = client_args(["--port", "8011", "--suite", "libero_goal", "--trials", "2", "--tasks", "0, 3",
                         "--replan-steps", "4", "--out", "e.jsonl"]).loop_args()
@@ -30,6 +43,7 @@ def test_the_old_flags_set_and_a_config_file(tmp_path):
     (["--set", "port=70000"], "port must be in [1, 65535], got 70000"),
     (["--tasks", "a"], "tasks must be a whole number >= 0, a comma list (0,1,2), a list, got 'a'"),
     (["--set", "trails=2"], "unknown key 'trails'; did you mean 'trials'?"),
+    (["--render", "mujoco"], "render must be one of 'libero', 'simplified', got 'mujoco'"),
 ])
 def test_a_bad_key_or_value_is_one_line_naming_it_and_exit_2(argv, message, capsys):
     with pytest.raises(SystemExit) as e:

@@ -10,9 +10,11 @@ steps per episode; an exception ends the episode as a failure.
 
 The simulator is `LiberoEnv` (the one `etts run` uses) at openpi's render resolution (256) with
 its reset-time settle steps off, seen through `RawLiberoView`: robosuite's observation keys and
-bottom-up image rows. That keeps scenes, physics and rendering identical to `etts run`, so the two
-can be compared on the same tasks and init states; the one difference is that the view's
-`set_init_state` takes the init state's index (resolved to the same bundled state).
+bottom-up image rows. Scenes and physics are those of `etts run`, so the two can be compared on the
+same tasks and init states; the view's `set_init_state` takes the init state's index (resolved to
+the same bundled state). It renders as LIBERO's own env does (`render: libero`, the settings of
+`etts.envs.libero.LIBERO_RENDER`: 4x MSAA, shadow maps, full meshes), which costs several times
+the simplified render of `etts run`'s default (`render: simplified`).
 
     etts serve libero_object_default --arm base --port 8000 &
     python -m etts.serve.libero_client --port 8000 --suite libero_object --trials 2
@@ -42,7 +44,7 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -71,6 +73,8 @@ class LoopArgs:
         plus_tasks: LIBERO-Plus task names (`libero_goal/1109`) to run instead of the suite's tasks.
         first_trial: the first init state of each task (openpi: 0).
         max_steps: steps per episode after the wait steps (0: the suite's, as openpi).
+        render: `libero` (LIBERO's own render settings, as openpi's loop sees them) or `simplified`
+            (the `libero` env's defaults, what `etts run` renders).
     """
 
     host: str = "127.0.0.1"
@@ -86,6 +90,7 @@ class LoopArgs:
     plus_tasks: list[str] = field(default_factory=list)
     first_trial: int = 0
     max_steps: int = 0
+    render: Literal["libero", "simplified"] = "libero"
 
 
 def plus_task_list(value: str | list[str], key: str = "plus_tasks") -> list[str]:
@@ -127,6 +132,8 @@ class ClientConfig:
     num_steps_wait: int = knob(LoopArgs.num_steps_wait, ge=0, doc="no-op steps at the start of each episode")
     seed: int = knob(LoopArgs.seed, doc="env seed")
     resolution: int = knob(LoopArgs.resolution, ge=16, le=1024, doc="render size")
+    render: Literal["libero", "simplified"] = field(default=LoopArgs.render, metadata={
+        "doc": "libero: LIBERO's own render settings (openpi's loop); simplified: etts run's (faster)"})
 
     def __post_init__(self) -> None:
         tasks, plus = index_list(self.tasks, "tasks"), plus_task_list(self.plus_tasks)
@@ -147,7 +154,7 @@ class ClientConfig:
         return LoopArgs(host=self.host, port=self.port, resize_size=self.resize_size, replan_steps=self.replan_steps,
                         task_suite_name=suite, num_steps_wait=self.num_steps_wait,
                         num_trials_per_task=trials if self.trials is None else self.trials, seed=self.seed,
-                        resolution=self.resolution, tasks=tasks, plus_tasks=plus,
+                        resolution=self.resolution, render=self.render, tasks=tasks, plus_tasks=plus,
                         first_trial=first if self.first_trial is None else self.first_trial, max_steps=max_steps)
 
 
@@ -175,6 +182,15 @@ def config_episodes(config: str) -> tuple[str, list[int], list[str], int, int, i
     return env.suite, tasks, [], cfg.first_episode, cfg.episodes, steps
 
 
+def render_settings(render: str) -> dict[str, Any]:
+    """The `LiberoConfig` keys of a `render` choice (`libero`: `LIBERO_RENDER`; `simplified`: none)."""
+    from etts.envs.libero import LIBERO_RENDER
+
+    if render not in ("libero", "simplified"):
+        raise ConfigError(f"render: {show(render)} is not one of libero, simplified")
+    return dict(LIBERO_RENDER) if render == "libero" else {}
+
+
 class RawLiberoView:
     """`LiberoEnv` with robosuite's observation dict (bottom-up images) and `(obs, r, done, info)` steps.
 
@@ -183,14 +199,15 @@ class RawLiberoView:
         resolution: image height and width.
         seed: env seed (robosuite's placement samplers).
         horizon: env steps before the env stops an episode (above the loop's own limit).
+        render: `libero` (LIBERO's own render settings) or `simplified` (the env's defaults).
     """
 
-    def __init__(self, task: str, resolution: int, seed: int, horizon: int) -> None:
+    def __init__(self, task: str, resolution: int, seed: int, horizon: int, render: str = LoopArgs.render) -> None:
         from etts.envs.libero import LiberoConfig
 
         self.task, self.seed = task, seed
         self.env = LiberoConfig(suite=task.split("/")[0], image_size=resolution, settle_steps=0,
-                                max_steps=horizon).build()
+                                max_steps=horizon, **render_settings(render)).build()
 
     def reset(self) -> None:
         """openpi resets before setting the init state; `set_init_state` does both here."""
@@ -227,9 +244,10 @@ class RawLiberoPlusView(RawLiberoView):
         resolution: image height and width.
         seed: env seed (robosuite's placement samplers).
         horizon: env steps before the env stops an episode (above the loop's own limit).
+        render: `libero` (LIBERO's own render settings) or `simplified` (the env's defaults).
     """
 
-    def __init__(self, tasks: list[str], resolution: int, seed: int, horizon: int) -> None:
+    def __init__(self, tasks: list[str], resolution: int, seed: int, horizon: int, render: str = LoopArgs.render) -> None:
         from etts.envs.libero import plus_tasks as pt
         from etts.envs.libero.plus import LiberoPlusConfig
 
@@ -237,7 +255,8 @@ class RawLiberoPlusView(RawLiberoView):
         self.task, self.seed = found[0].task_name, seed
         self.env = LiberoPlusConfig(suite=",".join(dict.fromkeys(t.suite for t in found)),
                                     category=",".join(dict.fromkeys(t.category for t in found)),
-                                    image_size=resolution, settle_steps=0, max_steps=horizon).build()
+                                    image_size=resolution, settle_steps=0, max_steps=horizon,
+                                    **render_settings(render)).build()
 
 
 def _quat2axisangle(quat: np.ndarray) -> np.ndarray:
@@ -320,7 +339,7 @@ def run_loop(args: LoopArgs, on_episode: Callable[[dict[str, Any]], None] | None
     if plus:
         steps = [args.max_steps or pt.max_steps(t) for t in plus]
         view = RawLiberoPlusView([t.task_name for t in plus], args.resolution, args.seed,
-                                 max(steps) + 2 * args.num_steps_wait)
+                                 max(steps) + 2 * args.num_steps_wait, args.render)
         try:
             for t, max_steps in zip(plus, steps, strict=True):
                 view.task = t.task_name
@@ -332,7 +351,8 @@ def run_loop(args: LoopArgs, on_episode: Callable[[dict[str, Any]], None] | None
     max_steps = args.max_steps or suite_max_steps(args.task_suite_name)
     for task_id in args.tasks or range(suite.n_tasks):
         task = suite.get_task(task_id)
-        env = RawLiberoView(f"{args.task_suite_name}/{task_id}", args.resolution, args.seed, max_steps + 2 * args.num_steps_wait)
+        env = RawLiberoView(f"{args.task_suite_name}/{task_id}", args.resolution, args.seed,
+                            max_steps + 2 * args.num_steps_wait, args.render)
         try:
             run_task(env, task_id, task.language, max_steps, len(suite.get_task_init_states(task_id)),
                      {"suite": args.task_suite_name})

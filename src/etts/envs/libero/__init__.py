@@ -28,6 +28,14 @@ DEFAULT_MAX_STEPS = 520
 CAMERAS = {"agentview": "agentview", "wrist": "robot0_eye_in_hand"}
 """Our camera names -> MuJoCo camera names."""
 
+LIBERO_RENDER: dict[str, Any] = {
+    "msaa": 4, "shadow_size": 4096, "shadows": True, "reflections": True, "skybox": True, "mesh_detail": 1.0,
+}
+"""The render settings of LIBERO's own `OffScreenRenderEnv` (robosuite's renderer: MuJoCo's defaults,
+which LIBERO's models do not override), as `LiberoConfig` keys; the config's defaults are the
+simplified render the embedded policy was trained on. `python -m etts.serve.libero_client` renders
+with these, as openpi's loop does (`--render simplified` for the other)."""
+
 MISSING_EXTRA = "LIBERO is not installed: pip install 'etts[libero]'"
 
 
