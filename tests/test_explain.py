@@ -104,6 +104,9 @@ def test_summary_says_what_each_arm_of_the_default_runs(capsys):
     # an arm whose verifier reads H_t says so; one with feedback off says that
     buttons = load_plan("tabletop_buttons").arms
     assert any("read by the verifier" in summary(c) for c in buttons.values())
+    reader = next(c for c in buttons.values() if "read by the verifier" in summary(c))
+    no_window = reader.__class__(**{**reader.__dict__, "strategy": dataclasses.replace(reader.strategy, history=0)})
+    assert "history: K = 0, so none is passed (the verifier" in summary(no_window)
     assert "no feedback" in summary(plan.arms["etts_grounded_zero_shot"].__class__(
         **{**plan.arms["etts_grounded_zero_shot"].__dict__,
            "strategy": dataclasses.replace(plan.arms["etts_grounded_zero_shot"].strategy, feedback=False)}))

@@ -196,8 +196,12 @@ def summary(cfg: Any, name: str = "") -> str:
                     f"accepted above η = {st.threshold:g}, ε = {st.epsilon:g} drawn {scope}")
         feedback = f"feedback from {_module(cfg.advisor)}" if st.feedback else "no feedback"
         readers = history_readers(cfg)
-        history = (f"the last K = {st.history} executed pairs read by the {' and the '.join(readers)}" if readers and st.history
-                   else f"K = {st.history}, read by no module")
+        if readers and st.history:
+            history = f"the last K = {st.history} executed pairs read by the {' and the '.join(readers)}"
+        elif readers:
+            history = f"K = 0, so none is passed (the {' and the '.join(readers)} would read it)"
+        else:
+            history = f"K = {st.history}, read by no module"
         modules = (f"reasoning verifier {_module(cfg.verifier)}; action verifier {_module(cfg.action_verifier)}; "
                    f"{feedback}; history: {history}")
         return f"{head}{policy}; {strategy}; {modules}."
