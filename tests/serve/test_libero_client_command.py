@@ -132,3 +132,23 @@ def test_compare_pairs_full_task_names_and_old_index_lines(tmp_path, capsys):
     assert main(["--compare", str(tmp_path), f"base={loop}"]) == 0
     row = capsys.readouterr().out.splitlines()[-1]
     assert row == "| base | 3 | 2/3 (67 %) | 2/3 (67 %) | +0 | 1 / 1 / 1 |", row
+
+
+def test_compare_counts_every_seed_of_the_store_and_every_loop_file(tmp_path, capsys):
+    import json
+
+    from etts.eval.store.results import EpisodeKey, EpisodeResult, ResultsStore
+
+    with ResultsStore(tmp_path / "results.sqlite") as store:
+        store.save_arm("etts", {})
+        for seed, wins in ((42, (True, False)), (7, (True, True))):  # a run with repeats: two seeds
+            for task, ok in zip(("libero_goal/1109", "libero_goal/1111"), wins, strict=True):
+                store.write(EpisodeResult(EpisodeKey("etts", task, 0, seed), success=ok, steps=9, status="ok",
+                                          wall_s=1.0, calls={}))
+    first, second = tmp_path / "a.jsonl", tmp_path / "b.jsonl"
+    first.write_text("".join(json.dumps({"success": ok, "task": t, "episode": 0}) + "\n"
+                             for t, ok in (("libero_goal/1109", False), ("libero_goal/1111", False))))
+    second.write_text(json.dumps({"success": True, "task": "libero_goal/1109", "episode": 0}) + "\n")
+    assert main(["--compare", str(tmp_path), f"etts={first},{second}"]) == 0
+    row = capsys.readouterr().out.splitlines()[-1]
+    assert row == "| etts | 2 | 3/4 (75 %) | 1/3 (33 %) | -42 | – (several samples per episode) |", row

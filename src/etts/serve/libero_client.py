@@ -381,22 +381,36 @@ def episode_task(record: dict[str, Any], suite: str = "libero_object") -> str:
 def compare(store: str, runs: dict[str, str], suite: str = "libero_object") -> str:
     """A markdown table: per arm, success of `etts run` (the store) and of the openpi loop (its
     JSON lines) on the same (task, init state) pairs. Lines name their task in full or by index
-    (`episode_task`; `suite` is that of index-only lines without a `suite`)."""
+    (`episode_task`; `suite` is that of index-only lines without a `suite`).
+
+    Every sample counts: each seed of a store run with `repeats`, and each line of several loop
+    files (`ARM=a.jsonl,b.jsonl`). The last column pairs episodes one to one, so it is given only
+    when each (task, init state) has one sample on each side."""
     from etts.eval.store.reader import read_run
 
     lines = ["| arm | episodes | `etts run` | openpi loop | difference (points) | both / only run / only loop |",
              "|---|---|---|---|---|---|"]
     with read_run(store) as run:
-        for arm, path in runs.items():
-            ran = {(e.task, e.episode): e.success for e in run.episodes(arm)}
-            with open(path) as f:
-                loop = {(episode_task(r, suite), int(r["episode"])): bool(r["success"]) for r in map(json.loads, f)}
+        for arm, paths in runs.items():
+            ran: dict[tuple[str, int], list[bool]] = {}
+            for e in run.episodes(arm):
+                ran.setdefault((e.task, e.episode), []).append(bool(e.success))
+            loop: dict[tuple[str, int], list[bool]] = {}
+            for path in paths.split(","):
+                with open(path) as f:
+                    for r in map(json.loads, f):
+                        loop.setdefault((episode_task(r, suite), int(r["episode"])), []).append(bool(r["success"]))
             keys = sorted(ran.keys() & loop.keys())
-            a, b = sum(ran[k] for k in keys), sum(loop[k] for k in keys)
-            n = max(len(keys), 1)
-            both = sum(ran[k] and loop[k] for k in keys)
-            lines.append(f"| {arm} | {len(keys)} | {a}/{len(keys)} ({100 * a / n:.0f} %) | "
-                         f"{b}/{len(keys)} ({100 * b / n:.0f} %) | {100 * (b - a) / n:+.0f} | {both} / {a - both} / {b - both} |")
+            a, na = sum(sum(ran[k]) for k in keys), sum(len(ran[k]) for k in keys)
+            b, nb = sum(sum(loop[k]) for k in keys), sum(len(loop[k]) for k in keys)
+            diff = 100 * (b / max(nb, 1) - a / max(na, 1))
+            if all(len(ran[k]) == len(loop[k]) == 1 for k in keys):
+                both = sum(ran[k][0] and loop[k][0] for k in keys)
+                pairs = f"{both} / {a - both} / {b - both}"
+            else:
+                pairs = "– (several samples per episode)"
+            lines.append(f"| {arm} | {len(keys)} | {a}/{na} ({100 * a / max(na, 1):.0f} %) | "
+                         f"{b}/{nb} ({100 * b / max(nb, 1):.0f} %) | {diff:+.0f} | {pairs} |")
     return "\n".join(lines)
 
 
@@ -405,7 +419,7 @@ PROG = "python -m etts.serve.libero_client"
 
 def client_args(argv: list[str]) -> ClientConfig:
     """The client's settings from its arguments; exits 2 naming a bad key or value."""
-    return parse_command(PROG, (__doc__ or "").split("\n")[0] + " `--compare STORE ARM=EPISODES.jsonl ...` "
+    return parse_command(PROG, (__doc__ or "").split("\n")[0] + " `--compare STORE ARM=EPISODES.jsonl[,MORE.jsonl] ...` "
                          "prints the table against an `etts run` store instead.", ClientConfig, argv)
 
 
