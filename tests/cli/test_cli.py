@@ -201,7 +201,8 @@ def test_ctrl_c_is_one_line_exit_130_and_a_resume_finishes_the_run_exactly(tmp_p
 
     from tests.eval.util import episode_count
 
-    args = ["run", "tabletop", "--episodes", "30", "--set", "tasks=[tabletop/0]", "--no-progress", "--no-report"]
+    # enough episodes that a loaded machine cannot finish them all between two polls of the store
+    args = ["run", "tabletop", "--episodes", "100", "--set", "tasks=[tabletop/0]", "--no-progress", "--no-report"]
     out, ref = tmp_path / "run", tmp_path / "ref"
     proc = subprocess.Popen([sys.executable, "-m", "etts.cli", *args, "--out", str(out)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
