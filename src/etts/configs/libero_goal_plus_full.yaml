@@ -156,3 +156,5 @@ arms:
   - {name: wo_feedback_grounded_zero_shot, include: [strategies/etts_goal.yaml, policies/goal_grounded_zero_shot.yaml], set: {action_verifier: {type: none}, strategy.feedback: false}}
   - {name: wo_reasoning_scaling_grounded_zero_shot, include: [strategies/etts_goal.yaml, policies/goal_grounded_zero_shot.yaml], set: {action_verifier: {type: none}, strategy.reasoning_samples: 1}}
   - {name: with_action_scaling_grounded_zero_shot, include: [strategies/etts_goal.yaml, policies/goal_grounded_zero_shot.yaml], set: {strategy.action_samples: 4}}
+  # ... and without the grounding: the same zero-shot judges over the plain policy
+  - {name: wo_grounding_zero_shot, include: [strategies/etts_goal.yaml, policies/goal_zero_shot.yaml], set: {action_verifier: {type: none}}}
