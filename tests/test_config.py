@@ -210,7 +210,10 @@ def test_libero_goal_full_preset_is_every_eval_rewrite_with_the_defaults_arms_an
     for name in default.arms:
         assert _changed(full.arms[name], default.arms[name]) <= {"name", "out", "tasks", "baseline"}, name
     rows = {n: a for n, a in full.arms.items() if n.startswith(("wo_", "with_"))}
-    assert len(rows) == 9
+    assert len(rows) == 10
+    # the composed strategy without its grounding: the headline's judges and strategy over the plain policy
+    plain, headline = rows.pop("wo_grounding_zero_shot"), full.arms["etts_grounded_zero_shot"]
+    assert _changed(plain, headline) == {"policy"} and plain.policy == headline.policy.base
     for name, arm in rows.items():
         # each row is its method arm with one knob changed: `etts`, or the composed `etts_grounded_zero_shot`
         of = "etts_grounded_zero_shot" if name.endswith("_grounded_zero_shot") else "etts"
