@@ -204,8 +204,11 @@ def test_ctrl_c_is_one_line_exit_130_and_a_resume_finishes_the_run_exactly(tmp_p
     # enough episodes that a loaded machine cannot finish them all between two polls of the store
     args = ["run", "tabletop", "--episodes", "100", "--set", "tasks=[tabletop/0]", "--no-progress", "--no-report"]
     out, ref = tmp_path / "run", tmp_path / "ref"
+    # a child inherits an ignored SIGINT (pytest started in the background by a non-interactive shell
+    # has one), and Python then installs no KeyboardInterrupt handler: give the run the default
     proc = subprocess.Popen([sys.executable, "-m", "etts.cli", *args, "--out", str(out)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 90
     while episode_count(out / "results.sqlite") < 3 and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
