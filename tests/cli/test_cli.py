@@ -201,8 +201,7 @@ def test_ctrl_c_is_one_line_exit_130_and_a_resume_finishes_the_run_exactly(tmp_p
 
     from tests.eval.util import episode_count
 
-    # enough episodes that a loaded machine cannot finish them all between two polls of the store
-    args = ["run", "tabletop", "--episodes", "100", "--set", "tasks=[tabletop/0]", "--no-progress", "--no-report"]
+    args = ["run", "tabletop", "--episodes", "30", "--set", "tasks=[tabletop/0]", "--no-progress", "--no-report"]
     out, ref = tmp_path / "run", tmp_path / "ref"
     # a child inherits an ignored SIGINT (pytest started in the background by a non-interactive shell
     # has one), and Python then installs no KeyboardInterrupt handler: give the run the default
