@@ -8,14 +8,15 @@ do nothing the episode can see:
   `set_goal` or `run_controller`) calls `sim.forward()` again on the state the loop has just forwarded:
   nothing between the two changes positions, velocities or the solver's warm start, and what it
   reads (site poses and velocities, Jacobians, the mass matrix) depends on those alone. It is one of
-  two `mj_forward` calls per substep, a quarter of the physics time. `install` makes `sim.forward`
-  a no-op for the duration of `_pre_action`; `mj_step` still runs its own full forward.
+  the two `mj_forward` calls of a substep. `install` makes `sim.forward` a no-op for the duration of
+  `_pre_action`; `mj_step` still runs its own full forward.
 * **robosuite's observables.** Every substep samples every observable into robosuite's observation
   dict, which `LiberoEnv` never reads (it builds its observation from the simulator). Unforced
   updates are skipped; forced ones (a reset's) run as before.
 
-Neither alters the simulation: `tests/envs/test_libero.py` compares every substep's simulator state,
-the rewards and the successes of a rollout with and without them, bit for bit.
+Neither alters the simulation: `tests/envs/test_libero_lean.py` compares the simulator state, the
+solver's warm start, the controls, the sensors, the rewards and the successes after every control
+step of a rollout with and without them, bit for bit.
 """
 
 from __future__ import annotations
